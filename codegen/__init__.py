@@ -19,8 +19,15 @@ from .paths import project_root
 log = logging.getLogger(__name__)
 
 
-def run_codegen(robot, gen_dir: Path, build_dir: Path, source_root: Path | None = None, force: bool = False,
-                jobs: int | None = None, native: bool = False) -> dict:
+def run_codegen(
+    robot,
+    gen_dir: Path,
+    build_dir: Path,
+    source_root: Path | None = None,
+    force: bool = False,
+    jobs: int | None = None,
+    native: bool = False,
+) -> dict:
     """Generate (if needed) the sources of ``robot`` into ``gen_dir`` and build (if needed) its
     library into ``build_dir`` from hierbal's sources in ``source_root``.
 
@@ -46,53 +53,95 @@ def run_codegen(robot, gen_dir: Path, build_dir: Path, source_root: Path | None 
         try:
             folder.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
-            raise BuildError(f"cannot make the {what} folder {folder} ({exc.strerror}): choose another "
-                             f"--build-dir") from None
+            raise BuildError(
+                f"cannot make the {what} folder {folder} ({exc.strerror}): choose another "
+                f"--build-dir"
+            ) from None
     with locked_folders(*folders):
         return _run_codegen(robot, gen_dir, build_dir, source_root, force, jobs, native)
 
 
-def _run_codegen(robot, gen_dir: Path, build_dir: Path, source_root: Path | None, force: bool, jobs: int | None,
-                 native: bool) -> dict:
+def _run_codegen(
+    robot,
+    gen_dir: Path,
+    build_dir: Path,
+    source_root: Path | None,
+    force: bool,
+    jobs: int | None,
+    native: bool,
+) -> dict:
     """:func:`run_codegen` once both folders exist and are locked: whether the sources and the
     library are up to date is decided here, under the locks, so that a run that waited for
     another sees what that one left."""
     from . import build as _build
     from .generate import MANIFEST, formulation_hash, generate, read_manifest, sources_intact
+
     root = Path(source_root) if source_root else project_root()
     t0 = time.perf_counter()
     h = formulation_hash(robot, root)
-    report = {"model": robot.name, "generated_dir": str(gen_dir), "build_dir": str(build_dir), "hash": h}
+    report = {
+        "model": robot.name,
+        "generated_dir": str(gen_dir),
+        "build_dir": str(build_dir),
+        "hash": h,
+    }
     manifest = read_manifest(gen_dir)
     stamp = _build.read_stamp(build_dir)
     mpath = gen_dir / MANIFEST
-    fresh = (not force and manifest is not None and manifest.get("hash") == h and stamp is not None
-             and sources_intact(gen_dir, manifest) and stamp.get("manifest_sha256") == _build.file_sha256(mpath))
+    fresh = (
+        not force
+        and manifest is not None
+        and manifest.get("hash") == h
+        and stamp is not None
+        and sources_intact(gen_dir, manifest)
+        and stamp.get("manifest_sha256") == _build.file_sha256(mpath)
+    )
     if not fresh:  # both folders are checked before anything is written to either
         _build.check_writable_folder(gen_dir, "generated sources")
-    if not fresh or force or not _build.is_up_to_date(robot.name, h, build_dir, _build.file_sha256(mpath), native):
+    if (
+        not fresh
+        or force
+        or not _build.is_up_to_date(robot.name, h, build_dir, _build.file_sha256(mpath), native)
+    ):
         _build.check_writable_folder(build_dir, "build")
     if fresh:
         log.info("sources of %s in %s are up to date (hash %s)", robot.name, gen_dir, h[:12])
         report["codegen_s"] = 0.0
         report["generated"] = False
     else:
-        why = ("--force" if force else "no manifest" if manifest is None else
-               "formulation hash changed" if manifest.get("hash") != h else "not built yet" if stamp is None
-               else "generated files differ from their manifest")
+        why = (
+            "--force"
+            if force
+            else "no manifest"
+            if manifest is None
+            else "formulation hash changed"
+            if manifest.get("hash") != h
+            else "not built yet"
+            if stamp is None
+            else "generated files differ from their manifest"
+        )
         log.info("generating the sources of %s into %s (%s)", robot.name, gen_dir, why)
         t = time.perf_counter()
-        before = {p.name: p.read_bytes() for p in gen_dir.glob("*") if p.is_file()} if gen_dir.is_dir() else {}
+        before = (
+            {p.name: p.read_bytes() for p in gen_dir.glob("*") if p.is_file()}
+            if gen_dir.is_dir()
+            else {}
+        )
         manifest = generate(robot, gen_dir, root)
         after = {p.name: p.read_bytes() for p in gen_dir.glob("*") if p.is_file()}
         report["codegen_s"] = time.perf_counter() - t
         report["generated"] = before != after
-        log.info("%d files rewritten in %.2f s", sum(before.get(k) != v for k, v in after.items()), report["codegen_s"])
+        log.info(
+            "%d files rewritten in %.2f s",
+            sum(before.get(k) != v for k, v in after.items()),
+            report["codegen_s"],
+        )
     m_sha = _build.file_sha256(mpath)
     if force or not _build.is_up_to_date(robot.name, h, build_dir, m_sha, native):
         log.info("building %s into %s", robot.name, build_dir)
-        report["build"] = _build.build(robot.name, h, root, gen_dir, build_dir, jobs=jobs, native=native,
-                                       manifest_sha256=m_sha)
+        report["build"] = _build.build(
+            robot.name, h, root, gen_dir, build_dir, jobs=jobs, native=native, manifest_sha256=m_sha
+        )
         report["built"] = True
     else:
         log.info("library %s is up to date", _build.library_path(robot.name, build_dir))

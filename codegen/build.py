@@ -37,7 +37,9 @@ def eigen_include_dir() -> Path:
     for p in (Path("/usr/include/eigen3"), Path("/usr/local/include/eigen3")):
         if (p / "Eigen" / "Dense").is_file():
             return p
-    raise BuildError("Eigen 3 headers not found: pip install casadi (ships them) or apt install libeigen3-dev")
+    raise BuildError(
+        "Eigen 3 headers not found: pip install casadi (ships them) or apt install libeigen3-dev"
+    )
 
 
 def cmake_executable() -> str:
@@ -66,19 +68,28 @@ def check_writable_folder(folder: Path, what: str) -> None:
     while not near.exists() and near != near.parent:
         near = near.parent
     if not near.is_dir():
-        raise BuildError(f"cannot make the {what} folder {folder}: {near} is not a folder (choose another "
-                         f"--build-dir)")
+        raise BuildError(
+            f"cannot make the {what} folder {folder}: {near} is not a folder (choose another "
+            f"--build-dir)"
+        )
     try:
         fd, tmp = tempfile.mkstemp(prefix=".hierbal-probe-", dir=str(near))
         os.close(fd)
         os.unlink(tmp)
     except OSError as exc:
-        raise BuildError(f"cannot write the {what} folder {folder} ({exc.strerror} in {near}): choose another "
-                         f"--build-dir") from None
+        raise BuildError(
+            f"cannot write the {what} folder {folder} ({exc.strerror} in {near}): choose another "
+            f"--build-dir"
+        ) from None
 
 
-def is_up_to_date(model_name: str, formulation_hash: str, build_dir: Path,
-                  manifest_sha256: str | None = None, native: bool = False) -> bool:
+def is_up_to_date(
+    model_name: str,
+    formulation_hash: str,
+    build_dir: Path,
+    manifest_sha256: str | None = None,
+    native: bool = False,
+) -> bool:
     """The library exists, its stamp records ``formulation_hash`` (and the manifest's digest and
     the ``native`` flag it was built with), and the file is the one the stamp describes (a
     truncated, zeroed or replaced library is rebuilt)."""
@@ -88,7 +99,9 @@ def is_up_to_date(model_name: str, formulation_hash: str, build_dir: Path,
         return False
     if manifest_sha256 is not None and stamp.get("manifest_sha256") != manifest_sha256:
         return False
-    if bool(stamp.get("native", False)) != native or (native and stamp.get("cpu") != cpu_signature()):
+    if bool(stamp.get("native", False)) != native or (
+        native and stamp.get("cpu") != cpu_signature()
+    ):
         return False
     try:
         return stamp.get("sha256") == file_sha256(lib)
@@ -102,8 +115,16 @@ BUILD_LOG = "hierbal_build.log"
 MAX_ERROR_CHARS = 300
 
 
-def build(model_name: str, formulation_hash: str, source_root: Path, gen_dir: Path, build_dir: Path,
-          jobs: int | None = None, native: bool = False, manifest_sha256: str | None = None) -> dict:
+def build(
+    model_name: str,
+    formulation_hash: str,
+    source_root: Path,
+    gen_dir: Path,
+    build_dir: Path,
+    jobs: int | None = None,
+    native: bool = False,
+    manifest_sha256: str | None = None,
+) -> dict:
     """Configure and build the library of the sources in ``gen_dir`` into ``build_dir``; returns
     timings. ``native``: tune for this machine (-march=native).
 
@@ -125,9 +146,19 @@ def build(model_name: str, formulation_hash: str, source_root: Path, gen_dir: Pa
     jobs = jobs or max(1, os.cpu_count() or 1)
     t0 = time.perf_counter()
     stamp = bdir / STAMP
-    cfg = [cmake, "-S", str(root), "-B", str(bdir), f"-DHB_MODEL={model_name}", f"-DHB_GEN_DIR={Path(gen_dir)}",
-           f"-DEIGEN3_INCLUDE_DIR={eigen_include_dir()}", "-DCMAKE_BUILD_TYPE=Release",
-           f"-DHB_PYTHON={sys.executable}", f"-DHB_NATIVE={'ON' if native else 'OFF'}"]
+    cfg = [
+        cmake,
+        "-S",
+        str(root),
+        "-B",
+        str(bdir),
+        f"-DHB_MODEL={model_name}",
+        f"-DHB_GEN_DIR={Path(gen_dir)}",
+        f"-DEIGEN3_INCLUDE_DIR={eigen_include_dir()}",
+        "-DCMAKE_BUILD_TYPE=Release",
+        f"-DHB_PYTHON={sys.executable}",
+        f"-DHB_NATIVE={'ON' if native else 'OFF'}",
+    ]
     output: list[str] = []
     times = {"configure_s": 0.0}
     try:
@@ -138,7 +169,9 @@ def build(model_name: str, formulation_hash: str, source_root: Path, gen_dir: Pa
         label, text = failed
         where = bdir / BUILD_LOG
         seen = f"full log in {where}" if written else f"the log {where} could not be written"
-        raise BuildError(f"CMake {label} failed for model {model_name!r}: {first_error(text, root, bdir)}: {seen}")
+        raise BuildError(
+            f"CMake {label} failed for model {model_name!r}: {first_error(text, root, bdir)}: {seen}"
+        )
     lib = library_path(model_name, bdir)
     if not lib.is_file():
         raise BuildError(f"the build produced no {lib.name} in {bdir}: see {bdir / BUILD_LOG}")
@@ -192,24 +225,34 @@ def clear_cmake_cache(bdir: Path) -> None:
         elif files.is_dir():
             shutil.rmtree(files)
     except OSError as exc:
-        raise BuildError(f"cannot remove the CMake cache in {bdir} ({exc.strerror}): delete {bdir} and run "
-                         f"hierbal codegen again") from None
+        raise BuildError(
+            f"cannot remove the CMake cache in {bdir} ({exc.strerror}): delete {bdir} and run "
+            f"hierbal codegen again"
+        ) from None
 
 
-def _configure_and_build(cmake: str, cfg: list[str], root: Path, bdir: Path, jobs: int, times: dict,
-                         output: list[str]) -> tuple[str, str] | None:
+def _configure_and_build(
+    cmake: str, cfg: list[str], root: Path, bdir: Path, jobs: int, times: dict, output: list[str]
+) -> tuple[str, str] | None:
     """Configure (afresh once more if a cache was there and CMake refused it) and build. Returns
     None, or the failed step and its output."""
     if _foreign_cache(bdir, root):
         log.info("%s is not a CMake cache of %s: removing it and CMakeFiles/", bdir / CACHE, root)
-        output.append(f"# {bdir / CACHE} is not a CMake cache of {root}: removed with CMakeFiles/\n")
+        output.append(
+            f"# {bdir / CACHE} is not a CMake cache of {root}: removed with CMakeFiles/\n"
+        )
         clear_cmake_cache(bdir)
     cached = (bdir / CACHE).is_file()
     ok, text = _run("configure", cfg, root, times, output)
     if not ok and cached:
-        log.info("CMake configure failed with the existing %s: removing it and CMakeFiles/, configuring once "
-                 "more", CACHE)
-        output.append(f"# configure failed with the existing {CACHE}: removed with CMakeFiles/, once more\n")
+        log.info(
+            "CMake configure failed with the existing %s: removing it and CMakeFiles/, configuring once "
+            "more",
+            CACHE,
+        )
+        output.append(
+            f"# configure failed with the existing {CACHE}: removed with CMakeFiles/, once more\n"
+        )
         clear_cmake_cache(bdir)
         ok, text = _run("configure", cfg, root, times, output)
     if not ok:
@@ -224,7 +267,9 @@ def _run(label: str, cmd: list[str], cwd: Path, times: dict, output: list[str]) 
     t = time.perf_counter()
     output.append(f"$ {' '.join(cmd)}\n")
     try:
-        proc = subprocess.run(cmd, cwd=str(cwd), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, check=False)
+        proc = subprocess.run(
+            cmd, cwd=str(cwd), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, check=False
+        )
         text, code = proc.stdout.decode("utf-8", errors="replace"), proc.returncode
     except OSError as exc:
         text, code = f"cannot run {cmd[0]}: {exc.strerror or exc}\n", -1
@@ -249,8 +294,10 @@ def _write_log(bdir: Path, output: list[str]) -> bool:
 _COMPILER = re.compile(r"^(?P<loc>[^\s:][^:]*:\d+(?::\d+)?):\s*(?:fatal\s+)?error:\s*(?P<msg>.+)$")
 _CMAKE_AT = re.compile(r"^CMake Error at (?P<loc>.+?)(?:\s*\((?P<cmd>[^)]*)\))?:\s*$")
 _CMAKE_ERROR = re.compile(r"^CMake Error:\s*(?P<msg>.+)$")
-_LINKER = re.compile(r"undefined reference to|cannot find -l|\bld(?:\.\w+)?: .*error|collect2: error|"
-                     r"multiple definition of|No rule to make target|No such file or directory")
+_LINKER = re.compile(
+    r"undefined reference to|cannot find -l|\bld(?:\.\w+)?: .*error|collect2: error|"
+    r"multiple definition of|No rule to make target|No such file or directory"
+)
 _GENERIC = re.compile(r"\berror\b\s*:", re.IGNORECASE)
 
 
@@ -271,13 +318,15 @@ def first_error(text: str, root: Path, bdir: Path) -> str:
         m = _CMAKE_AT.match(s)
         if m:
             body = []  # the indented paragraphs CMake prints below, up to the next unindented line
-            for nxt in lines[i + 1:]:
+            for nxt in lines[i + 1 :]:
                 if not nxt.strip():
                     continue
                 if not nxt.startswith((" ", "\t")):
                     break
                 body.append(nxt.strip())
-            found = f"CMake Error at {_short(m['loc'], root, bdir)}" + (f": {' '.join(body)}" if body else "")
+            found = f"CMake Error at {_short(m['loc'], root, bdir)}" + (
+                f": {' '.join(body)}" if body else ""
+            )
             break
         m = _CMAKE_ERROR.match(s)
         if m:

@@ -79,7 +79,10 @@ STATUSES: tuple[tuple[str, str], ...] = (
     ("qp_fallback", "no certified distribution: the last torque is held"),
     ("bad_input", "the input was refused: the last torque is held"),
     ("recovered", "eqs. (11)-(16) infeasible: the recovery QP missed eq. (11) by the least amount"),
-    ("saturated", "the torque limits of joints F_bal cannot reach were released; the actuators saturate"),
+    (
+        "saturated",
+        "the torque limits of joints F_bal cannot reach were released; the actuators saturate",
+    ),
 )
 STATUS_CODES: dict[str, int] = {name: i for i, (name, _) in enumerate(STATUSES)}
 
@@ -89,33 +92,58 @@ BAD_INPUT: tuple[tuple[str, str], ...] = (
     ("q_nonfinite", "NaN/Inf in the configuration q"),
     ("v_nonfinite", "NaN/Inf in the velocity v"),
     ("ref_nonfinite", "NaN/Inf in the references"),
-    ("q_range", "the configuration q is out of range (|position| > {max_position} m or |angle| > {max_angle} rad)"),
+    (
+        "q_range",
+        "the configuration q is out of range (|position| > {max_position} m or |angle| > {max_angle} rad)",
+    ),
     ("v_range", "the velocity v is out of range (|v| > {max_velocity} m/s or rad/s)"),
-    ("ref_range", "a reference is out of range (positions {max_position} m, angles {max_angle} rad, "
-                  "velocities {max_velocity}, wrenches {max_wrench} N or Nm)"),
+    (
+        "ref_range",
+        "a reference is out of range (positions {max_position} m, angles {max_angle} rad, "
+        "velocities {max_velocity}, wrenches {max_wrench} N or Nm)",
+    ),
     ("base_quat_zero", "the base quaternion q[3:7] is zero"),
     ("base_quat_norm", "the base quaternion q[3:7] is not unit (|norm - 1| > {quat_norm_tol})"),
     ("ref_quat_zero", "a reference quaternion (hand_quat or hip_quat) is zero"),
-    ("ref_quat_norm", "a reference quaternion (hand_quat or hip_quat) is not unit (|norm - 1| > {quat_norm_tol})"),
+    (
+        "ref_quat_norm",
+        "a reference quaternion (hand_quat or hip_quat) is not unit (|norm - 1| > {quat_norm_tol})",
+    ),
     ("null_pointer", "a null pointer was given for q, v or the references (C API)"),
-    ("params", "the parameters were refused (NaN/Inf, out of their ranges or inconsistent): check them with "
-               "hb_check_params"),
+    (
+        "params",
+        "the parameters were refused (NaN/Inf, out of their ranges or inconsistent): check them with "
+        "hb_check_params",
+    ),
 )
 
 #: Return codes of the controller core and of the analysis functions.
 CORE_CODES: tuple[tuple[str, str], ...] = (
     ("ok", ""),
     ("mass_matrix", "M(q) is not positive definite at this configuration"),
-    ("singular", "the hierarchy is singular at this configuration (J_aug M^-1 J_aug^T not positive definite)"),
+    (
+        "singular",
+        "the hierarchy is singular at this configuration (J_aug M^-1 J_aug^T not positive definite)",
+    ),
     ("bad_input", "bad input to the core (NaN/Inf or unknown variant)"),
     ("basis", "the null-space basis of J_aug is ill-conditioned at this configuration"),
-    ("null_pointer", "a null pointer was given for the context, the arguments, the results or q (C API)"),
+    (
+        "null_pointer",
+        "a null pointer was given for the context, the arguments, the results or q (C API)",
+    ),
     ("no_memory", "the context of the call could not be allocated"),
 )
 
 #: Status of one QP solve, by code.
-QP_STATUSES: tuple[str, ...] = ("solved", "almost_solved", "inaccurate", "infeasible", "max_iter", "failed",
-                                "not_run")
+QP_STATUSES: tuple[str, ...] = (
+    "solved",
+    "almost_solved",
+    "inaccurate",
+    "infeasible",
+    "max_iter",
+    "failed",
+    "not_run",
+)
 
 #: Numerical constants of the step. Each is explained where the Python reference uses it
 #: (:mod:`hierbal_cli.qp`); the C step uses the same values.
@@ -154,8 +182,13 @@ CONSTANTS: dict[str, float] = {
 #: The DAQP settings of the wrench-distribution QP (DAQP's defaults, written down so that the C
 #: step and the Python reference solve with the same ones).
 DAQP_SETTINGS: dict[str, float] = {
-    "primal_tol": 1e-6, "dual_tol": 1e-12, "zero_tol": 1e-11, "pivot_tol": 1e-6,
-    "progress_tol": 1e-14, "cycle_tol": 10, "iter_limit": 1000,
+    "primal_tol": 1e-6,
+    "dual_tol": 1e-12,
+    "zero_tol": 1e-11,
+    "pivot_tol": 1e-6,
+    "progress_tol": 1e-14,
+    "cycle_tol": 10,
+    "iter_limit": 1000,
 }
 
 
@@ -194,10 +227,16 @@ def ref_layout(n: int) -> Layout:
     return Layout(
         "ref",
         (
-            ("hand_pos", 6), ("hand_quat", 8), ("hand_twist", 12),
-            ("com_pos", 3), ("com_vel", 3), ("hip_quat", 4), ("hip_omega", 3),
+            ("hand_pos", 6),
+            ("hand_quat", 8),
+            ("hand_twist", 12),
+            ("com_pos", 3),
+            ("com_vel", 3),
+            ("hip_quat", 4),
+            ("hip_omega", 3),
             ("theta_d", n),
-            ("ff_int", 12), ("ff_c", 6),
+            ("ff_int", 12),
+            ("ff_c", 6),
             ("F_bal_d", 12),
         ),
     )
@@ -205,9 +244,17 @@ def ref_layout(n: int) -> Layout:
 
 #: Range class of each reference field (the ``max_*`` constants above).
 REF_RANGES: dict[str, str] = {
-    "hand_pos": "max_position", "hand_quat": "quat", "hand_twist": "max_velocity",
-    "com_pos": "max_position", "com_vel": "max_velocity", "hip_quat": "quat", "hip_omega": "max_velocity",
-    "theta_d": "max_angle", "ff_int": "max_wrench", "ff_c": "max_wrench", "F_bal_d": "max_wrench",
+    "hand_pos": "max_position",
+    "hand_quat": "quat",
+    "hand_twist": "max_velocity",
+    "com_pos": "max_position",
+    "com_vel": "max_velocity",
+    "hip_quat": "quat",
+    "hip_omega": "max_velocity",
+    "theta_d": "max_angle",
+    "ff_int": "max_wrench",
+    "ff_c": "max_wrench",
+    "F_bal_d": "max_wrench",
 }
 
 
@@ -228,11 +275,26 @@ def params_layout(n: int) -> Layout:
     return Layout(
         "params",
         (
-            ("K_h", 6), ("D_h", 6), ("L_h", 6), ("B_h", 6),
-            ("K_c", 3), ("D_c", 3), ("L_c", 3), ("B_c", 3),
-            ("K_pose", n), ("D_pose", n), ("e_max", 2), ("cond_min", 1),
-            ("Q_sole", 6), ("f_min", 1), ("mu", 1), ("px", 2), ("py", 2),
-            ("tau_max", n), ("relax_w", 3), ("relax_linear", 1),
+            ("K_h", 6),
+            ("D_h", 6),
+            ("L_h", 6),
+            ("B_h", 6),
+            ("K_c", 3),
+            ("D_c", 3),
+            ("L_c", 3),
+            ("B_c", 3),
+            ("K_pose", n),
+            ("D_pose", n),
+            ("e_max", 2),
+            ("cond_min", 1),
+            ("Q_sole", 6),
+            ("f_min", 1),
+            ("mu", 1),
+            ("px", 2),
+            ("py", 2),
+            ("tau_max", n),
+            ("relax_w", 3),
+            ("relax_linear", 1),
         ),
     )
 
@@ -267,7 +329,9 @@ class ParamRange:
     @property
     def text(self) -> str:
         """``(0, 1e+06] N/m``: the interval and the unit."""
-        return f"{'(' if self.lo_open else '['}{self.lo:g}, {self.hi:g}]" + (f" {self.unit}" if self.unit else "")
+        return f"{'(' if self.lo_open else '['}{self.lo:g}, {self.hi:g}]" + (
+            f" {self.unit}" if self.unit else ""
+        )
 
 
 _GAIN_MAX = 1e6  # every gain: far beyond what a 1 kHz loop can use
@@ -294,30 +358,68 @@ PARAM_RANGES: dict[str, ParamRange] = {
     "B_c": _gain("Nms/rad", "gains.com.B", "hip rotational damping"),
     "K_pose": _gain("Nm/rad", "gains.posture.K", "joint stiffness"),
     "D_pose": _gain("Nms/rad", "gains.posture.D", "joint damping"),
-    "e_max": ParamRange(0.0, 10.0, False, "m", ("gains.hands.e_max", "gains.com.e_max"),
-                        "spring saturation error (hands, CoM; 0: never)"),
+    "e_max": ParamRange(
+        0.0,
+        10.0,
+        False,
+        "m",
+        ("gains.hands.e_max", "gains.com.e_max"),
+        "spring saturation error (hands, CoM; 0: never)",
+    ),
     "cond_min": ParamRange(0.0, 1.0, True, "", (), "least accepted conditioning of the hierarchy"),
     "Q_sole": ParamRange(1e-6, 1e6, False, "", ("contact.Q",), "sole weight of (f, m), eq. (12)"),
-    "f_min": ParamRange(0.0, 1e5, False, "N", ("contact.f_min",), "least normal force per sole, eq. (13)"),
+    "f_min": ParamRange(
+        0.0, 1e5, False, "N", ("contact.f_min",), "least normal force per sole, eq. (13)"
+    ),
     "mu": ParamRange(0.0, 10.0, True, "", ("contact.mu",), "friction coefficient, eq. (14)"),
-    "px": ParamRange(-1.0, 1.0, False, "m", ("contact.px",), "CoP limits (min, max) along the sole x axis, eq. (15)"),
-    "py": ParamRange(-1.0, 1.0, False, "m", ("contact.py",), "CoP limits (min, max) along the sole y axis, eq. (15)"),
-    "tau_max": ParamRange(0.0, 1e5, True, "Nm", (), "joint torque limits, eq. (16) (the URDF's effort limits)"),
-    "relax_w": ParamRange(0.0, 1e12, True, "", ("qp.relax_weights",),
-                          "soft-constraint weights of interaction, com, posture (Sec. II-E)"),
-    "relax_linear": ParamRange(0.0, 1e3, False, "", (), "exact-penalty factor of the soft constraints"),
+    "px": ParamRange(
+        -1.0,
+        1.0,
+        False,
+        "m",
+        ("contact.px",),
+        "CoP limits (min, max) along the sole x axis, eq. (15)",
+    ),
+    "py": ParamRange(
+        -1.0,
+        1.0,
+        False,
+        "m",
+        ("contact.py",),
+        "CoP limits (min, max) along the sole y axis, eq. (15)",
+    ),
+    "tau_max": ParamRange(
+        0.0, 1e5, True, "Nm", (), "joint torque limits, eq. (16) (the URDF's effort limits)"
+    ),
+    "relax_w": ParamRange(
+        0.0,
+        1e12,
+        True,
+        "",
+        ("qp.relax_weights",),
+        "soft-constraint weights of interaction, com, posture (Sec. II-E)",
+    ),
+    "relax_linear": ParamRange(
+        0.0, 1e3, False, "", (), "exact-penalty factor of the soft constraints"
+    ),
 }
 
 #: Why a params vector was refused (``hb_set_params``, ``hb_check_params``), by code; 0 = accepted.
 #: The checks run in this order, the ranges field by field in the layout's order.
 PARAMS_REFUSALS: tuple[tuple[str, str], ...] = (
     ("none", ""),
-    ("null_pointer", "a null pointer for the context or the parameters, or a context of another model (C API)"),
+    (
+        "null_pointer",
+        "a null pointer for the context or the parameters, or a context of another model (C API)",
+    ),
     ("nonfinite", "a parameter is NaN or infinite"),
     ("range", "a parameter is outside its range"),
     ("cop_interval", "a CoP interval px or py is not (min, max) with min < max"),
     ("f_min_weight", "f_min is above the weight per sole m g / 2: no standing robot can meet it"),
-    ("relax_weights", "the soft-constraint weights are not distinct or not each above every Q_sole entry"),
+    (
+        "relax_weights",
+        "the soft-constraint weights are not distinct or not each above every Q_sole entry",
+    ),
 )
 
 
@@ -336,11 +438,22 @@ def core_layout(nv: int) -> Layout:
     return Layout(
         "core",
         (
-            ("Xi_bal", nv * 12), ("W", nv * 3), ("g", nv), ("u_null", n), ("F_bal_d", 12),
-            ("p_frames", 15), ("R_frames", 45), ("x_com", 3),
-            ("xdot_int", 12), ("xdot_c", 6),
-            ("F_int", 12), ("F_c", 6), ("tau_pose", n),
-            ("e_int", 12), ("e_c", 6), ("V", 3),
+            ("Xi_bal", nv * 12),
+            ("W", nv * 3),
+            ("g", nv),
+            ("u_null", n),
+            ("F_bal_d", 12),
+            ("p_frames", 15),
+            ("R_frames", 45),
+            ("x_com", 3),
+            ("xdot_int", 12),
+            ("xdot_c", 6),
+            ("F_int", 12),
+            ("F_c", 6),
+            ("tau_pose", n),
+            ("e_int", 12),
+            ("e_c", 6),
+            ("V", 3),
             ("cond", 2),
         ),
     )
@@ -368,10 +481,19 @@ def step_layout(nv: int) -> Layout:
     return Layout(
         "step",
         (
-            ("tau", n), ("F_bal", 12), ("s", 3),
-            ("status", 1), ("bad_input", 1), ("core_status", 1), ("qp_status", 1),
-            ("qp_iterations", 1), ("released", 1), ("saturated", 1), ("recovery_miss", 1),
-            ("u", nv), ("rc", 2 * SOLE_ROWS_PYRAMID),
+            ("tau", n),
+            ("F_bal", 12),
+            ("s", 3),
+            ("status", 1),
+            ("bad_input", 1),
+            ("core_status", 1),
+            ("qp_status", 1),
+            ("qp_iterations", 1),
+            ("released", 1),
+            ("saturated", 1),
+            ("recovery_miss", 1),
+            ("u", nv),
+            ("rc", 2 * SOLE_ROWS_PYRAMID),
             ("t_us", 3),
             ("core", core_layout(nv).size),
         ),
@@ -391,8 +513,13 @@ def manifest_contract() -> dict:
         "levels": list(LEVELS),
         "tasks": list(TASKS),
         "variants": [
-            {"name": v.name, "index": v.index, "levels": list(v.levels), "projected": v.projected,
-             "label": v.label}
+            {
+                "name": v.name,
+                "index": v.index,
+                "levels": list(v.levels),
+                "projected": v.projected,
+                "label": v.label,
+            }
             for v in VARIANTS
         ],
         "statuses": [{"name": s, "doc": d} for s, d in STATUSES],
@@ -403,8 +530,15 @@ def manifest_contract() -> dict:
         "daqp_settings": dict(DAQP_SETTINGS),
         "ref_ranges": dict(REF_RANGES),
         "param_ranges": [
-            {"field": f, "lo": r.lo, "hi": r.hi, "lo_open": r.lo_open, "unit": r.unit, "toml": list(r.toml),
-             "doc": r.doc}
+            {
+                "field": f,
+                "lo": r.lo,
+                "hi": r.hi,
+                "lo_open": r.lo_open,
+                "unit": r.unit,
+                "toml": list(r.toml),
+                "doc": r.doc,
+            }
             for f, r in PARAM_RANGES.items()
         ],
         "params_refusals": [{"name": s, "message": m} for s, m in PARAMS_REFUSALS],

@@ -64,8 +64,9 @@ def _lock(folder: Path, what: str, shared: bool = False) -> int | None:
     try:
         fd = os.open(str(folder), os.O_RDONLY | os.O_DIRECTORY | os.O_CLOEXEC)
     except OSError as exc:
-        raise BuildError(f"cannot open the {what} folder {folder} ({exc.strerror}): choose another "
-                         f"--build-dir") from None
+        raise BuildError(
+            f"cannot open the {what} folder {folder} ({exc.strerror}): choose another --build-dir"
+        ) from None
     try:
         try:
             fcntl.flock(fd, mode | fcntl.LOCK_NB)
@@ -75,11 +76,16 @@ def _lock(folder: Path, what: str, shared: bool = False) -> int | None:
     except OSError as exc:
         os.close(fd)
         if exc.errno in (errno.ENOLCK, errno.EOPNOTSUPP, errno.ENOSYS, errno.EINVAL):
-            log.warning("the %s folder %s cannot be locked (%s): two codegens at once could mix files",
-                        what, folder, exc.strerror)
+            log.warning(
+                "the %s folder %s cannot be locked (%s): two codegens at once could mix files",
+                what,
+                folder,
+                exc.strerror,
+            )
             return None
-        raise BuildError(f"cannot lock the {what} folder {folder} ({exc.strerror}): choose another "
-                         f"--build-dir") from None
+        raise BuildError(
+            f"cannot lock the {what} folder {folder} ({exc.strerror}): choose another --build-dir"
+        ) from None
     except BaseException:  # interrupted while waiting
         os.close(fd)
         raise

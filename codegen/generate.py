@@ -119,38 +119,97 @@ def casadi_functions(robot) -> tuple[list[ca.Function], list[FunctionSpec]]:
     defs = [
         ("mass_matrix", [("q", q)], [("M", M)], "joint-space inertia M(q), armature included"),
         ("gravity", [("q", q)], [("g", g)], "generalized gravity g(q)"),
-        ("nonlinear_effects", [("q", q), ("v", v)], [("h", sym.nonlinear_effects())],
-         "h(q, v) = C(q, v) v + g(q)"),
-        ("frames", [("q", q)], [("p", p_frames), ("R", R_frames)],
-         "world placements of " + ", ".join(K.FRAME_KEYS) + " (p: 3x5, R: 3x15 side by side)"),
-        ("com", [("q", q)], [("x_com", x_com), ("J_com", J_com)], "centre of mass and its Jacobian"),
-        ("task_jacobians", [("q", q)], [("J_bal", J_bal), ("J_int", J_int), ("J_c", J_c)],
-         "task Jacobians (LOCAL_WORLD_ALIGNED; rows left then right, linear then angular)"),
-        ("model_terms", [("q", q)],
-         [("M", M), ("g", g), ("p", p_frames), ("R", R_frames), ("x_com", x_com),
-          ("J_bal", J_bal), ("J_int", J_int), ("J_c", J_c)],
-         "every term of the controller core in one call (shared subexpressions)"),
+        (
+            "nonlinear_effects",
+            [("q", q), ("v", v)],
+            [("h", sym.nonlinear_effects())],
+            "h(q, v) = C(q, v) v + g(q)",
+        ),
+        (
+            "frames",
+            [("q", q)],
+            [("p", p_frames), ("R", R_frames)],
+            "world placements of " + ", ".join(K.FRAME_KEYS) + " (p: 3x5, R: 3x15 side by side)",
+        ),
+        (
+            "com",
+            [("q", q)],
+            [("x_com", x_com), ("J_com", J_com)],
+            "centre of mass and its Jacobian",
+        ),
+        (
+            "task_jacobians",
+            [("q", q)],
+            [("J_bal", J_bal), ("J_int", J_int), ("J_c", J_c)],
+            "task Jacobians (LOCAL_WORLD_ALIGNED; rows left then right, linear then angular)",
+        ),
+        (
+            "model_terms",
+            [("q", q)],
+            [
+                ("M", M),
+                ("g", g),
+                ("p", p_frames),
+                ("R", R_frames),
+                ("x_com", x_com),
+                ("J_bal", J_bal),
+                ("J_int", J_int),
+                ("J_c", J_c),
+            ],
+            "every term of the controller core in one call (shared subexpressions)",
+        ),
     ]
     funcs, specs = [], []
     for name, ins, outs, doc in defs:
-        f = ca.Function(prefix + name, [e for _, e in ins], [e for _, e in outs],
-                        [n for n, _ in ins], [n for n, _ in outs])
+        f = ca.Function(
+            prefix + name,
+            [e for _, e in ins],
+            [e for _, e in outs],
+            [n for n, _ in ins],
+            [n for n, _ in outs],
+        )
         funcs.append(f)
-        specs.append(FunctionSpec(
-            name, [(n, e.shape) for n, e in ins], [(n, e.shape) for n, e in outs], "casadi", doc))
+        specs.append(
+            FunctionSpec(
+                name, [(n, e.shape) for n, e in ins], [(n, e.shape) for n, e in outs], "casadi", doc
+            )
+        )
     nv, nq = m.nv, m.nq
     for var in API_VARIANTS:
-        specs.append(FunctionSpec(
-            f"projectors_{var}", [("q", (nq, 1))], [(f"N{i}", (nv, nv)) for i in (2, 3, 4)], "core",
-            f"dynamically consistent projectors N_2..N_4 of eq. (3), {var}"))
-        specs.append(FunctionSpec(
-            f"lambda_{var}", [("q", (nq, 1))], [("Lambda", (nv, nv))], "core",
-            f"decoupled inertia Lambda = Jbar^-T M Jbar^-1 of eq. (8), {var}"))
-        specs.append(FunctionSpec(
-            f"hierarchy_{var}", [("q", (nq, 1))],
-            [("N2", (nv, nv)), ("N3", (nv, nv)), ("N4", (nv, nv)), ("Z", (nv, nv)),
-             ("Jbar", (nv, nv)), ("Lambda", (nv, nv))], "core",
-            f"N_2..N_4, stacked Z_1..Z_4 (eq. 22), stacked Jbar (eqs. 23-24), Lambda; {var}"))
+        specs.append(
+            FunctionSpec(
+                f"projectors_{var}",
+                [("q", (nq, 1))],
+                [(f"N{i}", (nv, nv)) for i in (2, 3, 4)],
+                "core",
+                f"dynamically consistent projectors N_2..N_4 of eq. (3), {var}",
+            )
+        )
+        specs.append(
+            FunctionSpec(
+                f"lambda_{var}",
+                [("q", (nq, 1))],
+                [("Lambda", (nv, nv))],
+                "core",
+                f"decoupled inertia Lambda = Jbar^-T M Jbar^-1 of eq. (8), {var}",
+            )
+        )
+        specs.append(
+            FunctionSpec(
+                f"hierarchy_{var}",
+                [("q", (nq, 1))],
+                [
+                    ("N2", (nv, nv)),
+                    ("N3", (nv, nv)),
+                    ("N4", (nv, nv)),
+                    ("Z", (nv, nv)),
+                    ("Jbar", (nv, nv)),
+                    ("Lambda", (nv, nv)),
+                ],
+                "core",
+                f"N_2..N_4, stacked Z_1..Z_4 (eq. 22), stacked Jbar (eqs. 23-24), Lambda; {var}",
+            )
+        )
     return funcs, specs
 
 
@@ -162,7 +221,10 @@ def _stance_jacobians(robot):
     d = m.createData()
     pin.computeJointJacobians(m, d, robot.q0)
     pin.framesForwardKinematics(m, d, robot.q0)
-    J = {k: pin.getFrameJacobian(m, d, robot.frame_ids[k], pin.LOCAL_WORLD_ALIGNED) for k in K.FRAME_KEYS}
+    J = {
+        k: pin.getFrameJacobian(m, d, robot.frame_ids[k], pin.LOCAL_WORLD_ALIGNED)
+        for k in K.FRAME_KEYS
+    }
     J["com"] = pin.jacobianCenterOfMass(m, d, robot.q0)
     return J
 
@@ -209,7 +271,9 @@ def parents(robot) -> list[int]:
             else:
                 pj = m.joints[p]
                 lam.append(pj.idx_v + pj.nv - 1)
-    if any(not (-1 <= lam[i] < i) for i in range(len(lam))):  # pragma: no cover - Pinocchio guarantees it
+    if any(
+        not (-1 <= lam[i] < i) for i in range(len(lam))
+    ):  # pragma: no cover - Pinocchio guarantees it
         raise ValueError("the model's velocity coordinates are not ordered parents first")
     return lam
 
@@ -221,13 +285,26 @@ def params_vector(robot) -> list[float]:
     hands, com, c = cfg.hand_gains, cfg.com_gains, cfg.contact
     weights = dict(zip(cfg.relax_order, cfg.relax_weights))
     values = {
-        "K_h": np.tile(hands.K, 2), "D_h": np.tile(hands.D, 2), "L_h": np.tile(hands.L, 2),
+        "K_h": np.tile(hands.K, 2),
+        "D_h": np.tile(hands.D, 2),
+        "L_h": np.tile(hands.L, 2),
         "B_h": np.tile(hands.B, 2),
-        "K_c": com.K, "D_c": com.D, "L_c": com.L, "B_c": com.B,
-        "K_pose": np.broadcast_to(cfg.K_pose, (n,)), "D_pose": np.broadcast_to(cfg.D_pose, (n,)),
-        "e_max": [hands.e_max, com.e_max], "cond_min": [K.CONSTANTS["cond_min"]],
-        "Q_sole": c.Q, "f_min": [c.f_min], "mu": [c.mu], "px": list(c.px), "py": list(c.py),
-        "tau_max": robot.tau_max, "relax_w": [weights[t] for t in K.TASKS], "relax_linear": [0.0],
+        "K_c": com.K,
+        "D_c": com.D,
+        "L_c": com.L,
+        "B_c": com.B,
+        "K_pose": np.broadcast_to(cfg.K_pose, (n,)),
+        "D_pose": np.broadcast_to(cfg.D_pose, (n,)),
+        "e_max": [hands.e_max, com.e_max],
+        "cond_min": [K.CONSTANTS["cond_min"]],
+        "Q_sole": c.Q,
+        "f_min": [c.f_min],
+        "mu": [c.mu],
+        "px": list(c.px),
+        "py": list(c.py),
+        "tau_max": robot.tau_max,
+        "relax_w": [weights[t] for t in K.TASKS],
+        "relax_linear": [0.0],
     }
     out: list[float] = []
     for name, size in K.params_layout(n).fields:
@@ -255,7 +332,9 @@ def _upper(s: str) -> str:
     return s.upper()
 
 
-def _contract_entries(robot, hash_: str, piv, free) -> tuple[list[tuple[str, str, str]], list[tuple[str, list]]]:
+def _contract_entries(
+    robot, hash_: str, piv, free
+) -> tuple[list[tuple[str, str, str]], list[tuple[str, list]]]:
     """The named constants of the contract for one model, as (NAME, C value, comment), and the
     enums as (type suffix, [(NAME, value, comment)]). Emitted with the prefix ``<M>_HB_`` in the
     public header and as ``HB_`` aliases for the core."""
@@ -277,38 +356,90 @@ def _contract_entries(robot, hash_: str, piv, free) -> tuple[list[tuple[str, str
         defs.append((f"CONST_{_upper(name)}", _c_num(val), ""))
     for name, val in K.DAQP_SETTINGS.items():
         is_int = name in ("cycle_tol", "iter_limit")
-        defs.append((f"DAQP_{_upper(name)}", str(int(val)) if is_int else _c_num(val), "DAQP setting"))
-    table = ", ".join("{%d, %d}" % (int(v.levels[1] == "interaction"), int(v.projected)) for v in K.VARIANTS)
-    defs.append(("VARIANT_TABLE", "{" + table + "}", "per variant: {interaction is level 2, projected}"))
+        defs.append(
+            (f"DAQP_{_upper(name)}", str(int(val)) if is_int else _c_num(val), "DAQP setting")
+        )
+    table = ", ".join(
+        "{%d, %d}" % (int(v.levels[1] == "interaction"), int(v.projected)) for v in K.VARIANTS
+    )
+    defs.append(
+        ("VARIANT_TABLE", "{" + table + "}", "per variant: {interaction is level 2, projected}")
+    )
     ref = K.ref_layout(robot.n)
     ranges = []
     for fname, (off, size) in ref.offsets.items():
         cls = K.REF_RANGES[fname]
-        ranges.append("{%d, %d, %s}" % (off, size, "0.0" if cls == "quat" else _c_num(K.CONSTANTS[cls])))
-    defs.append(("REF_RANGES", "{" + ", ".join(ranges) + "}", "ref fields: {offset, size, max |x| (0: quaternion)}"))
+        ranges.append(
+            "{%d, %d, %s}" % (off, size, "0.0" if cls == "quat" else _c_num(K.CONSTANTS[cls]))
+        )
+    defs.append(
+        (
+            "REF_RANGES",
+            "{" + ", ".join(ranges) + "}",
+            "ref fields: {offset, size, max |x| (0: quaternion)}",
+        )
+    )
     params = K.params_layout(robot.n)
-    if [f for f, _ in params.fields] != list(K.PARAM_RANGES):  # pragma: no cover - a contract mismatch
-        raise ValueError("codegen/contract.py: PARAM_RANGES must give the params fields in their layout order")
-    pr = ["{%d, %d, %s, %s, %d}" % (off, size, _c_num(K.PARAM_RANGES[f].lo), _c_num(K.PARAM_RANGES[f].hi),
-                                    int(K.PARAM_RANGES[f].lo_open))
-          for f, (off, size) in params.offsets.items()]
-    defs.append(("PARAM_RANGES", "{" + ", ".join(pr) + "}",
-                 "params fields: {offset, size, lo, hi, lo open}; the TOML schema's ranges"))
+    if [f for f, _ in params.fields] != list(
+        K.PARAM_RANGES
+    ):  # pragma: no cover - a contract mismatch
+        raise ValueError(
+            "codegen/contract.py: PARAM_RANGES must give the params fields in their layout order"
+        )
+    pr = [
+        "{%d, %d, %s, %s, %d}"
+        % (
+            off,
+            size,
+            _c_num(K.PARAM_RANGES[f].lo),
+            _c_num(K.PARAM_RANGES[f].hi),
+            int(K.PARAM_RANGES[f].lo_open),
+        )
+        for f, (off, size) in params.offsets.items()
+    ]
+    defs.append(
+        (
+            "PARAM_RANGES",
+            "{" + ", ".join(pr) + "}",
+            "params fields: {offset, size, lo, hi, lo open}; the TOML schema's ranges",
+        )
+    )
     defs.append(("N_SOLES", str(K.N_SOLES), "soles sharing the weight (f_min <= m g / N_SOLES)"))
     defs.append(("STATUS_NAMES", "{" + ", ".join(f'"{s}"' for s, _ in K.STATUSES) + "}", ""))
-    defs.append(("PARENTS", "{" + ", ".join(str(x) for x in parents(robot)) + "}",
-                 "parent dof of each velocity coordinate (-1: root), for the LtL factorisation of M"))
-    defs.append(("BASIS_PIVOTS", _c_array(piv), "column partition of J_aug (pivoted QR at the stance)"))
+    defs.append(
+        (
+            "PARENTS",
+            "{" + ", ".join(str(x) for x in parents(robot)) + "}",
+            "parent dof of each velocity coordinate (-1: root), for the LtL factorisation of M",
+        )
+    )
+    defs.append(
+        ("BASIS_PIVOTS", _c_array(piv), "column partition of J_aug (pivoted QR at the stance)")
+    )
     defs.append(("BASIS_FREE", _c_array(free), ""))
     enums = [
         ("status", [(f"STATUS_{_upper(s)}", i, d) for i, (s, d) in enumerate(K.STATUSES)]),
         ("variant", [(f"VARIANT_{_upper(v.name)}", v.index, v.label) for v in K.VARIANTS]),
-        ("bad_input", [(f"BAD_{_upper(s)}", i, m.format(**K.CONSTANTS)) for i, (s, m) in enumerate(K.BAD_INPUT)]),
+        (
+            "bad_input",
+            [
+                (f"BAD_{_upper(s)}", i, m.format(**K.CONSTANTS))
+                for i, (s, m) in enumerate(K.BAD_INPUT)
+            ],
+        ),
         ("core_code", [(f"CODE_{_upper(s)}", i, m) for i, (s, m) in enumerate(K.CORE_CODES)]),
         ("qp_status", [(f"QP_{_upper(s)}", i, "") for i, s in enumerate(K.QP_STATUSES)]),
-        ("params_refusal", [(f"PARAMS_BAD_{_upper(s)}", i, m) for i, (s, m) in enumerate(K.PARAMS_REFUSALS)]),
-        ("param_field", [(f"FIELD_{_upper(f)}", i, f"{r.doc} {r.text}") for i, (f, r) in
-                         enumerate(K.PARAM_RANGES.items())]),
+        (
+            "params_refusal",
+            [(f"PARAMS_BAD_{_upper(s)}", i, m) for i, (s, m) in enumerate(K.PARAMS_REFUSALS)],
+        ),
+        (
+            "param_field",
+            [
+                (f"FIELD_{_upper(f)}", i, f"{r.doc} {r.text}")
+                for i, (f, r) in enumerate(K.PARAM_RANGES.items())
+            ],
+        ),
     ]
     return defs, enums
 
@@ -320,10 +451,26 @@ def _param_entries(robot, hash_: str) -> list[tuple[str, str, str]]:
         ("MODEL_NAME", f'"{robot.name}"', ""),
         ("MASS", _c_num(robot.mass), "kg, total mass (F_bal^d default, certificate scales)"),
         ("Q0", _c_array(robot.q0, num=True), "nominal stance q0 (nq)"),
-        ("PARAMS_DEFAULT", _c_array(params_vector(robot), num=True), "default params buffer (from the TOML)"),
-        ("F_MIN_MAX", _c_num(K.f_min_max(robot.mass)), "N, the largest f_min: the weight per sole m g / N_SOLES"),
-        ("CTX_MAGIC", f"0x{ctx_magic(hash_):016x}ULL", "first 8 bytes of a live context of this build"),
-        ("PASSIVE_JOINTS", _c_array(passive_joints(robot)), "joints F_bal cannot reach (limits released)"),
+        (
+            "PARAMS_DEFAULT",
+            _c_array(params_vector(robot), num=True),
+            "default params buffer (from the TOML)",
+        ),
+        (
+            "F_MIN_MAX",
+            _c_num(K.f_min_max(robot.mass)),
+            "N, the largest f_min: the weight per sole m g / N_SOLES",
+        ),
+        (
+            "CTX_MAGIC",
+            f"0x{ctx_magic(hash_):016x}ULL",
+            "first 8 bytes of a live context of this build",
+        ),
+        (
+            "PASSIVE_JOINTS",
+            _c_array(passive_joints(robot)),
+            "joints F_bal cannot reach (limits released)",
+        ),
         ("JOINT_NAMES", "{" + names + "}", "actuated joints in v order"),
     ]
 
@@ -341,9 +488,13 @@ def _comment(c: str) -> str:
 def params_header_text(robot, hash_: str) -> str:
     name, P = robot.name, f"{_upper(robot.name)}_HB"
     guard = f"{_upper(name)}_PARAMS_H"
-    lines = [f"/* Generated by hierbal codegen: do not edit. Model: {name}.",
-             f" * The model's values: stance, mass, default parameters (from {robot.config.toml_path.name}). */",
-             f"#ifndef {guard}", f"#define {guard}", ""]
+    lines = [
+        f"/* Generated by hierbal codegen: do not edit. Model: {name}.",
+        f" * The model's values: stance, mass, default parameters (from {robot.config.toml_path.name}). */",
+        f"#ifndef {guard}",
+        f"#define {guard}",
+        "",
+    ]
     for nm, val, c in _param_entries(robot, hash_):
         lines.append(f"#define {P}_{nm} {val}{_comment(c)}")
     lines += ["", f"#endif /* {guard} */", ""]
@@ -355,14 +506,18 @@ def api_prototypes(robot, funcs, specs: list[FunctionSpec]) -> list[str]:
     behind the same API, and the hierbal API)."""
     name = robot.name
     core = [f"{name}_{s.name}" for s in specs if s.kind == "core"]
-    out = [f"/* CasADi generated-C API (see casadi's docs): {', '.join(f.name() for f in funcs)} and",
-           " * the core's analysis functions behind the same API. CasADi's convention holds for all: a NULL",
-           " * output entry is not computed. The core's functions refuse a NULL arg or res array and a",
-           f" * NULL q ({_upper(name)}_HB_CODE_NULL_POINTER); CasADi's own read a NULL input entry as zeros",
-           " * and need non-NULL arg and res arrays. */"]
+    out = [
+        f"/* CasADi generated-C API (see casadi's docs): {', '.join(f.name() for f in funcs)} and",
+        " * the core's analysis functions behind the same API. CasADi's convention holds for all: a NULL",
+        " * output entry is not computed. The core's functions refuse a NULL arg or res array and a",
+        f" * NULL q ({_upper(name)}_HB_CODE_NULL_POINTER); CasADi's own read a NULL input entry as zeros",
+        " * and need non-NULL arg and res arrays. */",
+    ]
     for fn in [f.name() for f in funcs] + core:
-        out.append(f"HB_API int {fn}(const casadi_real** arg, casadi_real** res, casadi_int* iw, "
-                   f"casadi_real* w, int mem);")
+        out.append(
+            f"HB_API int {fn}(const casadi_real** arg, casadi_real** res, casadi_int* iw, "
+            f"casadi_real* w, int mem);"
+        )
     out += [
         "",
         "/* The controller. A context holds one controller: its variant, parameters, QP workspaces",
@@ -411,12 +566,24 @@ def public_header_text(robot, funcs, specs: list[FunctionSpec], hash_: str, piv,
     lines = [
         f"/* Generated by hierbal codegen from codegen/contract.py: do not edit. Model: {name}.",
         " * The public C API of libhierbal_" + name + ": include this header, link the library. */",
-        f"#ifndef {guard}", f"#define {guard}", "",
-        f'#include "{name}_params.h"', "",
-        "#ifndef casadi_real", "#define casadi_real double", "#endif",
-        "#ifndef casadi_int", "#define casadi_int long long int", "#endif",
-        "#ifndef HB_API", "#if defined(__GNUC__)",
-        '#define HB_API __attribute__((visibility("default")))', "#else", "#define HB_API", "#endif", "#endif",
+        f"#ifndef {guard}",
+        f"#define {guard}",
+        "",
+        f'#include "{name}_params.h"',
+        "",
+        "#ifndef casadi_real",
+        "#define casadi_real double",
+        "#endif",
+        "#ifndef casadi_int",
+        "#define casadi_int long long int",
+        "#endif",
+        "#ifndef HB_API",
+        "#if defined(__GNUC__)",
+        '#define HB_API __attribute__((visibility("default")))',
+        "#else",
+        "#define HB_API",
+        "#endif",
+        "#endif",
         "",
     ]
     for nm, val, c in defs:
@@ -441,8 +608,11 @@ def core_header_text(robot, funcs, sz_w: int, sz_iw: int, hash_: str, piv, free)
     lines = [
         f"/* Generated by hierbal codegen: do not edit. Model: {name}.",
         f" * The names of {name}_hierbal.h without the model prefix, for the core (csrc/). */",
-        "#ifndef HB_MODEL_H", "#define HB_MODEL_H", "",
-        f'#include "{name}_hierbal.h"', "",
+        "#ifndef HB_MODEL_H",
+        "#define HB_MODEL_H",
+        "",
+        f'#include "{name}_hierbal.h"',
+        "",
         f"#define HB_SYM(x) {name}_##x",
         "#define HB_EXPORT HB_API",
         f"#define HB_MODEL_TERMS_SZ_W {sz_w}",
@@ -532,8 +702,17 @@ def api_text(robot, specs: list[FunctionSpec]) -> str:
 # =========================================================================== the manifest
 
 
-def manifest_dict(robot, specs, hash_: str, model_hash: str, src_hash: str, piv, free, cond_AP,
-                  sources: dict[str, str]) -> dict:
+def manifest_dict(
+    robot,
+    specs,
+    hash_: str,
+    model_hash: str,
+    src_hash: str,
+    piv,
+    free,
+    cond_AP,
+    sources: dict[str, str],
+) -> dict:
     n = robot.n
     return {
         "manifest_version": MANIFEST_VERSION,
@@ -594,9 +773,13 @@ def generate(robot, out_dir: Path, root: Path | None = None) -> dict:
     name = robot.name
     texts[f"{name}_hierbal.h"] = public_header_text(robot, funcs, specs, hash_, piv, free)
     texts[f"{name}_params.h"] = params_header_text(robot, hash_)
-    texts["hb_model.h"] = core_header_text(robot, funcs, terms.sz_w(), terms.sz_iw(), hash_, piv, free)
+    texts["hb_model.h"] = core_header_text(
+        robot, funcs, terms.sz_w(), terms.sz_iw(), hash_, piv, free
+    )
     texts[f"{name}_api.c"] = api_text(robot, specs)
-    digests = {fname: hashlib.sha256(text.encode()).hexdigest() for fname, text in sorted(texts.items())}
+    digests = {
+        fname: hashlib.sha256(text.encode()).hexdigest() for fname, text in sorted(texts.items())
+    }
     manifest = manifest_dict(robot, specs, hash_, model_hash, src_hash, piv, free, cond_AP, digests)
     texts[MANIFEST] = json.dumps(manifest, indent=2, sort_keys=True) + "\n"
     stale = {p.name for p in out_dir.iterdir() if p.is_file()} - set(texts)

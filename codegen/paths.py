@@ -22,4 +22,3 @@ def project_root() -> Path:
         if (share / "CMakeLists.txt").is_file():
             return share
     return checkout
-

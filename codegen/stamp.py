@@ -17,8 +17,14 @@ from pathlib import Path
 
 STAMP = "hierbal_build.json"
 #: The stamp's keys and their types.
-STAMP_KEYS = {"hash": str, "library": str, "sha256": str, "manifest_sha256": (str, type(None)), "native": bool,
-              "cpu": (str, type(None))}
+STAMP_KEYS = {
+    "hash": str,
+    "library": str,
+    "sha256": str,
+    "manifest_sha256": (str, type(None)),
+    "native": bool,
+    "cpu": (str, type(None)),
+}
 
 
 def file_sha256(path: Path) -> str:
@@ -34,7 +40,9 @@ def cpu_signature() -> str:
     runs only where the flags are the same (elsewhere it could stop on an illegal instruction)."""
     try:
         with open("/proc/cpuinfo") as fh:
-            flags = next((ln.split(":", 1)[1] for ln in fh if ln.startswith(("flags", "Features"))), "")
+            flags = next(
+                (ln.split(":", 1)[1] for ln in fh if ln.startswith(("flags", "Features"))), ""
+            )
     except OSError:
         flags = ""
     return hashlib.sha256(" ".join(sorted(flags.split())).encode()).hexdigest()[:16]
@@ -96,7 +104,19 @@ def read_stamp(path: Path) -> dict | None:
     return data
 
 
-def stamp_text(formulation_hash: str, library: Path, manifest_sha256: str | None, native: bool) -> str:
-    return json.dumps({"hash": formulation_hash, "library": Path(library).name, "sha256": file_sha256(library),
-                       "manifest_sha256": manifest_sha256, "native": native,
-                       "cpu": cpu_signature() if native else None}) + "\n"
+def stamp_text(
+    formulation_hash: str, library: Path, manifest_sha256: str | None, native: bool
+) -> str:
+    return (
+        json.dumps(
+            {
+                "hash": formulation_hash,
+                "library": Path(library).name,
+                "sha256": file_sha256(library),
+                "manifest_sha256": manifest_sha256,
+                "native": native,
+                "cpu": cpu_signature() if native else None,
+            }
+        )
+        + "\n"
+    )

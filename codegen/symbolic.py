@@ -86,7 +86,9 @@ def joint_info(jmodel) -> JointInfo:
         return JointInfo("revolute", np.asarray(jmodel.extract().axis, dtype=float))
     if sn == "JointModelPrismaticUnaligned":
         return JointInfo("prismatic", np.asarray(jmodel.extract().axis, dtype=float))
-    raise BuildError(f"joint type {sn} is not supported by the symbolic model: lock it under [joints].locked")
+    raise BuildError(
+        f"joint type {sn} is not supported by the symbolic model: lock it under [joints].locked"
+    )
 
 
 class SymbolicModel:
@@ -100,7 +102,9 @@ class SymbolicModel:
         self.model = model
         self.nq, self.nv = model.nq, model.nv
         if model.joints[1].shortname() != "JointModelFreeFlyer":
-            raise BuildError("the symbolic model needs a free-flyer root joint: check the model's [urdf]")
+            raise BuildError(
+                "the symbolic model needs a free-flyer root joint: check the model's [urdf]"
+            )
         self.q = ca.SX.sym("q", self.nq)
         self.v = ca.SX.sym("v", self.nv)
         self.armature = np.zeros(self.nv) if armature is None else np.asarray(armature, float)

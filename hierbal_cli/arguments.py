@@ -21,8 +21,10 @@ from .errors import HierbalError
 
 #: A number as a user types it in text (a command-line option, a ``--push``): ASCII digits, no
 #: spaces, no ``_`` separators (Python's ``float`` also reads ``"١"``, ``" 1 "`` and ``"1_0"``).
-NUMBER_TEXT = re.compile(r"[+-]?(([0-9]+\.?[0-9]*|\.[0-9]+)([eE][+-]?[0-9]+)?|nan|inf|infinity)",
-                         re.ASCII | re.IGNORECASE)
+NUMBER_TEXT = re.compile(
+    r"[+-]?(([0-9]+\.?[0-9]*|\.[0-9]+)([eE][+-]?[0-9]+)?|nan|inf|infinity)",
+    re.ASCII | re.IGNORECASE,
+)
 INTEGER_TEXT = re.compile(r"[+-]?[0-9]+", re.ASCII)
 
 
@@ -64,12 +66,19 @@ def float_array(value, copy: bool = False) -> np.ndarray:
     """``value`` as a float array, or :class:`NotNumbers`: text, objects, complex numbers (whose
     imaginary part NumPy would drop), masked arrays with masked entries (whose mask it would
     drop), integers too large for a float, anything whose ``__array__`` raises."""
-    if isinstance(value, np.ndarray) and value.dtype == np.float64 and not isinstance(value, np.ma.MaskedArray):
+    if (
+        isinstance(value, np.ndarray)
+        and value.dtype == np.float64
+        and not isinstance(value, np.ma.MaskedArray)
+    ):
         return value.copy() if copy else value  # the hot path: already floats
     if np.ma.isMaskedArray(value) and np.ma.is_masked(value):
         raise NotNumbers("a masked array with masked entries")
-    if (isinstance(value, (str, bytes)) or (isinstance(value, np.ndarray) and value.dtype.kind in "USV")
-            or (isinstance(value, (list, tuple)) and any(isinstance(x, (str, bytes)) for x in value))):
+    if (
+        isinstance(value, (str, bytes))
+        or (isinstance(value, np.ndarray) and value.dtype.kind in "USV")
+        or (isinstance(value, (list, tuple)) and any(isinstance(x, (str, bytes)) for x in value))
+    ):
         raise NotNumbers("text")  # NumPy would read "1" as 1.0
     try:
         if np.iscomplexobj(value):
@@ -77,7 +86,9 @@ def float_array(value, copy: bool = False) -> np.ndarray:
         return np.array(value, dtype=float) if copy else np.asarray(value, dtype=float)
     except NotNumbers:
         raise
-    except Exception as exc:  # TypeError, ValueError, OverflowError, or whatever an __array__ raises
+    except (
+        Exception
+    ) as exc:  # TypeError, ValueError, OverflowError, or whatever an __array__ raises
         raise NotNumbers(f"{type(value).__name__} ({type(exc).__name__})") from None
 
 
@@ -85,7 +96,9 @@ def instance(value, cls, what: str, exc: type[HierbalError], hint: str = ""):
     """``value`` if it is a ``cls`` (a class or a tuple of classes)."""
     if not isinstance(value, cls):
         names = " or ".join(c.__name__ for c in (cls if isinstance(cls, tuple) else (cls,)))
-        raise exc(f"{what} must be a {names}, got {type(value).__name__}" + (f": {hint}" if hint else ""))
+        raise exc(
+            f"{what} must be a {names}, got {type(value).__name__}" + (f": {hint}" if hint else "")
+        )
     return value
 
 
@@ -96,8 +109,15 @@ def choice(value, options, what: str, exc: type[HierbalError]) -> str:
     return value
 
 
-def number(value, what: str, exc: type[HierbalError], lo: float = -math.inf, hi: float = math.inf,
-           unit: str = "", open_lo: bool = False) -> float:
+def number(
+    value,
+    what: str,
+    exc: type[HierbalError],
+    lo: float = -math.inf,
+    hi: float = math.inf,
+    unit: str = "",
+    open_lo: bool = False,
+) -> float:
     """A finite real number in ``[lo, hi]`` (``(lo, hi]`` with ``open_lo``)."""
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, _numbers.Real):
         raise exc(f"{what} must be a number{unit}, got {type(value).__name__} {shown(value)}")
@@ -107,7 +127,9 @@ def number(value, what: str, exc: type[HierbalError], lo: float = -math.inf, hi:
         x = math.inf
     if not math.isfinite(x) or x > hi or x < lo or (open_lo and x == lo):
         side = "(" if open_lo else "["
-        raise exc(f"{what} must be a finite number in {side}{lo:g}, {hi:g}]{unit}, got {shown(value)}")
+        raise exc(
+            f"{what} must be a finite number in {side}{lo:g}, {hi:g}]{unit}, got {shown(value)}"
+        )
     return x
 
 
@@ -120,7 +142,9 @@ def integer(value, what: str, exc: type[HierbalError], lo: int, hi: int) -> int:
     return int(value)
 
 
-def array(value, shape: tuple[int, ...], what: str, exc: type[HierbalError], finite: bool = True) -> np.ndarray:
+def array(
+    value, shape: tuple[int, ...], what: str, exc: type[HierbalError], finite: bool = True
+) -> np.ndarray:
     """``value`` as a float array of ``shape`` (any array of that many numbers is reshaped)."""
     try:
         a = float_array(value)
@@ -129,7 +153,9 @@ def array(value, shape: tuple[int, ...], what: str, exc: type[HierbalError], fin
     if a.size != int(np.prod(shape)):
         raise exc(f"{what} must be {_shape_words(shape)}, got shape {a.shape}")
     if finite and not np.all(np.isfinite(a)):
-        raise exc(f"{what} must be finite, got {np.count_nonzero(~np.isfinite(a))} NaN or infinite entries")
+        raise exc(
+            f"{what} must be finite, got {np.count_nonzero(~np.isfinite(a))} NaN or infinite entries"
+        )
     return a.reshape(shape)
 
 
@@ -151,6 +177,8 @@ def robot_model(value, exc: type[HierbalError]):
     """``value`` if it is a robot of :func:`~hierbal_cli.model.load_model` (checked by what every
     stage reads of it, so that this module needs no Pinocchio)."""
     if not all(hasattr(value, a) for a in ("config", "model", "nq", "nv", "n", "frame_ids")):
-        raise exc(f"robot must be a RobotModel, got {type(value).__name__}: load one with load_model('talos') "
-                  "or load_model('path/to/robot.toml')")
+        raise exc(
+            f"robot must be a RobotModel, got {type(value).__name__}: load one with load_model('talos') "
+            "or load_model('path/to/robot.toml')"
+        )
     return value

@@ -22,9 +22,21 @@ from __future__ import annotations
 from codegen.errors import BuildError, HierbalError
 
 __all__ = [
-    "AnalysisError", "BuildError", "ConfigError", "ControllerError", "ExperimentError", "HierbalError",
-    "LibraryError", "ModelError", "OutputError", "PlantError", "QPError", "SimulationError", "SweepError",
-    "UnknownFrameError", "UnknownModelError",
+    "AnalysisError",
+    "BuildError",
+    "ConfigError",
+    "ControllerError",
+    "ExperimentError",
+    "HierbalError",
+    "LibraryError",
+    "ModelError",
+    "OutputError",
+    "PlantError",
+    "QPError",
+    "SimulationError",
+    "SweepError",
+    "UnknownFrameError",
+    "UnknownModelError",
 ]
 
 

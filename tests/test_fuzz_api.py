@@ -29,18 +29,32 @@ from hierbal_cli.qp import QPParams
 EXAMPLES = 100
 
 HOSTILE = st.one_of(
-    st.none(), st.booleans(), st.integers(-2**70, 2**70), st.floats(allow_nan=True, allow_infinity=True),
-    st.complex_numbers(), st.text(max_size=6), st.binary(max_size=6),
-    st.lists(st.floats(allow_nan=True), max_size=5), st.lists(st.lists(st.integers(), max_size=3), max_size=3),
-    st.dictionaries(st.text(max_size=3), st.integers(), max_size=2), st.just(object()),
-    st.builds(np.zeros, st.integers(0, 40)), st.builds(lambda n: np.full(n, np.nan), st.integers(1, 40)),
-    st.just(np.array(["x", "y"])), st.just(np.zeros((2, 3, 4))),
+    st.none(),
+    st.booleans(),
+    st.integers(-(2**70), 2**70),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.complex_numbers(),
+    st.text(max_size=6),
+    st.binary(max_size=6),
+    st.lists(st.floats(allow_nan=True), max_size=5),
+    st.lists(st.lists(st.integers(), max_size=3), max_size=3),
+    st.dictionaries(st.text(max_size=3), st.integers(), max_size=2),
+    st.just(object()),
+    st.builds(np.zeros, st.integers(0, 40)),
+    st.builds(lambda n: np.full(n, np.nan), st.integers(1, 40)),
+    st.just(np.array(["x", "y"])),
+    st.just(np.zeros((2, 3, 4))),
 )
 
 
 def _settings():
-    return settings(max_examples=EXAMPLES, deadline=None, derandomize=True, database=None,
-                    suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+    return settings(
+        max_examples=EXAMPLES,
+        deadline=None,
+        derandomize=True,
+        database=None,
+        suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
+    )
 
 
 def _typed_or_fine(call, value):
@@ -63,36 +77,55 @@ def _entry_points(robot, lib, ctrl):
         "Controller(robot)": lambda v: Controller(v, lib=lib),
         "Controller(hierarchy)": lambda v: Controller(robot, v, lib=lib),
         "Controller(backend)": lambda v: Controller(robot, backend=v, lib=lib),
-        "Controller(friction)": lambda v: Controller(robot, backend="clarabel", friction=v, lib=lib),
+        "Controller(friction)": lambda v: Controller(
+            robot, backend="clarabel", friction=v, lib=lib
+        ),
         "Controller(lib)": lambda v: Controller(robot, lib=v),
         "Controller(hand_gains)": lambda v: Controller(robot, hand_gains=v, lib=lib),
         "Controller(K_pose)": lambda v: Controller(robot, K_pose=v, lib=lib),
         "Controller(cond_min)": lambda v: Controller(robot, cond_min=v, lib=lib),
         "Controller(qp_params)": lambda v: Controller(robot, qp_params=v, lib=lib),
-        "Controller(qp_settings)": lambda v: Controller(robot, backend="daqp", qp_settings=v, lib=lib),
+        "Controller(qp_settings)": lambda v: Controller(
+            robot, backend="daqp", qp_settings=v, lib=lib
+        ),
         "set_gains": lambda v: ctrl.set_gains(v, robot.config.com_gains, v, v),
         "references_at": lambda v: ctrl.references_at(v),
-        "References(theta_d)": lambda v: References(np.zeros((2, 3)), np.zeros((2, 4)), np.zeros(3), np.zeros(4), v),
+        "References(theta_d)": lambda v: References(
+            np.zeros((2, 3)), np.zeros((2, 4)), np.zeros(3), np.zeros(4), v
+        ),
         "run_simulation(experiment)": lambda v: run_simulation(robot, v, "hro", short, lib=lib),
         "run_simulation(hierarchy)": lambda v: run_simulation(robot, "com-step", v, short, lib=lib),
         "run_simulation(opts)": lambda v: run_simulation(robot, "com-step", "hro", v, lib=lib),
         "RigidContactPlant(robot)": lambda v: RigidContactPlant(v),
         "RigidContactPlant(dt)": lambda v: RigidContactPlant(robot, dt=v),
         "RigidContactPlant(mass_scale)": lambda v: RigidContactPlant(robot, mass_scale=v),
-        "RigidContactPlant(viscous_friction)": lambda v: RigidContactPlant(robot, viscous_friction=v),
+        "RigidContactPlant(viscous_friction)": lambda v: RigidContactPlant(
+            robot, viscous_friction=v
+        ),
         "MujocoPlant(robot)": lambda v: MujocoPlant(v),
         "GeneratedLibrary(robot)": lambda v: GeneratedLibrary(v),
         "GeneratedLibrary(ws)": lambda v: GeneratedLibrary(robot, ws=v),
         "analyze(n_samples)": lambda v: analyze(robot, lib, "hro", n_samples=v, closed_loop=False),
-        "analyze(seed)": lambda v: analyze(robot, lib, "hro", n_samples=0, seed=v, closed_loop=False),
+        "analyze(seed)": lambda v: analyze(
+            robot, lib, "hro", n_samples=0, seed=v, closed_loop=False
+        ),
         "analyze(hierarchy)": lambda v: analyze(robot, lib, v, n_samples=0, closed_loop=False),
         "QPParams.from_robot": lambda v: QPParams.from_robot(v),
     }
-    for field in ("plant", "backend", "duration", "dt", "substeps", "viscous_friction", "coulomb_friction",
-                  "mass_scale", "inject_nan_at"):
-        points[f"SimOptions({field})"] = (
-            lambda v, f=field: run_simulation(robot, "com-step", "hro", SimOptions(**{"duration": 0.002, f: v}),
-                                              lib=lib))
+    for field in (
+        "plant",
+        "backend",
+        "duration",
+        "dt",
+        "substeps",
+        "viscous_friction",
+        "coulomb_friction",
+        "mass_scale",
+        "inject_nan_at",
+    ):
+        points[f"SimOptions({field})"] = lambda v, f=field: run_simulation(
+            robot, "com-step", "hro", SimOptions(**{"duration": 0.002, f: v}), lib=lib
+        )
     return points, q0, v0
 
 
@@ -101,6 +134,7 @@ def test_every_entry_point_raises_only_typed_errors(robot, lib, ctrl):
     params0 = ctrl.params.copy()
     counted = {}
     for name, call in points.items():
+
         @_settings()
         @given(HOSTILE)
         def run(value):
@@ -124,7 +158,11 @@ def test_step_never_raises_and_never_returns_nan(robot, lib, backend):
     assert good.status == "ok"
 
     @_settings()
-    @given(st.sampled_from(["q", "v", "refs", "field"]), HOSTILE, st.sampled_from(list(References.FIELDS)))
+    @given(
+        st.sampled_from(["q", "v", "refs", "field"]),
+        HOSTILE,
+        st.sampled_from(list(References.FIELDS)),
+    )
     def run(which, value, field):
         q, v, r = q0, v0, refs
         if which == "q":

@@ -51,8 +51,14 @@ def _graph():
             if isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef)):
                 for n in ast.walk(fn):
                     if isinstance(n, (ast.Import, ast.ImportFrom)):
-                        names = [a.name for a in n.names] if isinstance(n, ast.Import) else [n.module or ""]
-                        fn_imports.append((m, fn.name, n.level if isinstance(n, ast.ImportFrom) else 0, names))
+                        names = (
+                            [a.name for a in n.names]
+                            if isinstance(n, ast.Import)
+                            else [n.module or ""]
+                        )
+                        fn_imports.append(
+                            (m, fn.name, n.level if isinstance(n, ast.ImportFrom) else 0, names)
+                        )
         edges[m] = deps
     return mods, edges, fn_imports
 
@@ -161,7 +167,9 @@ def test_no_library_module_imports_click():
             continue
         tree = ast.parse(f.read_text())
         for node in ast.walk(tree):
-            if isinstance(node, ast.Import) and any(a.name.split(".")[0] == "click" for a in node.names):
+            if isinstance(node, ast.Import) and any(
+                a.name.split(".")[0] == "click" for a in node.names
+            ):
                 bad.append(m)
             if isinstance(node, ast.ImportFrom) and (node.module or "").split(".")[0] == "click":
                 bad.append(m)

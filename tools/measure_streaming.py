@@ -35,9 +35,22 @@ def grpc_server():
     """``rerun --serve-grpc`` on a free loopback port (its own process group, ended after)."""
     port = free_port()
     with tempfile.TemporaryDirectory() as tmp:
-        proc = subprocess.Popen([sys.executable, "-m", "rerun", "--serve-grpc", "--bind", "127.0.0.1", "--port",
-                                 str(port)], cwd=tmp, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                                start_new_session=True)
+        proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "rerun",
+                "--serve-grpc",
+                "--bind",
+                "127.0.0.1",
+                "--port",
+                str(port),
+            ],
+            cwd=tmp,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            start_new_session=True,
+        )
         try:
             for _ in range(300):
                 with socket.socket() as s:
@@ -71,7 +84,9 @@ def main() -> None:
     robot = load_model("talos")
     lib = GeneratedLibrary(robot, ws=workspace(robot))
     opts = SimOptions()
-    run_simulation(robot, args.experiment, args.hierarchy, SimOptions(duration=0.5), lib=lib)  # warm up
+    run_simulation(
+        robot, args.experiment, args.hierarchy, SimOptions(duration=0.5), lib=lib
+    )  # warm up
     rtf = {"without": [], "with": []}
     with receiver(args.viewer) as url:
         targets = RerunTargets(connect=url)
@@ -79,13 +94,20 @@ def main() -> None:
             res = run_simulation(robot, args.experiment, args.hierarchy, opts, lib=lib)
             rtf["without"].append(res.sim_time_s / res.wall_time_s)
             with LiveRun(targets, robot, args.experiment, args.hierarchy, opts.as_dict()) as live:
-                res = run_simulation(robot, args.experiment, args.hierarchy, opts, lib=lib, monitor=live)
+                res = run_simulation(
+                    robot, args.experiment, args.hierarchy, opts, lib=lib, monitor=live
+                )
                 live.finish(res)
             rtf["with"].append(res.sim_time_s / res.wall_time_s)
-            print(f"without {rtf['without'][-1]:5.2f}x   with streaming {rtf['with'][-1]:5.2f}x", flush=True)
+            print(
+                f"without {rtf['without'][-1]:5.2f}x   with streaming {rtf['with'][-1]:5.2f}x",
+                flush=True,
+            )
     med = {k: statistics.median(v) for k, v in rtf.items()}
-    print(f"{args.experiment} / {args.hierarchy}, {args.viewer}: median real-time factor without streaming "
-          f"{med['without']:.2f}x, with {med['with']:.2f}x ({100 * (1 - med['with'] / med['without']):.0f} % slower)")
+    print(
+        f"{args.experiment} / {args.hierarchy}, {args.viewer}: median real-time factor without streaming "
+        f"{med['without']:.2f}x, with {med['with']:.2f}x ({100 * (1 - med['with'] / med['without']):.0f} % slower)"
+    )
 
 
 if __name__ == "__main__":

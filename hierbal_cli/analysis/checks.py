@@ -41,6 +41,8 @@ from ..runtime import GeneratedLibrary
 from ..sim import PLANTS, RigidContactPlant, SimOptions, make_plant
 
 TOL_STRUCT = 1e-9
+
+
 def _level_names():
     return {name: h.levels for name, h in HIERARCHIES.items()}
 
@@ -59,8 +61,15 @@ class Check:
     kind: str = "max"  # "max": worst <= tol; "min": worst >= tol; "info": not judged
 
     def as_dict(self) -> dict:
-        return {"check": self.name, "equation": self.equation, "worst": self.worst, "tol": self.tol,
-                "passed": self.passed, "kind": self.kind, "detail": self.detail}
+        return {
+            "check": self.name,
+            "equation": self.equation,
+            "worst": self.worst,
+            "tol": self.tol,
+            "passed": self.passed,
+            "kind": self.kind,
+            "detail": self.detail,
+        }
 
 
 def _chk(name, eq, worst, tol, detail="", kind="max") -> Check:
@@ -111,15 +120,19 @@ def _block_offdiag(A, sizes_r, sizes_c=None, lower_only=False) -> float:
         for j in range(len(sizes_c)):
             if i == j or (lower_only and j > i):
                 continue
-            worst = max(worst, np.abs(A[r[i]:r[i + 1], c[j]:c[j + 1]]).max(initial=0.0))
+            worst = max(worst, np.abs(A[r[i] : r[i + 1], c[j] : c[j + 1]]).max(initial=0.0))
     return worst / max(np.abs(A).max(), 1e-300)
 
 
 def block_norms(A, sizes_r, sizes_c) -> np.ndarray:
     r = np.cumsum([0] + list(sizes_r))
     c = np.cumsum([0] + list(sizes_c))
-    return np.array([[np.linalg.norm(A[r[i]:r[i + 1], c[j]:c[j + 1]], 2) for j in range(len(sizes_c))]
-                     for i in range(len(sizes_r))])
+    return np.array(
+        [
+            [np.linalg.norm(A[r[i] : r[i + 1], c[j] : c[j + 1]], 2) for j in range(len(sizes_c))]
+            for i in range(len(sizes_r))
+        ]
+    )
 
 
 # ---------------------------------------------------------------------------- structural checks
@@ -132,7 +145,9 @@ def _projector_errors(Ls, Mi, H) -> dict:
         N = H[key]
         out["idem"] = max(out["idem"], np.abs(N @ N - N).max())
         for j in range(i - 1):
-            out["dc"] = max(out["dc"], np.abs(Ls[j] @ Mi @ N).max() / max(1.0, np.abs(Ls[j] @ Mi).max()))
+            out["dc"] = max(
+                out["dc"], np.abs(Ls[j] @ Mi @ N).max() / max(1.0, np.abs(Ls[j] @ Mi).max())
+            )
     return out
 
 
@@ -163,9 +178,18 @@ def _basis_errors(Ls, M, H, sizes) -> dict:
     for i in (1, 2):
         Y = sla.null_space(np.vstack(Ls[:i])).T
         Zi_ref = Ls[i] @ Y.T @ np.linalg.solve(Y @ M @ Y.T, Y)
-        free = max(free, np.abs(Z[st[i]:st[i + 1]] - Zi_ref).max() / max(1.0, np.abs(Zi_ref).max()))
-    rank = min(float(np.divide(*np.linalg.svd(Z[st[i]:st[i + 1]], compute_uv=False)[[-1, 0]])) for i in range(4))
-    return {"z_basis_free": free, "zr": np.abs(A @ Z[30:].T).max() / max(1.0, np.abs(A).max()), "rank": rank}
+        free = max(
+            free, np.abs(Z[st[i] : st[i + 1]] - Zi_ref).max() / max(1.0, np.abs(Zi_ref).max())
+        )
+    rank = min(
+        float(np.divide(*np.linalg.svd(Z[st[i] : st[i + 1]], compute_uv=False)[[-1, 0]]))
+        for i in range(4)
+    )
+    return {
+        "z_basis_free": free,
+        "zr": np.abs(A @ Z[30:].T).max() / max(1.0, np.abs(A).max()),
+        "rank": rank,
+    }
 
 
 def _inertia_errors(Ls, M, H, sizes) -> tuple[dict, np.ndarray]:
@@ -178,12 +202,17 @@ def _inertia_errors(Ls, M, H, sizes) -> tuple[dict, np.ndarray]:
     B = sla.null_space(Ls[0])
     Tsi = np.linalg.inv(Jb[12:] @ B)
     Lstar = Tsi.T @ (B.T @ M @ B) @ Tsi
-    return {"lambda": _block_offdiag(Lam, sizes), "cond_Jbar": float(np.linalg.cond(Jb)),
-            "tri": _block_offdiag(T, sizes, [L.shape[0] for L in Ls], lower_only=True),
-            "lambda_star": _block_offdiag(Lstar, sizes[1:])}, T
+    return {
+        "lambda": _block_offdiag(Lam, sizes),
+        "cond_Jbar": float(np.linalg.cond(Jb)),
+        "tri": _block_offdiag(T, sizes, [L.shape[0] for L in Ls], lower_only=True),
+        "lambda_star": _block_offdiag(Lstar, sizes[1:]),
+    }, T
 
 
-def structural_checks(provider, robot, hierarchy: str, qs: list[np.ndarray], cond_warn: float = 1e-8):
+def structural_checks(
+    provider, robot, hierarchy: str, qs: list[np.ndarray], cond_warn: float = 1e-8
+):
     """The structural checks on the samples: projectors (eq. 3), control law (eqs. 7, 10), bases
     (eq. 22), Λ (eq. 8), the force mapping, CoM-frame coordinates (eq. 9), reduced dynamics (eq. 19).
     A near-singular sample (rcond of J_aug M⁻¹ J_augᵀ below ``cond_warn``) is listed, not checked.
@@ -192,8 +221,23 @@ def structural_checks(provider, robot, hierarchy: str, qs: list[np.ndarray], con
         return _hro_checks(provider, robot, qs)
     variant = hierarchy.replace("-", "_")
     ctrl = Controller(robot, hierarchy, lib=getattr(provider, "lib", provider))
-    worst = {k: 0.0 for k in ("idem", "dc", "n1", "law", "z_basis_free", "zr", "lambda", "tri", "lambda_star",
-                              "lambda_c", "gravity_c", "cond_Jbar")}
+    worst = {
+        k: 0.0
+        for k in (
+            "idem",
+            "dc",
+            "n1",
+            "law",
+            "z_basis_free",
+            "zr",
+            "lambda",
+            "tri",
+            "lambda_star",
+            "lambda_c",
+            "gravity_c",
+            "cond_Jbar",
+        )
+    }
     worst["rank"] = np.inf
     info, nominal, checked = [], None, 0
     for k, q in enumerate(qs):
@@ -214,14 +258,23 @@ def structural_checks(provider, robot, hierarchy: str, qs: list[np.ndarray], con
         sizes = [L.shape[0] for L in Ls[:3]] + [robot.nv - 30]
         inertia, T = _inertia_errors(Ls, M, H, sizes)
         lc, gc = _com_frame_checks(provider, robot, q, Ls, M, hierarchy)
-        for part in (_projector_errors(Ls, Mi, H), _control_law_errors(ctrl, robot, q, Ls, H, hierarchy),
-                     _basis_errors(Ls, M, H, sizes), inertia, {"lambda_c": lc, "gravity_c": gc}):
+        for part in (
+            _projector_errors(Ls, Mi, H),
+            _control_law_errors(ctrl, robot, q, Ls, H, hierarchy),
+            _basis_errors(Ls, M, H, sizes),
+            inertia,
+            {"lambda_c": lc, "gravity_c": gc},
+        ):
             for key, val in part.items():
                 worst[key] = min(worst[key], val) if key == "rank" else max(worst[key], val)
         if k == 0:
             col_sizes = [L.shape[0] for L in Ls]
-            nominal = {"force_mapping_blocks": block_norms(T, sizes, col_sizes).tolist(),
-                       "level_sizes": sizes, "task_sizes": col_sizes, "cond_Jbar": inertia["cond_Jbar"]}
+            nominal = {
+                "force_mapping_blocks": block_norms(T, sizes, col_sizes).tolist(),
+                "level_sizes": sizes,
+                "task_sizes": col_sizes,
+                "cond_Jbar": inertia["cond_Jbar"],
+            }
     stance_ok = bool(info) and info[0]["sample"] == 0 and not info[0]["singular"]
     checks = _structural_table(worst, checked, len(qs), stance_ok)
     return checks, info, nominal
@@ -229,25 +282,70 @@ def structural_checks(provider, robot, hierarchy: str, qs: list[np.ndarray], con
 
 def _structural_table(worst: dict, checked: int, n: int, stance_ok: bool) -> list:
     checks = [
-        _chk("samples checked (the stance regular, near-singular ones listed)", "-", checked, 1, kind="min",
-             detail=f"{checked} of {n} samples; the stance is {'regular' if stance_ok else 'SINGULAR'}"),
+        _chk(
+            "samples checked (the stance regular, near-singular ones listed)",
+            "-",
+            checked,
+            1,
+            kind="min",
+            detail=f"{checked} of {n} samples; the stance is {'regular' if stance_ok else 'SINGULAR'}",
+        ),
         _chk("N_i idempotent", "eq. (3)", worst["idem"], TOL_STRUCT),
-        _chk("N_i dynamically consistent (J_j M^-1 N_i = 0, j < i)", "eq. (3)", worst["dc"], TOL_STRUCT),
-        _chk("N_1 = I: the core maps F_bal through J_bal^T unprojected", "eq. (7)", worst["n1"], TOL_STRUCT),
-        _chk("control law: the core's columns equal N_i J_i^T F_i", "eq. (10)", worst["law"], TOL_STRUCT),
-        _chk("Z_i = J_i Y^T (Y M Y^T)^-1 Y (SVD basis) = the core's basis-free Z_i, 1 < i < r", "eq. (22)",
-             worst["z_basis_free"], TOL_STRUCT),
+        _chk(
+            "N_i dynamically consistent (J_j M^-1 N_i = 0, j < i)",
+            "eq. (3)",
+            worst["dc"],
+            TOL_STRUCT,
+        ),
+        _chk(
+            "N_1 = I: the core maps F_bal through J_bal^T unprojected",
+            "eq. (7)",
+            worst["n1"],
+            TOL_STRUCT,
+        ),
+        _chk(
+            "control law: the core's columns equal N_i J_i^T F_i",
+            "eq. (10)",
+            worst["law"],
+            TOL_STRUCT,
+        ),
+        _chk(
+            "Z_i = J_i Y^T (Y M Y^T)^-1 Y (SVD basis) = the core's basis-free Z_i, 1 < i < r",
+            "eq. (22)",
+            worst["z_basis_free"],
+            TOL_STRUCT,
+        ),
         _chk("Z_r spans null(J_aug): J_aug Z_r^T = 0", "eq. (22)", worst["zr"], TOL_STRUCT),
-        _chk("Z_i full row rank (min sigma / max sigma)", "eq. (22)", worst["rank"], 1e-8, kind="min"),
-        _chk("Jbar invertible (condition number)", "eqs. (23)-(24)", worst["cond_Jbar"], 1e10,
-             f"largest cond(Jbar) over the samples {worst['cond_Jbar']:.3g}"),
+        _chk(
+            "Z_i full row rank (min sigma / max sigma)", "eq. (22)", worst["rank"], 1e-8, kind="min"
+        ),
+        _chk(
+            "Jbar invertible (condition number)",
+            "eqs. (23)-(24)",
+            worst["cond_Jbar"],
+            1e10,
+            f"largest cond(Jbar) over the samples {worst['cond_Jbar']:.3g}",
+        ),
         _chk("Lambda block diagonal", "eqs. (5), (8)", worst["lambda"], TOL_STRUCT),
-        _chk("Lambda block diagonal in CoM-frame coordinates", "eq. (9)", worst["lambda_c"], TOL_STRUCT),
-        _chk("gravity only on the base rows in CoM-frame coordinates (m g0)", "eq. (9)", worst["gravity_c"],
-             TOL_STRUCT),
+        _chk(
+            "Lambda block diagonal in CoM-frame coordinates",
+            "eq. (9)",
+            worst["lambda_c"],
+            TOL_STRUCT,
+        ),
+        _chk(
+            "gravity only on the base rows in CoM-frame coordinates (m g0)",
+            "eq. (9)",
+            worst["gravity_c"],
+            TOL_STRUCT,
+        ),
         _chk("Jbar^-T (J_r^aug)^T block upper triangular", "eq. (8)", worst["tri"], TOL_STRUCT),
-        _chk("Lambda* = T*^-T (B^T M B) T*^-1 block diagonal (rigid contacts)", "eqs. (18)-(19)",
-             worst["lambda_star"], TOL_STRUCT),
+        _chk(
+            "Lambda* = T*^-T (B^T M B) T*^-1 block diagonal (rigid contacts)",
+            "eqs. (18)-(19)",
+            worst["lambda_star"],
+            TOL_STRUCT,
+        ),
     ]
     if not stance_ok:
         checks[0].passed = False
@@ -307,7 +405,9 @@ def _hro_checks(provider, robot, qs):
         sl = c._sl
         J_bal, J_int, J_c = (np.array(x) for x in lib.task_jacobians(q))
         W = out[sl["W"]].reshape((robot.nv, 3), order="F")
-        ref_cols = np.column_stack([J_int.T @ out[sl["F_int"]], J_c.T @ out[sl["F_c"]], np.zeros(robot.nv)])
+        ref_cols = np.column_stack(
+            [J_int.T @ out[sl["F_int"]], J_c.T @ out[sl["F_c"]], np.zeros(robot.nv)]
+        )
         worst_map = max(worst_map, np.abs(W - ref_cols).max() / max(1.0, np.abs(ref_cols).max()))
         M = np.array(lib.mass_matrix(q))
         N_null = hro_null_projector(M, J_bal, J_int)
@@ -318,13 +418,24 @@ def _hro_checks(provider, robot, qs):
         Mi = np.linalg.inv(M)
         P = Mi - Mi @ J_bal.T @ np.linalg.solve(J_bal @ Mi @ J_bal.T, J_bal @ Mi)
         u_full = np.concatenate([np.zeros(6), u])
-        worst_dc = max(worst_dc, np.abs(J_int @ P @ u_full).max() / max(1e-12, np.abs(Mi @ u_full).max()),
-                       np.abs(J_bal @ P @ u_full).max() / max(1e-12, np.abs(Mi @ u_full).max()))
+        worst_dc = max(
+            worst_dc,
+            np.abs(J_int @ P @ u_full).max() / max(1e-12, np.abs(Mi @ u_full).max()),
+            np.abs(J_bal @ P @ u_full).max() / max(1e-12, np.abs(Mi @ u_full).max()),
+        )
     checks = [
-        _chk("HRO: N_2 = N_3 = I, N_4 = 0 (unprojected task wrenches, no posture in the QP)", "Sec. II-F",
-             worst_map, TOL_STRUCT),
-        _chk("HRO: the posture term of eq. (21) accelerates neither hands nor soles (rigid contacts)", "eq. (21)",
-             worst_dc, TOL_STRUCT),
+        _chk(
+            "HRO: N_2 = N_3 = I, N_4 = 0 (unprojected task wrenches, no posture in the QP)",
+            "Sec. II-F",
+            worst_map,
+            TOL_STRUCT,
+        ),
+        _chk(
+            "HRO: the posture term of eq. (21) accelerates neither hands nor soles (rigid contacts)",
+            "eq. (21)",
+            worst_dc,
+            TOL_STRUCT,
+        ),
     ]
     return checks, info, None
 
@@ -337,8 +448,15 @@ def _contact_null_basis(lib, q):
     return sla.null_space(J_bal)  # (nv, nv − 12)
 
 
-def passivity(robot, lib, hierarchy: str, n_runs: int = 3, duration: float = 1.0, seed: int = 0,
-              dt: float = 1e-3):
+def passivity(
+    robot,
+    lib,
+    hierarchy: str,
+    n_runs: int = 3,
+    duration: float = 1.0,
+    seed: int = 0,
+    dt: float = 1e-3,
+):
     """Storage ``S = T + Σ V_i`` from perturbed initial states, no external input.
 
     With rigid contacts (``J_bal q̇ = 0``) the closed loop's power balance is
@@ -383,19 +501,49 @@ def passivity(robot, lib, hierarchy: str, n_runs: int = 3, duration: float = 1.0
             J_bal, J_int, J_c = (np.array(x) for x in lib.task_jacobians(q))
             H = lib.hierarchy(q, variant, which=("N2", "N3", "N4"))
             if hierarchy == "int-over-com":
-                lv = [(J_int, res.F_int, np.tile(cfg.hand_gains.D, 2), np.tile(cfg.hand_gains.B, 2), H["N2"], 0),
-                      (J_c, res.F_c, cfg.com_gains.D, cfg.com_gains.B, H["N3"], 1)]
+                lv = [
+                    (
+                        J_int,
+                        res.F_int,
+                        np.tile(cfg.hand_gains.D, 2),
+                        np.tile(cfg.hand_gains.B, 2),
+                        H["N2"],
+                        0,
+                    ),
+                    (J_c, res.F_c, cfg.com_gains.D, cfg.com_gains.B, H["N3"], 1),
+                ]
             elif hierarchy == "com-over-int":
-                lv = [(J_c, res.F_c, cfg.com_gains.D, cfg.com_gains.B, H["N2"], 1),
-                      (J_int, res.F_int, np.tile(cfg.hand_gains.D, 2), np.tile(cfg.hand_gains.B, 2), H["N3"], 0)]
+                lv = [
+                    (J_c, res.F_c, cfg.com_gains.D, cfg.com_gains.B, H["N2"], 1),
+                    (
+                        J_int,
+                        res.F_int,
+                        np.tile(cfg.hand_gains.D, 2),
+                        np.tile(cfg.hand_gains.B, 2),
+                        H["N3"],
+                        0,
+                    ),
+                ]
             else:
-                lv = [(J_int, res.F_int, np.tile(cfg.hand_gains.D, 2), np.tile(cfg.hand_gains.B, 2), None, 0),
-                      (J_c, res.F_c, cfg.com_gains.D, cfg.com_gains.B, None, 1)]
+                lv = [
+                    (
+                        J_int,
+                        res.F_int,
+                        np.tile(cfg.hand_gains.D, 2),
+                        np.tile(cfg.hand_gains.B, 2),
+                        None,
+                        0,
+                    ),
+                    (J_c, res.F_c, cfg.com_gains.D, cfg.com_gains.B, None, 1),
+                ]
             P_proj = P_damp = 0.0
             for J, F, D, Bd, N, idx in lv:
                 xd = J @ v
-                Dfull = np.concatenate([D[:3], Bd[:3]]) if J.shape[0] == 6 else np.concatenate(
-                    [D[:3], Bd[:3], D[3:], Bd[3:]])
+                Dfull = (
+                    np.concatenate([D[:3], Bd[:3]])
+                    if J.shape[0] == 6
+                    else np.concatenate([D[:3], Bd[:3], D[3:], Bd[3:]])
+                )
                 gK = J.T @ (F - Dfull * xd)  # stiffness part, V̇_i = vᵀ gK
                 gD = J.T @ (Dfull * xd)
                 s = res.s[idx]
@@ -414,9 +562,25 @@ def passivity(robot, lib, hierarchy: str, n_runs: int = 3, duration: float = 1.0
             # the rate of S from the torque actually applied (after any relaxation or saturation):
             # Ṫ = v_θ·τ − v·g (rigid contacts do no work), V̇_i = vᵀ J_iᵀ F_i^K
             g = lib.gravity(q)
-            V_rate = sum(v @ (J.T @ (F - (np.concatenate([D[:3], Bd[:3]]) if J.shape[0] == 6 else
-                                              np.concatenate([D[:3], Bd[:3], D[3:], Bd[3:]])) * (J @ v)))
-                         for J, F, D, Bd, _, _ in lv) + v @ FKp
+            V_rate = (
+                sum(
+                    v
+                    @ (
+                        J.T
+                        @ (
+                            F
+                            - (
+                                np.concatenate([D[:3], Bd[:3]])
+                                if J.shape[0] == 6
+                                else np.concatenate([D[:3], Bd[:3], D[3:], Bd[3:]])
+                            )
+                            * (J @ v)
+                        )
+                    )
+                    for J, F, D, Bd, _, _ in lv
+                )
+                + v @ FKp
+            )
             pred.append(pred[-1] + dt * (v[6:] @ res.tau - v @ g + V_rate))
             proj_energy += dt * max(P_proj, 0.0)
             damp_energy += dt * P_damp
@@ -429,16 +593,30 @@ def passivity(robot, lib, hierarchy: str, n_runs: int = 3, duration: float = 1.0
         worst_increase = max(worst_increase, float(np.diff(S).max(initial=0.0)))
         curves[f"run{run}_storage"] = (np.arange(S.size) * dt, S)
         curves[f"run{run}_predicted"] = (np.arange(S.size) * dt, S[0] + pred)
-    check = _chk("energy balance: S = T + sum V_i changes as damping + projection power predict",
-                 "Sec. II-D", worst_balance, 5e-3,
-                 f"energy injected by the projections {proj_energy:.3g} J, damping {damp_energy:.3g} J over "
-                 f"{n_runs} runs (residual relative to S(0); first-order integration at 1 kHz)")
-    info = _chk("passivity: largest increase of S in one step [J] (not monotone under projections)",
-                "Sec. II-D", worst_increase, 0.0, kind="info",
-                detail="informational: null-space projections move energy between levels (cf. energy tanks)")
+    check = _chk(
+        "energy balance: S = T + sum V_i changes as damping + projection power predict",
+        "Sec. II-D",
+        worst_balance,
+        5e-3,
+        f"energy injected by the projections {proj_energy:.3g} J, damping {damp_energy:.3g} J over "
+        f"{n_runs} runs (residual relative to S(0); first-order integration at 1 kHz)",
+    )
+    info = _chk(
+        "passivity: largest increase of S in one step [J] (not monotone under projections)",
+        "Sec. II-D",
+        worst_increase,
+        0.0,
+        kind="info",
+        detail="informational: null-space projections move energy between levels (cf. energy tanks)",
+    )
     check = (check, info)
-    figures = {"storage_balance_rel": worst_balance, "largest_step_increase_J": worst_increase,
-               "projection_energy_J": proj_energy, "damping_energy_J": damp_energy, "balances": balances}
+    figures = {
+        "storage_balance_rel": worst_balance,
+        "largest_step_increase_J": worst_increase,
+        "projection_energy_J": proj_energy,
+        "damping_energy_J": damp_energy,
+        "balances": balances,
+    }
     return check, figures, curves
 
 
@@ -469,14 +647,20 @@ def local_stability(robot, lib, hierarchy: str, eps: float = 1e-6):
         A[r:, r + i] = (eta_dot(z, e) - eta_dot(z, -e)) / (2 * eps)
     ev = np.linalg.eigvals(A)
     worst = float(np.max(ev.real))
-    check = _chk("local stability: max Re(eig) of the linearised closed loop", "Sec. II-D", worst, 0.0,
-                 f"{2 * r} reduced states; slowest mode {worst:.4g} 1/s")
+    check = _chk(
+        "local stability: max Re(eig) of the linearised closed loop",
+        "Sec. II-D",
+        worst,
+        0.0,
+        f"{2 * r} reduced states; slowest mode {worst:.4g} 1/s",
+    )
     check.passed = bool(worst < 0.0)
     return check, ev
 
 
-def decoupling_in_motion(robot, lib, hierarchy: str, duration: float = 0.5, pulse: float = 0.01,
-                         plant: str = "rigid"):
+def decoupling_in_motion(
+    robot, lib, hierarchy: str, duration: float = 0.5, pulse: float = 0.01, plant: str = "rigid"
+):
     """Response of each level to a short pulse on each other level's reference.
 
     ``C[i, j]`` = peak deviation of level i (its task coordinates) after a pulse on level j's
@@ -496,13 +680,19 @@ def decoupling_in_motion(robot, lib, hierarchy: str, duration: float = 0.5, puls
         for k in range(int(duration / 1e-3)):
             t = k * 1e-3
             on = t < pulse
-            refs.hand_pos[:] = refs0.hand_pos + (np.array([0.0, 0.0, 0.05]) if on and name == "interaction" else 0.0)
-            refs.com_pos[:] = refs0.com_pos + (np.array([0.0, 0.0, 0.05]) if on and name == "com" else 0.0)
+            refs.hand_pos[:] = refs0.hand_pos + (
+                np.array([0.0, 0.0, 0.05]) if on and name == "interaction" else 0.0
+            )
+            refs.com_pos[:] = refs0.com_pos + (
+                np.array([0.0, 0.0, 0.05]) if on and name == "com" else 0.0
+            )
             refs.theta_d[:] = refs0.theta_d + (0.2 if on and name == "posture" else 0.0)
             res = ctrl.step(sim.q, sim.v, refs)
-            dev = {"interaction": np.linalg.norm(res.p_frames[:, 2:4].T - refs0.hand_pos),
-                   "com": np.linalg.norm(res.x_com - refs0.com_pos),
-                   "posture": np.linalg.norm(sim.q[7:] - refs0.theta_d)}
+            dev = {
+                "interaction": np.linalg.norm(res.p_frames[:, 2:4].T - refs0.hand_pos),
+                "com": np.linalg.norm(res.x_com - refs0.com_pos),
+                "posture": np.linalg.norm(sim.q[7:] - refs0.theta_d),
+            }
             for i, lv in enumerate(levels):
                 peaks[i] = max(peaks[i], dev[lv])
             sim.step(res.tau)
@@ -512,10 +702,20 @@ def decoupling_in_motion(robot, lib, hierarchy: str, duration: float = 0.5, puls
     C = P / np.maximum(np.diag(P)[:, None], 1e-300)
     upper = max(C[0, 1], C[0, 2], C[1, 2])
     if hierarchy == "hro":
-        check = _chk("HRO couples the levels (response above the diagonal)", "Sec. II-F", upper, 5e-2, kind="min")
+        check = _chk(
+            "HRO couples the levels (response above the diagonal)",
+            "Sec. II-F",
+            upper,
+            5e-2,
+            kind="min",
+        )
     else:
-        check = _chk(f"decoupling in motion: responses above the diagonal ({plant} plant)", "eq. (8)", upper,
-                     2e-2)
+        check = _chk(
+            f"decoupling in motion: responses above the diagonal ({plant} plant)",
+            "eq. (8)",
+            upper,
+            2e-2,
+        )
     return check, C, list(levels)
 
 
@@ -542,13 +742,21 @@ class AnalysisReport:
     def as_dict(self) -> dict:
         sing = [s for s in self.sample_info if s.get("singular")]
         return {
-            "model": self.model, "hierarchy": self.hierarchy, "samples": self.samples, "seed": self.seed,
-            "passed": self.passed, "checks": [c.as_dict() for c in self.checks],
-            "singular_samples": sing, "sample_info": self.sample_info, "nominal": self.nominal,
+            "model": self.model,
+            "hierarchy": self.hierarchy,
+            "samples": self.samples,
+            "seed": self.seed,
+            "passed": self.passed,
+            "checks": [c.as_dict() for c in self.checks],
+            "singular_samples": sing,
+            "sample_info": self.sample_info,
+            "nominal": self.nominal,
             "figures": self.figures,
             "coupling_matrix": None if self.coupling is None else self.coupling.tolist(),
             "coupling_levels": self.coupling_levels,
-            "eigenvalues_real_max": None if self.eigenvalues is None else float(np.max(self.eigenvalues.real)),
+            "eigenvalues_real_max": None
+            if self.eigenvalues is None
+            else float(np.max(self.eigenvalues.real)),
             "wall_time_s": self.wall_time_s,
         }
 
@@ -557,8 +765,16 @@ class AnalysisReport:
 MAX_SAMPLES = 10_000
 
 
-def analyze(robot, lib, hierarchy: str, n_samples: int = 100, seed: int = 0, closed_loop: bool = True,
-            provider=None, plant: str = "rigid") -> AnalysisReport:
+def analyze(
+    robot,
+    lib,
+    hierarchy: str,
+    n_samples: int = 100,
+    seed: int = 0,
+    closed_loop: bool = True,
+    provider=None,
+    plant: str = "rigid",
+) -> AnalysisReport:
     """All checks. ``plant`` is used for the decoupling in motion; the energy balance and the
     linearisation assume rigid contacts (``v_1 = 0``, eq. 18) and always use the rigid plant."""
     robot_model(robot, AnalysisError)
@@ -577,17 +793,25 @@ def analyze(robot, lib, hierarchy: str, n_samples: int = 100, seed: int = 0, clo
         # order), i.e. come from the integration and not from a missing power term
         (c2, _), figs2, _ = passivity(robot, lib, hierarchy, seed=seed, dt=5e-4)
         ratios = [b2 / b1 if b1 > 0 else 0.0 for b1, b2 in zip(figs["balances"], figs2["balances"])]
-        c_conv = _chk("energy balance residual halves with the step (integration error only)", "Sec. II-D",
-                      max(ratios), 0.65,
-                      f"residual / S(0) at 1 ms: {', '.join(f'{b:.2e}' for b in figs['balances'])}; "
-                      f"at 0.5 ms: {', '.join(f'{b:.2e}' for b in figs2['balances'])}")
+        c_conv = _chk(
+            "energy balance residual halves with the step (integration error only)",
+            "Sec. II-D",
+            max(ratios),
+            0.65,
+            f"residual / S(0) at 1 ms: {', '.join(f'{b:.2e}' for b in figs['balances'])}; "
+            f"at 0.5 ms: {', '.join(f'{b:.2e}' for b in figs2['balances'])}",
+        )
         # The balance itself: extrapolated to dt -> 0 (Richardson, the error being first order) the
         # residual must vanish; a missing power term would leave a residual that does not shrink.
         extrapolated = [abs(2.0 * b2 - b1) for b1, b2 in zip(figs["balances"], figs2["balances"])]
-        c = _chk("energy balance: S = T + sum V_i changes as damping + projection power predict (dt -> 0)",
-                 "Sec. II-D", max(extrapolated), 1e-3,
-                 f"residual / S(0) extrapolated to dt -> 0 (2 r(dt/2) - r(dt)): "
-                 f"{', '.join(f'{e:.1e}' for e in extrapolated)}; {c.detail}")
+        c = _chk(
+            "energy balance: S = T + sum V_i changes as damping + projection power predict (dt -> 0)",
+            "Sec. II-D",
+            max(extrapolated),
+            1e-3,
+            f"residual / S(0) extrapolated to dt -> 0 (2 r(dt/2) - r(dt)): "
+            f"{', '.join(f'{e:.1e}' for e in extrapolated)}; {c.detail}",
+        )
         rep.checks += [c, c_conv, c_info]
         figs["balances_half_step"] = figs2["balances"]
         rep.figures.update(figs)

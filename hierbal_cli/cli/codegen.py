@@ -17,12 +17,29 @@ from .options import build_dir_option, check_outputs, int_range, json_option, mo
 @model_option
 @build_dir_option
 @click.option("--force", is_flag=True, help="Regenerate and rebuild even if nothing changed.")
-@click.option("--native", is_flag=True, help="Tune the library for this machine (-march=native; default portable).")
-@click.option("--jobs", "-j", type=int_range(1, 256), default=None, help="Parallel compile jobs (default: all cores).")
+@click.option(
+    "--native",
+    is_flag=True,
+    help="Tune the library for this machine (-march=native; default portable).",
+)
+@click.option(
+    "--jobs",
+    "-j",
+    type=int_range(1, 256),
+    default=None,
+    help="Parallel compile jobs (default: all cores).",
+)
 @json_option
 @click.pass_context
-def command(ctx, model: str, build_dir: Path | None, force: bool, native: bool, jobs: int | None,
-            json_path: Path | None):
+def command(
+    ctx,
+    model: str,
+    build_dir: Path | None,
+    force: bool,
+    native: bool,
+    jobs: int | None,
+    json_path: Path | None,
+):
     """Generate the C sources of MODEL and build its shared library.
 
     Nothing changed (URDF, TOML values, hierbal's sources) ⇒ nothing regenerated, nothing rebuilt;
@@ -33,7 +50,9 @@ def command(ctx, model: str, build_dir: Path | None, force: bool, native: bool, 
     robot = load_model(model)
     ws = workspace(robot, build_dir)
     check_outputs(plan, robot, ws)
-    report = run_codegen(robot, ws.generated, ws.build, ws.source_root, force=force, jobs=jobs, native=native)
+    report = run_codegen(
+        robot, ws.generated, ws.build, ws.source_root, force=force, jobs=jobs, native=native
+    )
     if not ctx.obj.get("quiet") and not (json_t is not None and json_t.stdout):
         state = "generated" if report["generated"] else "up to date"
         built = "built" if report["built"] else "up to date"

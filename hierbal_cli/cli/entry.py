@@ -23,14 +23,22 @@ def _interrupted(exc: BaseException) -> int:
 
 
 def _exit(code: int) -> None:
-    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):  # the command is over: let nothing cut the exit
+    for sig in (
+        signal.SIGINT,
+        signal.SIGTERM,
+        signal.SIGHUP,
+    ):  # the command is over: let nothing cut the exit
         signal.signal(sig, signal.SIG_IGN)
     for stream in (sys.stdout, sys.stderr):
         if stream is None:  # started with the stream closed: nothing was asked of it
             continue
         try:
             stream.flush()
-        except (OSError, ValueError, AttributeError):  # a full disk, a closed pipe, no stream at all
+        except (
+            OSError,
+            ValueError,
+            AttributeError,
+        ):  # a full disk, a closed pipe, no stream at all
             code = code or 2
     os._exit(code)
 

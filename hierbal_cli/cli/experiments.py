@@ -34,21 +34,58 @@ from .options import (
 @click.command("experiments")
 @model_option
 @build_dir_option
-@click.option("--out", "out_dir", type=NonEmptyPath(file_okay=False, path_type=Path), required=True,
-              help="Output folder (created if missing): plots, report.md, report.json.")
+@click.option(
+    "--out",
+    "out_dir",
+    type=NonEmptyPath(file_okay=False, path_type=Path),
+    required=True,
+    help="Output folder (created if missing): plots, report.md, report.json.",
+)
 @plant_options
-@click.option("--duration-scale", type=FiniteFloat(0.01, 1.0), default=1.0, show_default=True,
-              help="Shorten every run by this factor (profiles compressed); 1 = the paper's lengths.")
-@click.option("--experiment", "-e", "only", multiple=True, type=click.Choice(list(EXPERIMENTS)),
-              help="Run only these experiments (repeatable; default all five).")
-@click.option("--rrd/--no-rrd", default=False, show_default=True,
-              help="Also write one Rerun recording per experiment into --out, the three controllers side by side.")
+@click.option(
+    "--duration-scale",
+    type=FiniteFloat(0.01, 1.0),
+    default=1.0,
+    show_default=True,
+    help="Shorten every run by this factor (profiles compressed); 1 = the paper's lengths.",
+)
+@click.option(
+    "--experiment",
+    "-e",
+    "only",
+    multiple=True,
+    type=click.Choice(list(EXPERIMENTS)),
+    help="Run only these experiments (repeatable; default all five).",
+)
+@click.option(
+    "--rrd/--no-rrd",
+    default=False,
+    show_default=True,
+    help="Also write one Rerun recording per experiment into --out, the three controllers side by side.",
+)
 @viewer_options
 @translucent_option
 @format_option
 @click.pass_context
-def command(ctx, model, build_dir, out_dir, plant, backend, substeps, viscous_friction, coulomb_friction,
-            mass_scale, duration_scale, only, rrd, spawn, connect, translucent, fig_format):
+def command(
+    ctx,
+    model,
+    build_dir,
+    out_dir,
+    plant,
+    backend,
+    substeps,
+    viscous_friction,
+    coulomb_friction,
+    mass_scale,
+    duration_scale,
+    only,
+    rrd,
+    spawn,
+    connect,
+    translucent,
+    fig_format,
+):
     """Run the paper's five experiments for the three controllers; write figures like Figs. 3–7 and
     a report of each finding with the measured figures. With ``--plant mujoco`` the rigid plant's
     runs are made too and both reported side by side. With --spawn or --connect each run is
@@ -69,12 +106,19 @@ def command(ctx, model, build_dir, out_dir, plant, backend, substeps, viscous_fr
     check_outputs(plan, robot, ws)
     lib = GeneratedLibrary(robot, ws=ws)
     quiet = ctx.obj.get("quiet", False)
-    visual = load_visual(robot) if rrd or live.live else None  # meshes loaded once for all recordings
+    visual = (
+        load_visual(robot) if rrd or live.live else None
+    )  # meshes loaded once for all recordings
     opacity = 0.45 if translucent else 1.0
     start_viewer(live)
     figures: dict[tuple[str, str], str] = {}
-    options = {"viscous_friction": viscous_friction, "coulomb_friction": coulomb_friction,
-               "mass_scale": mass_scale, "substeps": substeps, "duration_scale": duration_scale}
+    options = {
+        "viscous_friction": viscous_friction,
+        "coulomb_friction": coulomb_friction,
+        "mass_scale": mass_scale,
+        "substeps": substeps,
+        "duration_scale": duration_scale,
+    }
     with plan.staged() as stage:
 
         def on_experiment(pl, name, runs):
@@ -82,19 +126,36 @@ def command(ctx, model, build_dir, out_dir, plant, backend, substeps, viscous_fr
             figures[(pl, name)] = f"{stem}.{fig_format}"
             plot_results(stage.path(targets[figures[(pl, name)]]), robot, runs, fmt=fig_format)
             if rrd or live.live:
-                record_runs(live.with_rrd(stage.path(targets[f"{stem}.rrd"]) if rrd else None), robot, runs,
-                            visual=visual, opacity=opacity)
+                record_runs(
+                    live.with_rrd(stage.path(targets[f"{stem}.rrd"]) if rrd else None),
+                    robot,
+                    runs,
+                    visual=visual,
+                    opacity=opacity,
+                )
 
         def live_for(name, hierarchy, opts):
-            return LiveRun(live, robot, name, hierarchy, opts.as_dict(), visual=visual, opacity=opacity)
+            return LiveRun(
+                live, robot, name, hierarchy, opts.as_dict(), visual=visual, opacity=opacity
+            )
 
         opts = sim_options(plant, backend, substeps, viscous_friction, coulomb_friction, mass_scale)
-        camp = run_campaign(robot, lib, names, plants, opts, duration_scale,
-                            progress_for=lambda label: progress_runner(label, quiet), on_experiment=on_experiment,
-                            live_for=live_for if live.live else None)
+        camp = run_campaign(
+            robot,
+            lib,
+            names,
+            plants,
+            opts,
+            duration_scale,
+            progress_for=lambda label: progress_runner(label, quiet),
+            on_experiment=on_experiment,
+            live_for=live_for if live.live else None,
+        )
         text = report_text(robot, camp, backend, options, figures)
         write_bytes(stage.path(targets["report.md"]), text.encode())
-        write_json(stage.path(targets["report.json"]), report_json(robot, camp, backend, options, figures))
+        write_json(
+            stage.path(targets["report.json"]), report_json(robot, camp, backend, options, figures)
+        )
         stage.commit()
     if not quiet:
         click.echo(text)
@@ -103,7 +164,9 @@ def command(ctx, model, build_dir, out_dir, plant, backend, substeps, viscous_fr
         ctx.exit(1)
 
 
-def experiment_files(names: list[str], plants: list[str], main_plant: str, rrd: bool, fig_format: str) -> list[str]:
+def experiment_files(
+    names: list[str], plants: list[str], main_plant: str, rrd: bool, fig_format: str
+) -> list[str]:
     """The files ``hierbal experiments`` writes into its folder: a figure (and a recording) per
     experiment and plant (the second plant's with a ``_<plant>`` suffix), and the report."""
     files = []

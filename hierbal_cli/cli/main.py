@@ -29,8 +29,14 @@ from .signals import (
 )
 
 #: subcommand -> module of hierbal_cli.cli defining ``command``
-COMMANDS = {"codegen": "codegen", "simulate": "simulate", "experiments": "experiments", "analyze": "analyze",
-            "bench": "bench", "sweep": "sweep"}
+COMMANDS = {
+    "codegen": "codegen",
+    "simulate": "simulate",
+    "experiments": "experiments",
+    "analyze": "analyze",
+    "bench": "bench",
+    "sweep": "sweep",
+}
 
 
 def one_line(message: str) -> str:
@@ -58,7 +64,9 @@ class _Group(click.Group):
         try:
             rv = super().main(*args, **kwargs)
         except click.UsageError as exc:
-            if type(exc).__name__ == "NoArgsIsHelpError":  # plain `hierbal`: the help, as Click shows it
+            if (
+                type(exc).__name__ == "NoArgsIsHelpError"
+            ):  # plain `hierbal`: the help, as Click shows it
                 click.echo(exc.ctx.get_help(), err=True)
                 sys.exit(exc.exit_code)
             where = exc.ctx.command_path if exc.ctx is not None else "hierbal"
@@ -83,8 +91,14 @@ class _Group(click.Group):
             ctx.exit(exc.exit_code)
         except OSError as exc:  # writing the summary to a full disk or a closed pipe, a staged file to a full disk
             where = f" {exc.filename}" if exc.filename else ""
-            done = "the outputs were written before it" if outputs_written() else "no output was written"
-            click.echo(one_line(f"Error: cannot write{where}: {exc.strerror or exc}: {done}"), err=True)
+            done = (
+                "the outputs were written before it"
+                if outputs_written()
+                else "no output was written"
+            )
+            click.echo(
+                one_line(f"Error: cannot write{where}: {exc.strerror or exc}: {done}"), err=True
+            )
             ctx.exit(2)
         except (KeyboardInterrupt, Interrupted) as exc:
             signum = exc.signum if isinstance(exc, Interrupted) else signal.SIGINT
@@ -100,7 +114,9 @@ class _Group(click.Group):
 def cli(ctx, verbose: int, quiet: int):
     """Hierarchical whole-body balancing (Henze, Dietrich, Ott, RA-L 2016)."""
     level = max(logging.DEBUG, logging.WARNING - 10 * verbose + 10 * quiet)
-    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr)
+    logging.basicConfig(
+        level=level, format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr
+    )
     ctx.ensure_object(dict)
     ctx.obj["quiet"] = quiet > 0
 

@@ -29,13 +29,19 @@ class FiniteFloat(click.ParamType):
 
     def convert(self, value, param, ctx):
         if isinstance(value, str) and not NUMBER_TEXT.fullmatch(value):
-            self.fail(f"{value!r} is not a number: write it in ASCII digits, e.g. 0.5 or 1e-3", param, ctx)
+            self.fail(
+                f"{value!r} is not a number: write it in ASCII digits, e.g. 0.5 or 1e-3", param, ctx
+            )
         try:
             x = float(value)
         except (TypeError, ValueError):
             self.fail(f"{value!r} is not a number", param, ctx)
         if not (math.isfinite(x) and self.lo <= x <= self.hi):
-            self.fail(f"{value!r} is not a finite number in [{self.lo:g}, {self.hi:g}]{self.unit}", param, ctx)
+            self.fail(
+                f"{value!r} is not a finite number in [{self.lo:g}, {self.hi:g}]{self.unit}",
+                param,
+                ctx,
+            )
         return x
 
     def __repr__(self) -> str:
@@ -56,9 +62,15 @@ def int_range(lo: int, hi: int) -> click.IntRange:
 
 
 model_option = click.option(
-    "--model", "-m", "model", default="talos", show_default=True,
+    "--model",
+    "-m",
+    "model",
+    default="talos",
+    show_default=True,
     help="Model name (a TOML in models/) or the path of a model TOML.",
 )
+
+
 class NonEmptyPath(click.Path):
     """``click.Path`` that refuses an empty path (Click would read ``""`` as the current folder)."""
 
@@ -77,13 +89,19 @@ def _build_dir(ctx, param, value):
 
 
 build_dir_option = click.option(
-    "--build-dir", type=NonEmptyPath(file_okay=False, path_type=str), default=None, envvar="HIERBAL_BUILD_DIR",
+    "--build-dir",
+    type=NonEmptyPath(file_okay=False, path_type=str),
+    default=None,
+    envvar="HIERBAL_BUILD_DIR",
     callback=_build_dir,
     help="Where generated sources and builds go (default: the checkout for shipped models, a per-user "
-         "cache for other TOMLs; env HIERBAL_BUILD_DIR).",
+    "cache for other TOMLs; env HIERBAL_BUILD_DIR).",
 )
 json_option = click.option(
-    "--json", "json_path", type=NonEmptyPath(path_type=Path, allow_dash=True), default=None,
+    "--json",
+    "json_path",
+    type=NonEmptyPath(path_type=Path, allow_dash=True),
+    default=None,
     help="Write the results as JSON to this file (- for standard output).",
 )
 
@@ -96,10 +114,21 @@ def check_outputs(plan: OutputPlan, robot, ws, *extra_inputs) -> None:
     plan.check()
 
 
-seed_option = click.option("--seed", type=int_range(0, 2**32 - 1), default=0, show_default=True,
-                           help="Random seed (0 to 2^32 - 1).")
-hierarchy_option = click.option("--hierarchy", "-H", type=click.Choice(list(HIERARCHIES)), default="int-over-com",
-                                show_default=True, help="Controller variant.")
+seed_option = click.option(
+    "--seed",
+    type=int_range(0, 2**32 - 1),
+    default=0,
+    show_default=True,
+    help="Random seed (0 to 2^32 - 1).",
+)
+hierarchy_option = click.option(
+    "--hierarchy",
+    "-H",
+    type=click.Choice(list(HIERARCHIES)),
+    default="int-over-com",
+    show_default=True,
+    help="Controller variant.",
+)
 experiment_choice = click.Choice(list(ALL_EXPERIMENTS))
 
 
@@ -107,10 +136,20 @@ def viewer_options(f):
     """``--spawn`` and ``--connect [URL]``: stream the recording to a viewer while it is made (with
     ``--rrd``, which each command defines, the flags combine)."""
     opts = [
-        click.option("--spawn", is_flag=True,
-                     help="Open a Rerun viewer (or use the one on port 9876) and stream to it live."),
-        click.option("--connect", "connect", is_flag=False, flag_value=DEFAULT_URL, default=None,
-                     metavar="[URL]", help=f"Stream live to a running Rerun viewer (default {DEFAULT_URL})."),
+        click.option(
+            "--spawn",
+            is_flag=True,
+            help="Open a Rerun viewer (or use the one on port 9876) and stream to it live.",
+        ),
+        click.option(
+            "--connect",
+            "connect",
+            is_flag=False,
+            flag_value=DEFAULT_URL,
+            default=None,
+            metavar="[URL]",
+            help=f"Stream live to a running Rerun viewer (default {DEFAULT_URL}).",
+        ),
     ]
     for o in reversed(opts):
         f = o(f)
@@ -118,11 +157,18 @@ def viewer_options(f):
 
 
 translucent_option = click.option(
-    "--translucent", is_flag=True,
-    help="Draw the robots' meshes translucent in the recording (the CoM and frames show through).")
+    "--translucent",
+    is_flag=True,
+    help="Draw the robots' meshes translucent in the recording (the CoM and frames show through).",
+)
 format_option = click.option(
-    "--format", "fig_format", type=click.Choice(FORMATS), default=FORMATS[0], show_default=True,
-    help="Figure format (svg and pdf for print).")
+    "--format",
+    "fig_format",
+    type=click.Choice(FORMATS),
+    default=FORMATS[0],
+    show_default=True,
+    help="Figure format (svg and pdf for print).",
+)
 
 
 def rerun_targets(rrd: Path | None, spawn: bool, connect: str | None) -> RerunTargets:
@@ -136,30 +182,77 @@ def rerun_targets(rrd: Path | None, spawn: bool, connect: str | None) -> RerunTa
 def plant_options(f):
     """Options shared by simulate, experiments and analyze."""
     opts = [
-        click.option("--plant", type=click.Choice(list(PLANTS)), default="rigid", show_default=True,
-                     help="rigid: Pinocchio rigid 6D contacts; mujoco: unilateral frictional contacts."),
-        click.option("--backend", type=click.Choice(list(BACKENDS)), default=BACKENDS[0], show_default=True,
-                     help="embedded: the whole step in C (DAQP, friction pyramid); daqp: the same formulation "
-                          "in Python (reference); clarabel: exact friction cone (Python)."),
-        click.option("--substeps", type=int_range(1, 100), default=1, show_default=True,
-                     help="Plant sub-steps per 1 kHz control step (1 to 100)."),
-        click.option("--viscous-friction", type=FiniteFloat(0.0, 1e3), default=0.0, show_default=True,
-                     help="Plant joint viscous friction [Nms/rad] (0 to 1000)."),
-        click.option("--coulomb-friction", type=FiniteFloat(0.0, 1e3), default=0.0, show_default=True,
-                     help="Plant joint Coulomb friction [Nm] (0 to 1000)."),
-        click.option("--mass-scale", type=FiniteFloat(0.1, 10.0), default=1.0, show_default=True,
-                     help="Model mismatch: the plant's link masses scaled by this factor (0.1 to 10)."),
+        click.option(
+            "--plant",
+            type=click.Choice(list(PLANTS)),
+            default="rigid",
+            show_default=True,
+            help="rigid: Pinocchio rigid 6D contacts; mujoco: unilateral frictional contacts.",
+        ),
+        click.option(
+            "--backend",
+            type=click.Choice(list(BACKENDS)),
+            default=BACKENDS[0],
+            show_default=True,
+            help="embedded: the whole step in C (DAQP, friction pyramid); daqp: the same formulation "
+            "in Python (reference); clarabel: exact friction cone (Python).",
+        ),
+        click.option(
+            "--substeps",
+            type=int_range(1, 100),
+            default=1,
+            show_default=True,
+            help="Plant sub-steps per 1 kHz control step (1 to 100).",
+        ),
+        click.option(
+            "--viscous-friction",
+            type=FiniteFloat(0.0, 1e3),
+            default=0.0,
+            show_default=True,
+            help="Plant joint viscous friction [Nms/rad] (0 to 1000).",
+        ),
+        click.option(
+            "--coulomb-friction",
+            type=FiniteFloat(0.0, 1e3),
+            default=0.0,
+            show_default=True,
+            help="Plant joint Coulomb friction [Nm] (0 to 1000).",
+        ),
+        click.option(
+            "--mass-scale",
+            type=FiniteFloat(0.1, 10.0),
+            default=1.0,
+            show_default=True,
+            help="Model mismatch: the plant's link masses scaled by this factor (0.1 to 10).",
+        ),
     ]
     for o in reversed(opts):
         f = o(f)
     return f
 
 
-def sim_options(plant, backend, substeps, viscous_friction, coulomb_friction, mass_scale, duration=None,
-                inject_nan_at=None, pushes=()):
-    return SimOptions(plant=plant, backend=backend, duration=duration, substeps=substeps,
-                      viscous_friction=viscous_friction, coulomb_friction=coulomb_friction,
-                      mass_scale=mass_scale, inject_nan_at=inject_nan_at, pushes=tuple(pushes))
+def sim_options(
+    plant,
+    backend,
+    substeps,
+    viscous_friction,
+    coulomb_friction,
+    mass_scale,
+    duration=None,
+    inject_nan_at=None,
+    pushes=(),
+):
+    return SimOptions(
+        plant=plant,
+        backend=backend,
+        duration=duration,
+        substeps=substeps,
+        viscous_friction=viscous_friction,
+        coulomb_friction=coulomb_friction,
+        mass_scale=mass_scale,
+        inject_nan_at=inject_nan_at,
+        pushes=tuple(pushes),
+    )
 
 
 @contextlib.contextmanager

@@ -25,8 +25,11 @@ def on_signal(signum, frame):
 def install_handlers() -> None:
     """A signal ignored by whoever started the command stays ignored (``nohup`` ignores SIGHUP,
     a shell's background job SIGINT)."""
-    for sig, handler in ((signal.SIGINT, signal.default_int_handler), (signal.SIGTERM, on_signal),
-                         (signal.SIGHUP, on_signal)):
+    for sig, handler in (
+        (signal.SIGINT, signal.default_int_handler),
+        (signal.SIGTERM, on_signal),
+        (signal.SIGHUP, on_signal),
+    ):
         if signal.getsignal(sig) is not signal.SIG_IGN:
             signal.signal(sig, handler)
 

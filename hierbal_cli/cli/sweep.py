@@ -38,8 +38,13 @@ def _progress_bar(label: str, quiet: bool):
     def progress(done, total):
         if state["bar"] is None:
             state["first"] = done
-            state["bar"] = click.progressbar(length=max(total - done, 1), label=label, show_pos=True,
-                                             show_eta=True, file=sys.stderr)
+            state["bar"] = click.progressbar(
+                length=max(total - done, 1),
+                label=label,
+                show_pos=True,
+                show_eta=True,
+                file=sys.stderr,
+            )
             state["bar"].__enter__()
         n = done - state["first"]
         state["bar"].update(n - state["last"])
@@ -53,14 +58,31 @@ def _progress_bar(label: str, quiet: bool):
 
 
 @click.command("sweep")
-@click.argument("study_path", metavar="STUDY.toml", type=NonEmptyPath(dir_okay=False, path_type=Path))
-@click.option("--out", "out_dir", type=NonEmptyPath(file_okay=False, path_type=Path), required=True,
-              help="Results folder: results/ (Parquet, one row per run), report.md, plots, worst.rrd.")
-@click.option("--scheduler", metavar="ADDRESS", default=None,
-              help="Run on an existing Dask cluster (tcp://host:8786); default: a local cluster.")
-@click.option("--workers", type=int_range(1, 256), default=None,
-              help="Worker processes of the local cluster, 1 to 256 (default: one per core).")
-@click.option("--resume", is_flag=True, help="Continue the results in --out: skip the runs stored there.")
+@click.argument(
+    "study_path", metavar="STUDY.toml", type=NonEmptyPath(dir_okay=False, path_type=Path)
+)
+@click.option(
+    "--out",
+    "out_dir",
+    type=NonEmptyPath(file_okay=False, path_type=Path),
+    required=True,
+    help="Results folder: results/ (Parquet, one row per run), report.md, plots, worst.rrd.",
+)
+@click.option(
+    "--scheduler",
+    metavar="ADDRESS",
+    default=None,
+    help="Run on an existing Dask cluster (tcp://host:8786); default: a local cluster.",
+)
+@click.option(
+    "--workers",
+    type=int_range(1, 256),
+    default=None,
+    help="Worker processes of the local cluster, 1 to 256 (default: one per core).",
+)
+@click.option(
+    "--resume", is_flag=True, help="Continue the results in --out: skip the runs stored there."
+)
 @build_dir_option
 @click.pass_context
 def command(ctx, study_path, out_dir, scheduler, workers, resume, build_dir):
@@ -71,8 +93,10 @@ def command(ctx, study_path, out_dir, scheduler, workers, resume, build_dir):
     --resume runs only what is missing.
     """
     if scheduler and workers:
-        raise SweepError("--workers sizes the local cluster; with --scheduler the cluster's own workers "
-                         "run the study: give one of the two")
+        raise SweepError(
+            "--workers sizes the local cluster; with --scheduler the cluster's own workers "
+            "run the study: give one of the two"
+        )
     outputs = OutputPlan(inputs=[study_path])
     outputs.add_folder(out_dir, "--out", ["study.json", "study.toml", "report.md", "report.json"])
     dask_logging()
@@ -90,15 +114,32 @@ def command(ctx, study_path, out_dir, scheduler, workers, resume, build_dir):
                 link = client.dashboard_link or "(none)"
             except KeyError:  # a scheduler started with --no-dashboard
                 link = "(none)"
-            click.echo(f"{plan.total} runs ({len(stored)} stored) on {n} Dask workers; dashboard {link}", err=True)
+            click.echo(
+                f"{plan.total} runs ({len(stored)} stored) on {n} Dask workers; dashboard {link}",
+                err=True,
+            )
         with _progress_bar(f"sweep {study.name}", quiet) as progress:
-            run = run_plan(plan, out_dir, client, runner.model_hash, stored, build_dir, on_progress=progress)
-    info = {"model_hash": runner.model_hash, "hierbal_version": __version__,
-            "wall_time_s": run.wall_time_s, "workers": run.workers, "runs_done": run.done,
-            "runs_skipped": run.skipped, "failures": run.failures}
-    report = write_report(out_dir, plan, read_results(out_dir), info, standing_bound(runner.robot), runner)
+            run = run_plan(
+                plan, out_dir, client, runner.model_hash, stored, build_dir, on_progress=progress
+            )
+    info = {
+        "model_hash": runner.model_hash,
+        "hierbal_version": __version__,
+        "wall_time_s": run.wall_time_s,
+        "workers": run.workers,
+        "runs_done": run.done,
+        "runs_skipped": run.skipped,
+        "failures": run.failures,
+    }
+    report = write_report(
+        out_dir, plan, read_results(out_dir), info, standing_bound(runner.robot), runner
+    )
     if not quiet:
-        click.echo(f"{run.done} runs in {run.wall_time_s:.1f} s ({run.skipped} stored before); report {report}")
+        click.echo(
+            f"{run.done} runs in {run.wall_time_s:.1f} s ({run.skipped} stored before); report {report}"
+        )
     if run.failures:
-        raise SweepError(f"{len(run.failures)} runs failed (first: {run.failures[0]}): fix the cause and run "
-                         "again with --resume")
+        raise SweepError(
+            f"{len(run.failures)} runs failed (first: {run.failures[0]}): fix the cause and run "
+            "again with --resume"
+        )

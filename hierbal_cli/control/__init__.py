@@ -11,4 +11,12 @@ from .hierarchy import HIERARCHIES, Hierarchy, get_hierarchy
 from .references import References
 from .result import StepResult
 
-__all__ = ["BACKENDS", "Controller", "HIERARCHIES", "Hierarchy", "References", "StepResult", "get_hierarchy"]
+__all__ = [
+    "BACKENDS",
+    "Controller",
+    "HIERARCHIES",
+    "Hierarchy",
+    "References",
+    "StepResult",
+    "get_hierarchy",
+]

@@ -85,8 +85,10 @@ from .rotations import rot_to_quat
 BACKENDS: tuple[str, ...] = ("embedded", "daqp", "clarabel")
 
 
-_SATURATED_MSG = ("CoM wrench kept by releasing the torque limits of the joints F_bal cannot reach "
-                  "(arms, torso); the actuators saturate")
+_SATURATED_MSG = (
+    "CoM wrench kept by releasing the torque limits of the joints F_bal cannot reach "
+    "(arms, torso); the actuators saturate"
+)
 
 
 def _relaxed_message(s) -> str:
@@ -99,10 +101,14 @@ def _cartesian_gains(g, what: str) -> tuple:
         parts = [np.broadcast_to(np.asarray(getattr(g, k), dtype=float), (3,)) for k in "KDLB"]
         e_max = float(getattr(g, "e_max", 0.0))
     except AttributeError as exc:
-        raise ControllerError(f"{what} must have K, D, L and B (like the TOML's gains), "
-                              f"{type(g).__name__} has no {exc.name}") from None
+        raise ControllerError(
+            f"{what} must have K, D, L and B (like the TOML's gains), "
+            f"{type(g).__name__} has no {exc.name}"
+        ) from None
     except (TypeError, ValueError, OverflowError):
-        raise ControllerError(f"{what}: K, D, L and B must be 3 numbers each (or one), e_max a number") from None
+        raise ControllerError(
+            f"{what}: K, D, L and B must be 3 numbers each (or one), e_max a number"
+        ) from None
     return (*parts, e_max)
 
 
@@ -113,15 +119,29 @@ def _check_arguments(robot, backend, friction, lib, qp_params, qp_settings) -> N
     if friction is not None:
         choice(friction, ("cone", "pyramid"), "friction", ControllerError)
     if lib is not None:
-        instance(lib, GeneratedLibrary, "lib", ControllerError, "load it with GeneratedLibrary(robot)")
+        instance(
+            lib, GeneratedLibrary, "lib", ControllerError, "load it with GeneratedLibrary(robot)"
+        )
     if qp_params is not None:
-        instance(qp_params, QPParams, "qp_params", ControllerError, "build it with QPParams.from_robot(robot)")
+        instance(
+            qp_params,
+            QPParams,
+            "qp_params",
+            ControllerError,
+            "build it with QPParams.from_robot(robot)",
+        )
     if qp_settings is not None:
-        instance(qp_settings, dict, "qp_settings", ControllerError, "a dict of the backend's settings")
+        instance(
+            qp_settings, dict, "qp_settings", ControllerError, "a dict of the backend's settings"
+        )
     if backend == "embedded" and friction not in (None, "pyramid"):
-        raise ControllerError("backend 'embedded' solves the friction pyramid: use backend='clarabel' for the cone")
+        raise ControllerError(
+            "backend 'embedded' solves the friction pyramid: use backend='clarabel' for the cone"
+        )
     if backend == "embedded" and qp_settings:
-        raise ControllerError("backend 'embedded' takes no qp_settings (its DAQP settings are the contract's)")
+        raise ControllerError(
+            "backend 'embedded' takes no qp_settings (its DAQP settings are the contract's)"
+        )
 
 
 class Controller:
@@ -141,10 +161,21 @@ class Controller:
         (squared ratio of the smallest to the largest Cholesky pivot, worst level)
     """
 
-    def __init__(self, robot, hierarchy: str = "int-over-com", backend: str = "embedded",
-                 friction: str | None = None, lib: GeneratedLibrary | None = None,
-                 hand_gains=None, com_gains=None, K_pose=None, D_pose=None,
-                 qp_params: QPParams | None = None, qp_settings=None, cond_min: float | None = None):
+    def __init__(
+        self,
+        robot,
+        hierarchy: str = "int-over-com",
+        backend: str = "embedded",
+        friction: str | None = None,
+        lib: GeneratedLibrary | None = None,
+        hand_gains=None,
+        com_gains=None,
+        K_pose=None,
+        D_pose=None,
+        qp_params: QPParams | None = None,
+        qp_settings=None,
+        cond_min: float | None = None,
+    ):
         _check_arguments(robot, backend, friction, lib, qp_params, qp_settings)
         self.robot = robot
         self.backend = backend
@@ -164,14 +195,24 @@ class Controller:
         cfg = robot.config
         self.qp_params = qp_params or QPParams.from_robot(robot)
         r = con.param_ranges["cond_min"]
-        self.cond_min = number(CONSTANTS["cond_min"] if cond_min is None else cond_min, "cond_min", ControllerError,
-                               r.lo, r.hi, open_lo=r.lo_open)
+        self.cond_min = number(
+            CONSTANTS["cond_min"] if cond_min is None else cond_min,
+            "cond_min",
+            ControllerError,
+            r.lo,
+            r.hi,
+            open_lo=r.lo_open,
+        )
         self._params = self.lib.params_default.copy()
         self._params_addr = self._params.ctypes.data
         self.F_bal_d = default_F_bal_d(robot.mass)
-        probe = References(np.zeros((2, 3)), np.zeros((2, 4)), np.zeros(3), np.zeros(4), np.zeros(self.n))
+        probe = References(
+            np.zeros((2, 3)), np.zeros((2, 4)), np.zeros(3), np.zeros(4), np.zeros(self.n)
+        )
         if probe.layout() != self._ref_off:
-            raise LibraryError("the library's reference layout differs from this hierbal: run `hierbal codegen`")
+            raise LibraryError(
+                "the library's reference layout differs from this hierbal: run `hierbal codegen`"
+            )
         # Joints whose torque F_bal cannot change (arms, torso): when their limits would make the
         # QP give up the CoM wrench (or fail), the step is solved again with those limits released
         # and the torque saturated afterwards.
@@ -185,40 +226,73 @@ class Controller:
             self._ctx = self.lib.step_context(self.hierarchy.name)
         else:
             self._setup_python_qp(backend, friction, qp_settings)
-        self.set_gains(cfg.hand_gains if hand_gains is None else hand_gains,
-                       cfg.com_gains if com_gains is None else com_gains,
-                       cfg.K_pose if K_pose is None else K_pose, cfg.D_pose if D_pose is None else D_pose)
+        self.set_gains(
+            cfg.hand_gains if hand_gains is None else hand_gains,
+            cfg.com_gains if com_gains is None else com_gains,
+            cfg.K_pose if K_pose is None else K_pose,
+            cfg.D_pose if D_pose is None else D_pose,
+        )
         self._setup_result_fields()
 
     def _setup_python_qp(self, backend: str, friction: str | None, qp_settings) -> None:
         """The Python backends: the main and the released QP, the recovery, the core's workspace and
         the problem as fixed views into its output buffer."""
-        self.qp = WrenchDistributionQP(self.qp_params, backend=backend, friction=friction, settings=qp_settings)
+        self.qp = WrenchDistributionQP(
+            self.qp_params, backend=backend, friction=friction, settings=qp_settings
+        )
         self.friction = self.qp.friction
         released = self.qp_params.tau_max.copy()
         released[self.passive_rows] = CONSTANTS["released_tau"]
-        self.qp_released = WrenchDistributionQP(replace(self.qp_params, tau_max=released), backend=backend,
-                                                friction=friction, settings=qp_settings)
-        self._recovery = RecoveryQP(self.qp_params, backend="daqp" if backend == "daqp" else "clarabel")
+        self.qp_released = WrenchDistributionQP(
+            replace(self.qp_params, tau_max=released),
+            backend=backend,
+            friction=friction,
+            settings=qp_settings,
+        )
+        self._recovery = RecoveryQP(
+            self.qp_params, backend="daqp" if backend == "daqp" else "clarabel"
+        )
         self.ws = self.lib.workspace()  # own C context and output buffer
         self._core_ws = self.ws
         out, sl, nv = self.ws.out, self._sl, self.nv
-        R_ws = out[sl["R_frames"].start:sl["R_frames"].start + 18].reshape(2, 3, 3).transpose(0, 2, 1)
+        R_ws = (
+            out[sl["R_frames"].start : sl["R_frames"].start + 18]
+            .reshape(2, 3, 3)
+            .transpose(0, 2, 1)
+        )
         self._problem = WrenchProblem(
             out[sl["Xi_bal"]].reshape((nv, 12), order="F"),  # (nv, 12) J_bal^T
             out[sl["W"]].reshape((nv, 3), order="F"),  # (nv, 3) projected task columns
-            out[sl["g"]], R_ws, out[sl["F_bal_d"]])
+            out[sl["g"]],
+            R_ws,
+            out[sl["F_bal_d"]],
+        )
 
     def _setup_result_fields(self) -> None:
         """StepResult fields: (start, stop, shape) in a snapshot. The Python backends copy the span
         of the core buffer after W/g/Xi; the embedded step copies its whole buffer."""
-        kept = ("p_frames", "R_frames", "x_com", "F_int", "F_c", "tau_pose", "e_int", "e_c", "V", "cond")
+        kept = (
+            "p_frames",
+            "R_frames",
+            "x_com",
+            "F_int",
+            "F_c",
+            "tau_pose",
+            "e_int",
+            "e_c",
+            "V",
+            "cond",
+        )
         shapes = {"p_frames": (3, 5), "R_frames": (3, 15)}
         off0 = min(self._sl[k].start for k in kept)
         self._snap_slice = slice(off0, max(self._sl[k].stop for k in kept))
-        self._snap_fields = {k: (self._sl[k].start - off0, self._sl[k].stop - off0, shapes.get(k)) for k in kept}
+        self._snap_fields = {
+            k: (self._sl[k].start - off0, self._sl[k].stop - off0, shapes.get(k)) for k in kept
+        }
         core0 = self._step_sl["core"].start
-        self._step_fields = {k: (core0 + self._sl[k].start, core0 + self._sl[k].stop, shapes.get(k)) for k in kept}
+        self._step_fields = {
+            k: (core0 + self._sl[k].start, core0 + self._sl[k].stop, shapes.get(k)) for k in kept
+        }
         self._o = {k: sl.start for k, sl in self._step_sl.items()}
 
     # ------------------------------------------------------------------ configuration
@@ -245,23 +319,43 @@ class Controller:
         def put(key, val):
             off, n = self._param_off[key]
             if isinstance(val, (bool, np.bool_)):
-                raise ControllerError(f"gain {key} must be {n} numbers (or one for all), got {val!r}")
+                raise ControllerError(
+                    f"gain {key} must be {n} numbers (or one for all), got {val!r}"
+                )
             try:
                 a = np.broadcast_to(float_array(val), (n,))
             except (NotNumbers, ValueError):
-                raise ControllerError(f"gain {key} must be {n} numbers (or one for all), got {shown(val)}") from None
-            params[off:off + n] = a
+                raise ControllerError(
+                    f"gain {key} must be {n} numbers (or one for all), got {shown(val)}"
+                ) from None
+            params[off : off + n] = a
 
         hK, hD, hL, hB, h_emax = _cartesian_gains(hand, "hand_gains")
         cK, cD, cL, cB, c_emax = _cartesian_gains(com, "com_gains")
         p = self.qp_params
         c = p.contact
-        for key, val in (("K_h", np.tile(hK, 2)), ("D_h", np.tile(hD, 2)), ("L_h", np.tile(hL, 2)),
-                         ("B_h", np.tile(hB, 2)), ("K_c", cK), ("D_c", cD), ("L_c", cL),
-                         ("B_c", cB), ("K_pose", K_pose), ("D_pose", D_pose), ("cond_min", self.cond_min),
-                         ("Q_sole", p.Q_sole), ("mu", c.mu), ("tau_max", p.tau_max),
-                         ("relax_w", [p.relax_weights[t] for t in TASKS]), ("e_max", [h_emax, c_emax]),
-                         ("f_min", c.f_min), ("relax_linear", p.relax_linear), ("px", c.px), ("py", c.py)):
+        for key, val in (
+            ("K_h", np.tile(hK, 2)),
+            ("D_h", np.tile(hD, 2)),
+            ("L_h", np.tile(hL, 2)),
+            ("B_h", np.tile(hB, 2)),
+            ("K_c", cK),
+            ("D_c", cD),
+            ("L_c", cL),
+            ("B_c", cB),
+            ("K_pose", K_pose),
+            ("D_pose", D_pose),
+            ("cond_min", self.cond_min),
+            ("Q_sole", p.Q_sole),
+            ("mu", c.mu),
+            ("tau_max", p.tau_max),
+            ("relax_w", [p.relax_weights[t] for t in TASKS]),
+            ("e_max", [h_emax, c_emax]),
+            ("f_min", c.f_min),
+            ("relax_linear", p.relax_linear),
+            ("px", c.px),
+            ("py", c.py),
+        ):
             put(key, val)
         why = params_refusal(self.lib.contract, params)
         if why is not None:
@@ -288,20 +382,31 @@ class Controller:
     def pack_references(self, refs: References) -> np.ndarray:
         """The core's reference buffer of ``refs`` (its own buffer; the default F_bal^d filled in)."""
         if not isinstance(refs, References):
-            raise ControllerError(f"references must be a References object, got {type(refs).__name__}")
+            raise ControllerError(
+                f"references must be a References object, got {type(refs).__name__}"
+            )
         d = refs.__dict__
         buf = d.get("buffer")
         # Everything the library will read through the buffer's address, checked (a References
         # built by hand or altered could point it at too small a buffer).
         n = d.get("n")
         if n != self.n:
-            raise ControllerError(f"references for {n if isinstance(n, int) else '?'} joints: the model has "
-                                  f"{self.n} joints (build them with references_at or References(...) for it)")
-        if not (isinstance(buf, np.ndarray) and buf.dtype == np.float64 and buf.flags.c_contiguous
-                and buf.size == self._ref_size and d.get("_address") == buf.ctypes.data
-                and isinstance(d.get("_views"), dict)):
-            raise ControllerError("references whose buffer was replaced or altered: build them with "
-                                  "references_at or References(...), and change them through their fields")
+            raise ControllerError(
+                f"references for {n if isinstance(n, int) else '?'} joints: the model has "
+                f"{self.n} joints (build them with references_at or References(...) for it)"
+            )
+        if not (
+            isinstance(buf, np.ndarray)
+            and buf.dtype == np.float64
+            and buf.flags.c_contiguous
+            and buf.size == self._ref_size
+            and d.get("_address") == buf.ctypes.data
+            and isinstance(d.get("_views"), dict)
+        ):
+            raise ControllerError(
+                "references whose buffer was replaced or altered: build them with "
+                "references_at or References(...), and change them through their fields"
+            )
         if d.get("F_bal_d_default", False):
             buf[self._f_bal_d_slice] = self.F_bal_d
         return buf
@@ -360,10 +465,15 @@ class Controller:
         status, message = "ok", ""
         if st != 0:
             # Singular hierarchy: the core mapped the task wrenches without projection (HRO).
-            status, message = "singular", self.lib.core_status_message(st) + "; non-projected (HRO) mapping used"
+            status, message = (
+                "singular",
+                self.lib.core_status_message(st) + "; non-projected (HRO) mapping used",
+            )
         return self._python_ladder(st, status, message, t0, t1)
 
-    def _python_ladder(self, st: int, status: str, message: str, t0: float, t1: float) -> StepResult:
+    def _python_ladder(
+        self, st: int, status: str, message: str, t0: float, t1: float
+    ) -> StepResult:
         """The degradation ladder of the Python backends, in the embedded step's order (see the
         module docstring): main QP, released limits, recovery, the held torque; then the HRO
         posture term (eq. 21), actuator saturation and the final status."""
@@ -382,15 +492,19 @@ class Controller:
             rec = self._recovery.solve(problem)
             if rec.ok:
                 status = "recovered"
-                message = (f"QP {res.status}; balance recovery: eq. (11) missed by {rec.miss:.3g} N/Nm, "
-                           f"task scales {np.round(rec.s, 3).tolist()}")
+                message = (
+                    f"QP {res.status}; balance recovery: eq. (11) missed by {rec.miss:.3g} N/Nm, "
+                    f"task scales {np.round(rec.s, 3).tolist()}"
+                )
                 F_bal, s_k, tau = rec.F_bal, rec.s, rec.tau
             else:
                 status = "qp_fallback"
                 message = f"QP {res.status}: {res.message}; {rec.message}; holding the last torque"
                 tau = self._last_tau.copy()
         if self.hierarchy.posture_after_qp and st == 0 and status != "qp_fallback":
-            tau -= self.ws.out[self._sl["u_null"]]  # eq. (21): τ = −Ξ_l F + N_null (−τ_pose), our signs
+            tau -= self.ws.out[
+                self._sl["u_null"]
+            ]  # eq. (21): τ = −Ξ_l F + N_null (−τ_pose), our signs
         # Actuator saturation: the HRO posture term is added after the optimisation (the paper's
         # point against HRO), and a released solve leaves the arm/torso limits to the actuators.
         tmax = self.qp_params.tau_max
@@ -408,33 +522,72 @@ class Controller:
             status, message = "qp_fallback", "non-finite torque replaced by the last valid one"
         self._last_tau = tau
         t3 = time.perf_counter()
-        r = self._result(self.ws.out, tau, np.array(F_bal), np.array(s_k), status, message, res,
-                         (t1 - t0) * 1e6, (t2 - t1) * 1e6, (t3 - t0) * 1e6)
+        r = self._result(
+            self.ws.out,
+            tau,
+            np.array(F_bal),
+            np.array(s_k),
+            status,
+            message,
+            res,
+            (t1 - t0) * 1e6,
+            (t2 - t1) * 1e6,
+            (t3 - t0) * 1e6,
+        )
         r.saturated = saturated
         return r
 
     # ------------------------------------------------------------------ results
 
-    def _result(self, out, tau, F_bal, s, status, message, qp, core_us, qp_us, total_us) -> StepResult:
+    def _result(
+        self, out, tau, F_bal, s, status, message, qp, core_us, qp_us, total_us
+    ) -> StepResult:
         snap = out[self._snap_slice].copy()  # one copy; the fields are views into it
-        return StepResult(tau, F_bal, s, status, message, snap, self._snap_fields, qp, core_us, qp_us, total_us)
+        return StepResult(
+            tau, F_bal, s, status, message, snap, self._snap_fields, qp, core_us, qp_us, total_us
+        )
 
     def _bad_input_result(self, bad: int, t0: float, t1: float) -> StepResult:
         zeros = np.zeros(self.ws.out.size)
         message = f"{self._bad_messages[bad]}: holding the last torque"
-        return self._result(zeros, self._last_tau.copy(), np.zeros(12), np.zeros(3), "bad_input", message, None,
-                            (t1 - t0) * 1e6, 0.0, (time.perf_counter() - t0) * 1e6)
+        return self._result(
+            zeros,
+            self._last_tau.copy(),
+            np.zeros(12),
+            np.zeros(3),
+            "bad_input",
+            message,
+            None,
+            (t1 - t0) * 1e6,
+            0.0,
+            (time.perf_counter() - t0) * 1e6,
+        )
 
     def _refused(self, why: str, t0: float) -> StepResult:
         """``bad_input`` for an input refused before the library is called (wrong type or shape)."""
         if self._ctx is not None:
             out, fields = self._ctx.out, self._step_fields
-            tau = out[self._o["tau"]:self._o["F_bal"]].copy()  # the last torque the step returned
+            tau = out[self._o["tau"] : self._o["F_bal"]].copy()  # the last torque the step returned
         else:
-            out, fields, tau = self.ws.out[self._snap_slice], self._snap_fields, self._last_tau.copy()
+            out, fields, tau = (
+                self.ws.out[self._snap_slice],
+                self._snap_fields,
+                self._last_tau.copy(),
+            )
         us = (time.perf_counter() - t0) * 1e6
-        return StepResult(tau, np.zeros(12), np.zeros(3), "bad_input", f"{why}: holding the last torque",
-                          np.zeros(out.size), fields, None, us, 0.0, us)
+        return StepResult(
+            tau,
+            np.zeros(12),
+            np.zeros(3),
+            "bad_input",
+            f"{why}: holding the last torque",
+            np.zeros(out.size),
+            fields,
+            None,
+            us,
+            0.0,
+            us,
+        )
 
     def _embedded_result(self, out: np.ndarray) -> StepResult:
         """A StepResult of the embedded step's output buffer (one copy; fields are views, the QP
@@ -443,12 +596,28 @@ class Controller:
         snap = out.copy()
         code = int(snap[o["status"]])
         status = self._statuses[code]
-        t_core, t_qp, t_total = snap[o["t_us"]:o["t_us"] + 3].tolist()
-        tau, F_bal, s = snap[o["tau"]:o["F_bal"]], snap[o["F_bal"]:o["s"]], snap[o["s"]:o["s"] + 3]
+        t_core, t_qp, t_total = snap[o["t_us"] : o["t_us"] + 3].tolist()
+        tau, F_bal, s = (
+            snap[o["tau"] : o["F_bal"]],
+            snap[o["F_bal"] : o["s"]],
+            snap[o["s"] : o["s"] + 3],
+        )
         message = "" if code == 0 else self._embedded_message(status, snap, s)
-        r = StepResult(tau, F_bal, s, status, message, snap, self._step_fields, None, t_core, t_qp, t_total,
-                       bool(snap[o["saturated"]]),
-                       None if status == "bad_input" else (lambda: self._embedded_qp(snap, status)))
+        r = StepResult(
+            tau,
+            F_bal,
+            s,
+            status,
+            message,
+            snap,
+            self._step_fields,
+            None,
+            t_core,
+            t_qp,
+            t_total,
+            bool(snap[o["saturated"]]),
+            None if status == "bad_input" else (lambda: self._embedded_qp(snap, status)),
+        )
         return r
 
     def _embedded_qp(self, snap: np.ndarray, status: str) -> QPResult:
@@ -459,9 +628,28 @@ class Controller:
         relaxed = {t: 1.0 - sk for t, sk in zip(TASKS, s.tolist()) if sk < 1.0 - RELAXED_TOL}
         t_qp = float(snap[o["t_us"] + 1]) * 1e-6
         u = snap[S["u"]]
-        return QPResult(snap[S["F_bal"]], s, u[6:], qst, ok, not ok, "embedded", "pyramid",
-                        int(snap[o["qp_iterations"]]), 0.0, 0.0, t_qp, t_qp, 0.0, relaxed, 0, "", u,
-                        snap[S["rc"]].reshape(2, -1), self._spec)
+        return QPResult(
+            snap[S["F_bal"]],
+            s,
+            u[6:],
+            qst,
+            ok,
+            not ok,
+            "embedded",
+            "pyramid",
+            int(snap[o["qp_iterations"]]),
+            0.0,
+            0.0,
+            t_qp,
+            t_qp,
+            0.0,
+            relaxed,
+            0,
+            "",
+            u,
+            snap[S["rc"]].reshape(2, -1),
+            self._spec,
+        )
 
     def _embedded_message(self, status: str, snap: np.ndarray, s: np.ndarray) -> str:
         o = self._o
@@ -471,10 +659,15 @@ class Controller:
         if status == "saturated":
             return _SATURATED_MSG
         if status == "singular":
-            return self.lib.core_status_message(int(snap[o["core_status"]])) + "; non-projected (HRO) mapping used"
+            return (
+                self.lib.core_status_message(int(snap[o["core_status"]]))
+                + "; non-projected (HRO) mapping used"
+            )
         if status == "recovered":
-            return (f"QP {qst}; balance recovery: eq. (11) missed by {snap[o['recovery_miss']]:.3g} N/Nm, "
-                    f"task scales {np.round(s, 3).tolist()}")
+            return (
+                f"QP {qst}; balance recovery: eq. (11) missed by {snap[o['recovery_miss']]:.3g} N/Nm, "
+                f"task scales {np.round(s, 3).tolist()}"
+            )
         if status == "qp_fallback":
             return f"QP {qst}; balance recovery failed; holding the last torque"
         return f"{self._bad_messages[int(snap[o['bad_input']])]}: holding the last torque"

@@ -35,7 +35,7 @@ HIERARCHIES: dict[str, Hierarchy] = {
 def get_hierarchy(name: str) -> Hierarchy:
     key = name.replace("_", "-").lower() if isinstance(name, str) else None
     if key not in HIERARCHIES:
-        raise ControllerError(f"unknown hierarchy {shown(name)}: use one of {', '.join(HIERARCHIES)}")
+        raise ControllerError(
+            f"unknown hierarchy {shown(name)}: use one of {', '.join(HIERARCHIES)}"
+        )
     return HIERARCHIES[key]
-
-

@@ -77,15 +77,25 @@ class ReferenceController:
             xd = J[key] @ v
             e = oMf.translation - refs.hand_pos[h]
             m_w, _ = orientation_wrench(oMf.rotation, quat_to_rot(refs.hand_quat[h]), self.hg.L)
-            F_int[6 * h:6 * h + 3] = (saturated_spring(self.hg.K, e, self.hg.e_max)
-                                      + self.hg.D * (xd[:3] - refs.hand_twist[h][:3]))
-            F_int[6 * h + 3:6 * h + 6] = m_w + self.hg.B * (xd[3:] - refs.hand_twist[h][3:])
+            F_int[6 * h : 6 * h + 3] = saturated_spring(self.hg.K, e, self.hg.e_max) + self.hg.D * (
+                xd[:3] - refs.hand_twist[h][:3]
+            )
+            F_int[6 * h + 3 : 6 * h + 6] = m_w + self.hg.B * (xd[3:] - refs.hand_twist[h][3:])
         F_int += refs.ff_int
         xd_c = J_c @ v
-        m_w, _ = orientation_wrench(d.oMf[fid["hip"]].rotation, quat_to_rot(refs.hip_quat), self.cg.L)
-        F_c = np.concatenate([saturated_spring(self.cg.K, com - refs.com_pos, self.cg.e_max)
-                              + self.cg.D * (xd_c[:3] - refs.com_vel),
-                              m_w + self.cg.B * (xd_c[3:] - refs.hip_omega)]) + refs.ff_c
+        m_w, _ = orientation_wrench(
+            d.oMf[fid["hip"]].rotation, quat_to_rot(refs.hip_quat), self.cg.L
+        )
+        F_c = (
+            np.concatenate(
+                [
+                    saturated_spring(self.cg.K, com - refs.com_pos, self.cg.e_max)
+                    + self.cg.D * (xd_c[:3] - refs.com_vel),
+                    m_w + self.cg.B * (xd_c[3:] - refs.hip_omega),
+                ]
+            )
+            + refs.ff_c
+        )
         tau_pose = self.K_pose * (q[7:] - refs.theta_d) + self.D_pose * v[6:]
         J_pose = np.hstack([np.zeros((nv - 6, 6)), np.eye(nv - 6)])
         # projectors, eq. (3)
@@ -98,9 +108,17 @@ class ReferenceController:
         w_int, w_c, w_pose = J_int.T @ F_int, J_c.T @ F_c, J_pose.T @ tau_pose
         u_null = np.zeros(nv - 6)
         if self.h.name == "int-over-com":
-            w_int, w_c, w_pose = N(J_bal) @ w_int, N(J_bal, J_int) @ w_c, N(J_bal, J_int, J_c) @ w_pose
+            w_int, w_c, w_pose = (
+                N(J_bal) @ w_int,
+                N(J_bal, J_int) @ w_c,
+                N(J_bal, J_int, J_c) @ w_pose,
+            )
         elif self.h.name == "com-over-int":
-            w_c, w_int, w_pose = N(J_bal) @ w_c, N(J_bal, J_c) @ w_int, N(J_bal, J_c, J_int) @ w_pose
+            w_c, w_int, w_pose = (
+                N(J_bal) @ w_c,
+                N(J_bal, J_c) @ w_int,
+                N(J_bal, J_c, J_int) @ w_pose,
+            )
         else:
             u_null = hro_null_projector(M, J_bal, J_int) @ tau_pose
             w_pose = np.zeros(nv)
@@ -110,9 +128,17 @@ class ReferenceController:
         A = J_bal.T[:6]
         b = g[:6] - (w_int + w_c + w_pose)[:6] - A @ F_d
         F_d = F_d + Qinv * (A.T @ np.linalg.solve((A * Qinv) @ A.T, b))
-        return dict(F_bal_d=F_d, Xi_bal=J_bal.T, W=np.column_stack([w_int, w_c, w_pose]), g=g, F_int=F_int, F_c=F_c,
-                    tau_pose=tau_pose, u_null=u_null,
-                    R_ws=np.array([d.oMf[fid["sole_l"]].rotation, d.oMf[fid["sole_r"]].rotation]))
+        return dict(
+            F_bal_d=F_d,
+            Xi_bal=J_bal.T,
+            W=np.column_stack([w_int, w_c, w_pose]),
+            g=g,
+            F_int=F_int,
+            F_c=F_c,
+            tau_pose=tau_pose,
+            u_null=u_null,
+            R_ws=np.array([d.oMf[fid["sole_l"]].rotation, d.oMf[fid["sole_r"]].rotation]),
+        )
 
     def step(self, q, v, refs: References, qp=None):
         c = self.core(q, v, refs)

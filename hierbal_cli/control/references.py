@@ -24,19 +24,43 @@ class References:
     """
 
     FIELDS: dict[str, tuple[int, ...]] = {
-        "hand_pos": (2, 3), "hand_quat": (2, 4), "hand_twist": (2, 6), "com_pos": (3,), "com_vel": (3,),
-        "hip_quat": (4,), "hip_omega": (3,), "theta_d": (-1,), "ff_int": (12,), "ff_c": (6,),
+        "hand_pos": (2, 3),
+        "hand_quat": (2, 4),
+        "hand_twist": (2, 6),
+        "com_pos": (3,),
+        "com_vel": (3,),
+        "hip_quat": (4,),
+        "hip_omega": (3,),
+        "theta_d": (-1,),
+        "ff_int": (12,),
+        "ff_c": (6,),
         "F_bal_d": (12,),
     }
 
-    def __init__(self, hand_pos, hand_quat, com_pos, hip_quat, theta_d, hand_twist=None, com_vel=None,
-                 hip_omega=None, ff_int=None, ff_c=None, F_bal_d=None):
+    def __init__(
+        self,
+        hand_pos,
+        hand_quat,
+        com_pos,
+        hip_quat,
+        theta_d,
+        hand_twist=None,
+        com_vel=None,
+        hip_omega=None,
+        ff_int=None,
+        ff_c=None,
+        F_bal_d=None,
+    ):
         try:
             theta_d = float_array(theta_d).reshape(-1)
         except NotNumbers:
-            raise ControllerError(f"reference theta_d must be n numbers [rad], got {type(theta_d).__name__}") from None
+            raise ControllerError(
+                f"reference theta_d must be n numbers [rad], got {type(theta_d).__name__}"
+            ) from None
         if theta_d.size == 0:
-            raise ControllerError("reference theta_d must be n numbers [rad] (one per actuated joint), got none")
+            raise ControllerError(
+                "reference theta_d must be n numbers [rad] (one per actuated joint), got none"
+            )
         self.n = theta_d.size
         shapes = {k: (self.n,) if v == (-1,) else v for k, v in self.FIELDS.items()}
         size = sum(int(np.prod(sh)) for sh in shapes.values())
@@ -45,16 +69,26 @@ class References:
         views, off = {}, 0
         for k, sh in shapes.items():
             m = int(np.prod(sh))
-            views[k] = self.buffer[off:off + m].reshape(sh)
+            views[k] = self.buffer[off : off + m].reshape(sh)
             off += m
         object.__setattr__(self, "_views", views)
         for k, view in views.items():  # plain attributes: reading a field costs no __getattr__ call
             if k != "F_bal_d":
                 object.__setattr__(self, k, view)
         self.F_bal_d_default = F_bal_d is None
-        vals = dict(hand_pos=hand_pos, hand_quat=hand_quat, com_pos=com_pos, hip_quat=hip_quat,
-                    theta_d=theta_d, hand_twist=hand_twist, com_vel=com_vel, hip_omega=hip_omega,
-                    ff_int=ff_int, ff_c=ff_c, F_bal_d=F_bal_d)
+        vals = dict(
+            hand_pos=hand_pos,
+            hand_quat=hand_quat,
+            com_pos=com_pos,
+            hip_quat=hip_quat,
+            theta_d=theta_d,
+            hand_twist=hand_twist,
+            com_vel=com_vel,
+            hip_omega=hip_omega,
+            ff_int=ff_int,
+            ff_c=ff_c,
+            F_bal_d=F_bal_d,
+        )
         for k, v in vals.items():
             if v is not None:
                 setattr(self, k, v)
@@ -77,8 +111,10 @@ class References:
             try:
                 arr = float_array(value)
             except NotNumbers:
-                raise ControllerError(f"reference {name} must be numbers of shape {views[name].shape}, "
-                                      f"got {type(value).__name__}") from None
+                raise ControllerError(
+                    f"reference {name} must be numbers of shape {views[name].shape}, "
+                    f"got {type(value).__name__}"
+                ) from None
             if arr.size != views[name].size:
                 raise ControllerError(
                     f"reference {name} must have shape {views[name].shape}, got {arr.shape}"
@@ -94,7 +130,7 @@ class References:
         object.__setattr__(out, "_address", out.buffer.ctypes.data)
         views, off = {}, 0
         for k, v in self._views.items():
-            views[k] = out.buffer[off:off + v.size].reshape(v.shape)
+            views[k] = out.buffer[off : off + v.size].reshape(v.shape)
             off += v.size
         object.__setattr__(out, "_views", views)
         for k, view in views.items():
@@ -125,5 +161,3 @@ class References:
 
 def _references_from_kwargs(kw: dict) -> "References":
     return References(**kw)
-
-

@@ -22,13 +22,45 @@ class StepResult:
     The core outputs are views into one snapshot of the step's buffer, read when accessed.
     """
 
-    __slots__ = ("tau", "F_bal", "s", "status", "message", "saturated", "core_us", "qp_us", "total_us",
-                 "_core", "_fields", "_qp", "_qp_make")
+    __slots__ = (
+        "tau",
+        "F_bal",
+        "s",
+        "status",
+        "message",
+        "saturated",
+        "core_us",
+        "qp_us",
+        "total_us",
+        "_core",
+        "_fields",
+        "_qp",
+        "_qp_make",
+    )
 
-    def __init__(self, tau, F_bal, s, status, message, core, fields, qp=None, core_us=0.0, qp_us=0.0,
-                 total_us=0.0, saturated=False, qp_make=None):
+    def __init__(
+        self,
+        tau,
+        F_bal,
+        s,
+        status,
+        message,
+        core,
+        fields,
+        qp=None,
+        core_us=0.0,
+        qp_us=0.0,
+        total_us=0.0,
+        saturated=False,
+        qp_make=None,
+    ):
         self.tau, self.F_bal, self.s, self.status, self.message = tau, F_bal, s, status, message
-        self.saturated, self.core_us, self.qp_us, self.total_us = saturated, core_us, qp_us, total_us
+        self.saturated, self.core_us, self.qp_us, self.total_us = (
+            saturated,
+            core_us,
+            qp_us,
+            total_us,
+        )
         self._core, self._fields, self._qp, self._qp_make = core, fields, qp, qp_make
 
     def _get(self, key):
@@ -67,6 +99,6 @@ class StepResult:
         return self.status in ("ok", "relaxed", "recovered", "saturated")
 
     def __repr__(self) -> str:
-        return f"StepResult(status={self.status!r}, tau=[{self.tau.size}], message={self.message!r})"
-
-
+        return (
+            f"StepResult(status={self.status!r}, tau=[{self.tau.size}], message={self.message!r})"
+        )

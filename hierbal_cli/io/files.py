@@ -81,17 +81,25 @@ def _resolved(path, option: str, folder: bool = False) -> Path:
         raise OutputError(f"{option}: an empty path: give a file name")
     if not folder and str(text).endswith(("/", "/.", "/..")):
         raise OutputError(f"{option} {text}: ends in a folder: give a file name")
-    long = [c for c in shown.parts if len(os.fsencode(c)) > (NAME_MAX if folder else MAX_OUTPUT_NAME)]
+    long = [
+        c for c in shown.parts if len(os.fsencode(c)) > (NAME_MAX if folder else MAX_OUTPUT_NAME)
+    ]
     if long:
-        raise OutputError(f"{option} {text}: the name {long[0][:40]}... is too long (at most "
-                          f"{MAX_OUTPUT_NAME} bytes for a file, {NAME_MAX} for a folder): choose a shorter one")
+        raise OutputError(
+            f"{option} {text}: the name {long[0][:40]}... is too long (at most "
+            f"{MAX_OUTPUT_NAME} bytes for a file, {NAME_MAX} for a folder): choose a shorter one"
+        )
     try:
         real = Path(os.path.realpath(shown))
     except OSError:
-        raise OutputError(f"{option} {text}: the current folder no longer exists: change to an existing folder "
-                          "or give an absolute path") from None
+        raise OutputError(
+            f"{option} {text}: the current folder no longer exists: change to an existing folder "
+            "or give an absolute path"
+        ) from None
     if os.path.islink(real):  # realpath stops inside a loop
-        raise OutputError(f"{option} {text}: a loop of symlinks: give a file name that leads somewhere")
+        raise OutputError(
+            f"{option} {text}: a loop of symlinks: give a file name that leads somewhere"
+        )
     return real
 
 
@@ -103,7 +111,9 @@ def _probe_writable(folder: Path, option: str, shown: Path) -> None:
         os.close(fd)
         os.unlink(tmp)
     except OSError as exc:
-        raise OutputError(f"{option} {shown}: cannot write in {folder} ({exc.strerror}): choose another path") from None
+        raise OutputError(
+            f"{option} {shown}: cannot write in {folder} ({exc.strerror}): choose another path"
+        ) from None
 
 
 def staged_file(target: Path, folder: Path | None = None) -> Path:
@@ -111,8 +121,12 @@ def staged_file(target: Path, folder: Path | None = None) -> Path:
     ``.<name>.hierbal-<pid>-<random>.tmp`` so that :func:`remove_stale_staged` can tell the
     leftovers of a killed run by their PID; its mode is ``0666 & ~umask``, as for any new file."""
     target = Path(target)
-    folder = Path(folder) if folder is not None else (target.parent if str(target.parent) else Path("."))
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.hierbal-{os.getpid()}-", suffix=".tmp", dir=str(folder))
+    folder = (
+        Path(folder) if folder is not None else (target.parent if str(target.parent) else Path("."))
+    )
+    fd, tmp = tempfile.mkstemp(
+        prefix=f".{target.name}.hierbal-{os.getpid()}-", suffix=".tmp", dir=str(folder)
+    )
     os.close(fd)
     umask = os.umask(0)
     os.umask(umask)
@@ -163,22 +177,30 @@ class OutputPlan:
         """Folders no output may go into."""
         self.protected += [Path(os.path.realpath(p)) for p in folders if p is not None]
 
-    def add(self, path, option: str, suffixes: tuple[str, ...], stdout_ok: bool = False) -> Target | None:
+    def add(
+        self, path, option: str, suffixes: tuple[str, ...], stdout_ok: bool = False
+    ) -> Target | None:
         """Plan one output (None: not asked for). Checks its name now; the rest in :meth:`check`."""
         if path is None:
             return None
         if str(path) == STDOUT:
             if not stdout_ok:
-                raise OutputError(f"{option} -: standard output is not possible here: give a file name")
+                raise OutputError(
+                    f"{option} -: standard output is not possible here: give a file name"
+                )
             if any(t.stdout for t in self.targets):
-                raise OutputError(f"{option} -: standard output is taken by another option: give a file name")
+                raise OutputError(
+                    f"{option} -: standard output is taken by another option: give a file name"
+                )
             t = Target(option, None)
             self.targets.append(t)
             return t
         real = _resolved(path, option)  # a symlink stands for its target
         shown = Path(path)
         if shown.suffix.lower() not in suffixes:
-            raise OutputError(f"{option} {shown}: use a file name ending in {' or '.join(suffixes)}")
+            raise OutputError(
+                f"{option} {shown}: use a file name ending in {' or '.join(suffixes)}"
+            )
         t = Target(option, real)
         self.targets.append(t)
         self._shown[t] = shown
@@ -203,7 +225,9 @@ class OutputPlan:
             self._check()
         except OSError as exc:  # a path the OS will not look at (too long, no permission to look)
             where = f" ({exc.filename})" if exc.filename else ""
-            raise OutputError(f"cannot check an output path{where}: {exc.strerror}: choose another path") from None
+            raise OutputError(
+                f"cannot check an output path{where}: {exc.strerror}: choose another path"
+            ) from None
 
     def _check(self) -> None:
         shown = self._shown
@@ -214,23 +238,37 @@ class OutputPlan:
                 continue
             p, s = t.path, shown.get(t, t.path)
             if p in seen:
-                raise OutputError(f"{t.option} {s} is also the file of {seen[p].option}: give each output its own file")
+                raise OutputError(
+                    f"{t.option} {s} is also the file of {seen[p].option}: give each output its own file"
+                )
             seen[p] = t
-            if p in inputs or any(p.exists() and q.exists() and os.path.samefile(p, q) for q in inputs):
-                raise OutputError(f"{t.option} {s} is an input of this command: choose another file")
+            if p in inputs or any(
+                p.exists() and q.exists() and os.path.samefile(p, q) for q in inputs
+            ):
+                raise OutputError(
+                    f"{t.option} {s} is an input of this command: choose another file"
+                )
             if any(p == d or d in p.parents for d in self.protected):
-                raise OutputError(f"{t.option} {s} is inside hierbal's sources or a model's generated files: choose another folder")
+                raise OutputError(
+                    f"{t.option} {s} is inside hierbal's sources or a model's generated files: choose another folder"
+                )
             if p.exists():
                 mode = os.stat(p).st_mode
                 if stat.S_ISDIR(mode):
                     raise OutputError(f"{t.option} {s} is a folder: give a file name")
                 if not stat.S_ISREG(mode):
-                    raise OutputError(f"{t.option} {s} is not a regular file (a device or a pipe): choose a file")
+                    raise OutputError(
+                        f"{t.option} {s} is not a regular file (a device or a pipe): choose a file"
+                    )
             folder = _nearest_dir(p)
             if not folder.is_dir():
-                raise OutputError(f"{t.option} {s}: {folder} is a file, not a folder: choose another path")
+                raise OutputError(
+                    f"{t.option} {s}: {folder} is a file, not a folder: choose another path"
+                )
             if folder != p.parent and not t.make_folder:
-                raise OutputError(f"{t.option} {s}: folder {p.parent} does not exist: create it first")
+                raise OutputError(
+                    f"{t.option} {s}: folder {p.parent} does not exist: create it first"
+                )
             _probe_writable(folder, t.option, s)
             remove_stale_staged(folder)
 
@@ -289,9 +327,15 @@ def _write_stdout(data: bytes) -> None:
     try:
         sys.stdout.buffer.write(data)
         sys.stdout.flush()
-    except (OSError, ValueError, AttributeError) as exc:  # a full disk, a closed pipe, no stdout at all
+    except (
+        OSError,
+        ValueError,
+        AttributeError,
+    ) as exc:  # a full disk, a closed pipe, no stdout at all
         why = exc.strerror if isinstance(exc, OSError) and exc.strerror else "it is closed"
-        raise OutputError(f"cannot write to standard output ({why}): give a file name instead of -") from None
+        raise OutputError(
+            f"cannot write to standard output ({why}): give a file name instead of -"
+        ) from None
 
 
 class _Stage:
@@ -305,7 +349,9 @@ class _Stage:
         if target.stdout:
             self._stdout = io.BytesIO()
             return self._stdout
-        with signals_deferred():  # a signal between the file's creation and its entry would leave it
+        with (
+            signals_deferred()
+        ):  # a signal between the file's creation and its entry would leave it
             tmp = staged_file(target.path, _nearest_dir(target.path))
             self._files.append((str(tmp), target.path))
         return tmp
@@ -328,7 +374,9 @@ class _Stage:
                     os.replace(tmp, target)
                 self._files.clear()
             except OSError as exc:
-                raise OutputError(f"cannot write {exc.filename2 or exc.filename}: {exc.strerror}") from None
+                raise OutputError(
+                    f"cannot write {exc.filename2 or exc.filename}: {exc.strerror}"
+                ) from None
             finally:
                 for fd in locks:
                     os.close(fd)

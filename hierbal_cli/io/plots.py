@@ -52,19 +52,37 @@ def make_figure(robot, results: list, title: str):
     keys = evaluated_quantities(res0.experiment)
     cmd = command_signal(robot, res0)
     heights = ([0.55] if cmd is not None else []) + [1.0] * len(keys)
-    fig, axes = plt.subplots(len(heights), 1, figsize=(7.5, 1.1 + 2.2 * sum(heights)), sharex=True,
-                             squeeze=False, layout="constrained", gridspec_kw={"height_ratios": heights})
+    fig, axes = plt.subplots(
+        len(heights),
+        1,
+        figsize=(7.5, 1.1 + 2.2 * sum(heights)),
+        sharex=True,
+        squeeze=False,
+        layout="constrained",
+        gridspec_kw={"height_ratios": heights},
+    )
     axes = list(axes[:, 0])
     if cmd is not None:
         _command_panel(axes.pop(0), res0, cmd)
     for ax, key in zip(axes, keys):
         q = QUANTITIES[key]
         for r in results:
-            ax.plot(r.series["t"], q.values(r.series)[:, 0], color=COLORS.get(r.hierarchy), lw=1.3,
-                    label=label_of(r.hierarchy))
+            ax.plot(
+                r.series["t"],
+                q.values(r.series)[:, 0],
+                color=COLORS.get(r.hierarchy),
+                lw=1.3,
+                label=label_of(r.hierarchy),
+            )
             if r.fell and r.time_of_fall is not None and len(r.series["t"]):
-                ax.plot([r.time_of_fall], [q.values(r.series)[-1, 0]], "x", color=COLORS.get(r.hierarchy),
-                        ms=8, mew=2)
+                ax.plot(
+                    [r.time_of_fall],
+                    [q.values(r.series)[-1, 0]],
+                    "x",
+                    color=COLORS.get(r.hierarchy),
+                    ms=8,
+                    mew=2,
+                )
         side = "right-" if key.startswith("hand") else ""
         ax.set_ylabel(f"{side}{q.title}\n[{q.unit}]", fontsize=9)
         ax.set_ylim(bottom=0.0)
@@ -76,8 +94,14 @@ def make_figure(robot, results: list, title: str):
     all_axes[-1].set_xlabel("time [s]")
     handles, labels = all_axes[-1].get_legend_handles_labels()
     extra = [h for h in all_axes[0].get_legend_handles_labels()[0] if h.get_label() not in labels]
-    fig.legend(handles + extra, labels + [h.get_label() for h in extra], loc="outside lower center",
-               ncol=min(len(handles) + len(extra), 5), fontsize=8, frameon=False)
+    fig.legend(
+        handles + extra,
+        labels + [h.get_label() for h in extra],
+        loc="outside lower center",
+        ncol=min(len(handles) + len(extra), 5),
+        fontsize=8,
+        frameon=False,
+    )
     fig.suptitle("\n".join(textwrap.wrap(title, _TITLE_WIDTH)), fontsize=10)
     return fig
 
@@ -101,8 +125,14 @@ def _marks(ax, res0, results) -> None:
         edges = np.flatnonzero(np.diff(np.r_[0, on.astype(int), 0]))
         t = r.series["t"]
         for a, b in zip(edges[::2], edges[1::2]):
-            ax.axvspan(t[a], t[min(b, len(t) - 1)], color="tab:purple", alpha=0.12, lw=0,
-                       label="push" if a == edges[0] else None)
+            ax.axvspan(
+                t[a],
+                t[min(b, len(t) - 1)],
+                color="tab:purple",
+                alpha=0.12,
+                lw=0,
+                label="push" if a == edges[0] else None,
+            )
         break
 
 
@@ -119,7 +149,9 @@ def save_figure(fig, path: Path, fmt: str | None = None) -> None:
     atomic_write_bytes(Path(path), buf.getvalue())
 
 
-def plot_results(path: Path, robot, results: list, title: str | None = None, fmt: str | None = None) -> None:
+def plot_results(
+    path: Path, robot, results: list, title: str | None = None, fmt: str | None = None
+) -> None:
     """The figure of ``results`` (one experiment) to ``path``, like Figs. 3–7."""
     results = list(results)
     if not results:

@@ -36,18 +36,44 @@ class Quantity:
     def values(self, S: dict) -> np.ndarray:
         """(N, len(columns)) error norms in :attr:`unit`."""
         e = S[self.source]
-        return np.stack([np.linalg.norm(e[:, sl], axis=1) for sl in self.slices], axis=1) * self.scale
+        return (
+            np.stack([np.linalg.norm(e[:, sl], axis=1) for sl in self.slices], axis=1) * self.scale
+        )
 
 
-QUANTITIES: dict[str, Quantity] = {q.key: q for q in (
-    Quantity("hand_pos_err", "hand position error", "mm", 1e3, "e_int", (slice(6, 9), slice(0, 3)),
-             ("right", "left")),
-    Quantity("hand_rot_err", "hand orientation error", "deg", RAD2DEG, "e_int",
-             (slice(9, 12), slice(3, 6)), ("right", "left")),
-    Quantity("com_pos_err", "CoM position error", "mm", 1e3, "e_c", (slice(0, 3),), ("CoM",)),
-    Quantity("com_rot_err", "CoM-frame orientation error", "deg", RAD2DEG, "e_c", (slice(3, 6),),
-             ("CoM frame",)),
-)}
+QUANTITIES: dict[str, Quantity] = {
+    q.key: q
+    for q in (
+        Quantity(
+            "hand_pos_err",
+            "hand position error",
+            "mm",
+            1e3,
+            "e_int",
+            (slice(6, 9), slice(0, 3)),
+            ("right", "left"),
+        ),
+        Quantity(
+            "hand_rot_err",
+            "hand orientation error",
+            "deg",
+            RAD2DEG,
+            "e_int",
+            (slice(9, 12), slice(3, 6)),
+            ("right", "left"),
+        ),
+        Quantity("com_pos_err", "CoM position error", "mm", 1e3, "e_c", (slice(0, 3),), ("CoM",)),
+        Quantity(
+            "com_rot_err",
+            "CoM-frame orientation error",
+            "deg",
+            RAD2DEG,
+            "e_c",
+            (slice(3, 6),),
+            ("CoM frame",),
+        ),
+    )
+}
 
 
 def label_of(hierarchy: str) -> str:
@@ -72,10 +98,15 @@ def format_metric(key: str, value: float) -> str:
 
 
 #: The counters of a run, as in ``--json``, with their names in the summary.
-COUNTERS = (("contact_violations", "contact violations"), ("qp_relaxed_steps", "QP relaxed steps"),
-            ("qp_failures", "QP failures"), ("nan_steps", "refused inputs"),
-            ("singular_steps", "singular steps"), ("torque_saturated_steps", "torque-saturated steps"),
-            ("recovered_steps", "recovered steps"))
+COUNTERS = (
+    ("contact_violations", "contact violations"),
+    ("qp_relaxed_steps", "QP relaxed steps"),
+    ("qp_failures", "QP failures"),
+    ("nan_steps", "refused inputs"),
+    ("singular_steps", "singular steps"),
+    ("torque_saturated_steps", "torque-saturated steps"),
+    ("recovered_steps", "recovered steps"),
+)
 
 
 @dataclass(frozen=True)
@@ -142,13 +173,20 @@ def external_loads(robot, res, rows: np.ndarray | None = None) -> list[Load]:
     rows = np.arange(len(S["t"])) if rows is None else np.asarray(rows, dtype=int)
     if len(S["t"]) == 0 or rows.size == 0:
         return []
-    refs0 = References(hand_pos=S["hand_pos_d"][0], hand_quat=S["hand_quat_d"][0], com_pos=S["com_d"][0],
-                       hip_quat=S["hip_quat_d"][0], theta_d=np.asarray(S["q"][0, 7:]))
+    refs0 = References(
+        hand_pos=S["hand_pos_d"][0],
+        hand_quat=S["hand_quat_d"][0],
+        com_pos=S["com_d"][0],
+        hip_quat=S["hip_quat_d"][0],
+        theta_d=np.asarray(S["q"][0, 7:]),
+    )
     profile = Profile(get_experiment(res.experiment), robot, refs0, res.options.get("duration"))
     forces: dict[str, np.ndarray] = {}
     for i, t in enumerate(S["t"][rows]):
         for frame, wrench in (profile.external(float(t)) or {}).items():
-            forces.setdefault(frame, np.zeros((rows.size, 3)))[i] = np.asarray(wrench, dtype=float)[:3]
+            forces.setdefault(frame, np.zeros((rows.size, 3)))[i] = np.asarray(wrench, dtype=float)[
+                :3
+            ]
     hands = list(robot.config.hands)
     out = []
     for frame, f in forces.items():
@@ -156,8 +194,14 @@ def external_loads(robot, res, rows: np.ndarray | None = None) -> list[Load]:
         point = S["hand_pos"][rows, hands.index(frame)] if side and "hand_pos" in S else None
         out.append(Load(f"load_{side or frame}", frame, f, point))
     if "push_force" in S and "push_point" in S:
-        out.append(Load("push", None, np.asarray(S["push_force"][rows], dtype=float),
-                        np.asarray(S["push_point"][rows], dtype=float)))
+        out.append(
+            Load(
+                "push",
+                None,
+                np.asarray(S["push_force"][rows], dtype=float),
+                np.asarray(S["push_point"][rows], dtype=float),
+            )
+        )
     return [ld for ld in out if np.any(ld.force != 0.0)]
 
 

@@ -58,9 +58,21 @@ from .visual import (
 )
 
 __all__ = [
-    "FORCE_SCALE", "HIERARCHY_COLORS", "LiveRun", "MeshAsset", "ROBOT_SPACING", "RerunTargets",
-    "RobotVisual", "TIMELINE", "VisualGeometry", "load_visual", "quat_xyzw_from_rot", "record_analysis",
-    "record_runs", "write_analysis_rrd", "write_rrd",
+    "FORCE_SCALE",
+    "HIERARCHY_COLORS",
+    "LiveRun",
+    "MeshAsset",
+    "ROBOT_SPACING",
+    "RerunTargets",
+    "RobotVisual",
+    "TIMELINE",
+    "VisualGeometry",
+    "load_visual",
+    "quat_xyzw_from_rot",
+    "record_analysis",
+    "record_runs",
+    "write_analysis_rrd",
+    "write_rrd",
 ]
 
 #: Colours of the controllers (matplotlib's tab10, as in the figures).
@@ -70,8 +82,25 @@ HIERARCHY_COLORS = {
     "hro": (44, 160, 44),
 }
 _FALLBACK_COLORS = ((255, 127, 14), (148, 103, 189), (140, 86, 75), (227, 119, 194), (23, 190, 207))
-_REQUIRED = ("t", "q", "tau", "F_bal", "F_sole", "cop_world", "s", "status", "e_int", "e_c", "hand_pos",
-             "hand_pos_d", "hand_quat_d", "hip_quat_d", "com", "com_d", "violated")
+_REQUIRED = (
+    "t",
+    "q",
+    "tau",
+    "F_bal",
+    "F_sole",
+    "cop_world",
+    "s",
+    "status",
+    "e_int",
+    "e_c",
+    "hand_pos",
+    "hand_pos_d",
+    "hand_quat_d",
+    "hip_quat_d",
+    "com",
+    "com_d",
+    "violated",
+)
 #: Wall time between two sends of a live run [s]: a send costs ~30 ms whatever its length (one
 #: chunk per entity), so that twice a second leaves the loop's real-time factor unchanged (com-rotation
 #: at ~8x: 8.05x without, 8.09x with; tools/measure_streaming.py).
@@ -101,8 +130,10 @@ def _tracks(results) -> list[Track]:
             colors.append(_FALLBACK_COLORS[k % len(_FALLBACK_COLORS)])
             k += 1
     n = len(results)
-    return [Track(name, label_of(r.hierarchy), color, (i - 0.5 * (n - 1)) * ROBOT_SPACING, r)
-            for i, (r, name, color) in enumerate(zip(results, names, colors))]
+    return [
+        Track(name, label_of(r.hierarchy), color, (i - 0.5 * (n - 1)) * ROBOT_SPACING, r)
+        for i, (r, name, color) in enumerate(zip(results, names, colors))
+    ]
 
 
 def _check_results(robot, results) -> None:
@@ -110,16 +141,22 @@ def _check_results(robot, results) -> None:
         raise OutputError("no simulation results to record: run a simulation first")
     for r in results:
         if r.model != robot.name:
-            raise OutputError(f"result {r.hierarchy}/{r.experiment} is of model {r.model!r}, not "
-                              f"{robot.name!r}: record the results of one model together")
+            raise OutputError(
+                f"result {r.hierarchy}/{r.experiment} is of model {r.model!r}, not "
+                f"{robot.name!r}: record the results of one model together"
+            )
         missing = [k for k in _REQUIRED if k not in r.series]
         if missing:
-            raise OutputError(f"result {r.hierarchy}/{r.experiment} lacks series {missing}: "
-                              f"record a SimResult from run_simulation")
+            raise OutputError(
+                f"result {r.hierarchy}/{r.experiment} lacks series {missing}: "
+                f"record a SimResult from run_simulation"
+            )
         q = r.series["q"]
         if q.ndim != 2 or q.shape[1] != robot.nq or len(q) != len(r.series["t"]):
-            raise OutputError(f"result {r.hierarchy}/{r.experiment} has q of shape {q.shape}, model "
-                              f"{robot.name} needs (N, {robot.nq}): record results of the same model")
+            raise OutputError(
+                f"result {r.hierarchy}/{r.experiment} has q of shape {q.shape}, model "
+                f"{robot.name} needs (N, {robot.nq}): record results of the same model"
+            )
 
 
 def _visual_of(robot, visual: RobotVisual | None) -> RobotVisual:
@@ -166,8 +203,14 @@ def _check_options(opacity, **decimations) -> None:
         raise OutputError(f"the mesh opacity must be in (0, 1], got {shown(opacity)}")
 
 
-def record_runs(targets: RerunTargets, robot, results, decimate_3d: int = 20,
-                visual: RobotVisual | None = None, opacity: float = 1.0) -> None:
+def record_runs(
+    targets: RerunTargets,
+    robot,
+    results,
+    decimate_3d: int = 20,
+    visual: RobotVisual | None = None,
+    opacity: float = 1.0,
+) -> None:
     """Record the simulation ``results`` of one experiment of ``robot`` to ``targets``.
 
     ``results``: :class:`~hierbal_cli.sim.SimResult` of the same model and experiment (one robot
@@ -193,8 +236,14 @@ def record_runs(targets: RerunTargets, robot, results, decimate_3d: int = 20,
         sim.end()
 
 
-def write_rrd(path, robot, results, decimate_3d: int = 20, visual: RobotVisual | None = None,
-              opacity: float = 1.0) -> None:
+def write_rrd(
+    path,
+    robot,
+    results,
+    decimate_3d: int = 20,
+    visual: RobotVisual | None = None,
+    opacity: float = 1.0,
+) -> None:
     """:func:`record_runs` to the file ``path`` only (written atomically)."""
     record_runs(RerunTargets(rrd=Path(path)), robot, results, decimate_3d, visual, opacity)
 
@@ -227,9 +276,19 @@ class LiveRun:
     the finished run with :func:`record_runs` (full rates).
     """
 
-    def __init__(self, targets: RerunTargets, robot, experiment: str, hierarchy: str, options: dict,
-                 visual: RobotVisual | None = None, opacity: float = 1.0, period: float = LIVE_PERIOD,
-                 decimate_3d: int = LIVE_DECIMATE_3D, decimate_plots: int = LIVE_DECIMATE_PLOTS):
+    def __init__(
+        self,
+        targets: RerunTargets,
+        robot,
+        experiment: str,
+        hierarchy: str,
+        options: dict,
+        visual: RobotVisual | None = None,
+        opacity: float = 1.0,
+        period: float = LIVE_PERIOD,
+        decimate_3d: int = LIVE_DECIMATE_3D,
+        decimate_plots: int = LIVE_DECIMATE_PLOTS,
+    ):
         _check_options(opacity, decimate_3d=decimate_3d, decimate_plots=decimate_plots)
         self.targets = targets.with_rrd(None)
         self.targets.check()
@@ -247,15 +306,25 @@ class LiveRun:
             description = exp.description.format(**self.robot.config.experiments)
         except (KeyError, IndexError):
             description = exp.description
-        run = _RunInProgress(experiment, hierarchy, self.robot.name, options, {},
-                             list(self.robot.joint_names), description)
+        run = _RunInProgress(
+            experiment,
+            hierarchy,
+            self.robot.name,
+            options,
+            {},
+            list(self.robot.joint_names),
+            description,
+        )
         tracks = _tracks([run])
         app = application_id(self.robot.name, experiment, [tracks[0].name])
-        self._stream = open_stream(self.targets, app, recording_name(self.robot.name, tracks, live=True))
+        self._stream = open_stream(
+            self.targets, app, recording_name(self.robot.name, tracks, live=True)
+        )
         rec = self._stream.__enter__()
         try:
-            self._sim = _SimRecorder(rec, self.robot, self.visual, tracks, self._rates[0], self._opacity,
-                                     self._rates[1])
+            self._sim = _SimRecorder(
+                rec, self.robot, self.visual, tracks, self._rates[0], self._opacity, self._rates[1]
+            )
             self._sim.begin()
         except BaseException as exc:
             self._stream.__exit__(type(exc), exc, exc.__traceback__)
@@ -289,9 +358,14 @@ class LiveRun:
         return self._stream.__exit__(exc_type, exc, tb)
 
 
-def record_analysis(targets: RerunTargets, coupling: np.ndarray, level_names: list[str],
-                    energy: dict[str, tuple[np.ndarray, np.ndarray]], robot_name: str = "robot",
-                    hierarchy: str = "") -> None:
+def record_analysis(
+    targets: RerunTargets,
+    coupling: np.ndarray,
+    level_names: list[str],
+    energy: dict[str, tuple[np.ndarray, np.ndarray]],
+    robot_name: str = "robot",
+    hierarchy: str = "",
+) -> None:
     """Record the analysis to ``targets``.
 
     ``coupling (L, L)``: the response of each level (row) to a pulse on each level (column),
@@ -308,42 +382,73 @@ def record_analysis(targets: RerunTargets, coupling: np.ndarray, level_names: li
 
         rec.send_blueprint(analysis_blueprint(robot_name, hierarchy))
         dims = ["level", "coupled level"]
-        rec.log("analysis/coupling", rr.Tensor(C, dim_names=dims, value_range=(0.0, 1.0)), static=True)
+        rec.log(
+            "analysis/coupling", rr.Tensor(C, dim_names=dims, value_range=(0.0, 1.0)), static=True
+        )
         log10 = np.log10(np.maximum(np.abs(C), 1e-12))
-        rec.log("analysis/coupling_log10", rr.Tensor(log10, dim_names=dims, value_range=(-8.0, 0.0)),
-                static=True)
+        rec.log(
+            "analysis/coupling_log10",
+            rr.Tensor(log10, dim_names=dims, value_range=(-8.0, 0.0)),
+            static=True,
+        )
         names = [str(s) for s in level_names]
         head = "| | " + " | ".join(names) + " |\n|---|" + "---|" * len(names) + "\n"
-        rows = "".join(f"| **{a}** | " + " | ".join(f"{v:.3g}" for v in C[i]) + " |\n"
-                       for i, a in enumerate(names))
-        rec.log("analysis/coupling_table", rr.TextDocument(
-            "Response of each level (row) to a pulse on each level (column), relative to its response "
-            "to its own pulse\n\n" + head + rows, media_type=rr.MediaType.MARKDOWN), static=True)
+        rows = "".join(
+            f"| **{a}** | " + " | ".join(f"{v:.3g}" for v in C[i]) + " |\n"
+            for i, a in enumerate(names)
+        )
+        rec.log(
+            "analysis/coupling_table",
+            rr.TextDocument(
+                "Response of each level (row) to a pulse on each level (column), relative to its response "
+                "to its own pulse\n\n" + head + rows,
+                media_type=rr.MediaType.MARKDOWN,
+            ),
+            static=True,
+        )
         palette = joint_palette(max(len(curves), 1))
         for k, (ent, (label, t, E)) in enumerate(curves.items()):
-            rec.log(f"energy/{ent}", rr.SeriesLines(names=[label], colors=[palette[k]], widths=[1.5]),
-                    static=True)
+            rec.log(
+                f"energy/{ent}",
+                rr.SeriesLines(names=[label], colors=[palette[k]], widths=[1.5]),
+                static=True,
+            )
             if t.size:
-                rec.send_columns(f"energy/{ent}", indexes=[rr.TimeColumn(TIMELINE, duration=t)],
-                                 columns=rr.Scalars.columns(scalars=E), strict=True)
+                rec.send_columns(
+                    f"energy/{ent}",
+                    indexes=[rr.TimeColumn(TIMELINE, duration=t)],
+                    columns=rr.Scalars.columns(scalars=E),
+                    strict=True,
+                )
 
 
 def _check_analysis(coupling, level_names, energy):
     C = np.asarray(coupling, dtype=float)
     if C.ndim != 2 or C.shape[0] != C.shape[1] or C.shape[0] != len(level_names):
-        raise OutputError(f"coupling must be a square (L, L) matrix with L = {len(level_names)} level "
-                          f"names, got shape {C.shape}")
+        raise OutputError(
+            f"coupling must be a square (L, L) matrix with L = {len(level_names)} level "
+            f"names, got shape {C.shape}"
+        )
     curves = {}
     for name, pair in energy.items():
         t, E = (np.asarray(a, dtype=float).reshape(-1) for a in pair)
         if t.shape != E.shape:
-            raise OutputError(f"energy curve {name!r}: t and E differ in length ({t.size} vs {E.size})")
+            raise OutputError(
+                f"energy curve {name!r}: t and E differ in length ({t.size} vs {E.size})"
+            )
         curves[re.sub(r"[^A-Za-z0-9_.-]", "_", str(name))] = (str(name), t, E)
     return C, curves
 
 
-def write_analysis_rrd(path, coupling: np.ndarray, level_names: list[str],
-                       energy: dict[str, tuple[np.ndarray, np.ndarray]], robot_name: str = "robot",
-                       hierarchy: str = "") -> None:
+def write_analysis_rrd(
+    path,
+    coupling: np.ndarray,
+    level_names: list[str],
+    energy: dict[str, tuple[np.ndarray, np.ndarray]],
+    robot_name: str = "robot",
+    hierarchy: str = "",
+) -> None:
     """:func:`record_analysis` to the file ``path`` only (written atomically)."""
-    record_analysis(RerunTargets(rrd=Path(path)), coupling, level_names, energy, robot_name, hierarchy)
+    record_analysis(
+        RerunTargets(rrd=Path(path)), coupling, level_names, energy, robot_name, hierarchy
+    )

@@ -30,8 +30,10 @@ def recording_name(robot_name: str, tracks, live: bool = False) -> str:
     """``"talos com-step: Int. over CoM, HRO (rigid plant, embedded QP)"``, `` (live)`` while
     streamed during the run."""
     opts = tracks[0].res.options
-    name = (f"{robot_name} {tracks[0].res.experiment}: {', '.join(tr.label for tr in tracks)} "
-            f"({opts.get('plant', '?')} plant, {opts.get('backend', '?')} QP)")
+    name = (
+        f"{robot_name} {tracks[0].res.experiment}: {', '.join(tr.label for tr in tracks)} "
+        f"({opts.get('plant', '?')} plant, {opts.get('backend', '?')} QP)"
+    )
     return name + (" (live)" if live else "")
 
 
@@ -43,10 +45,15 @@ def _series_view(key: str, name: str, legend: str | None = None, y_range=None):
     """A time-series view of ``plots/<key>``: legend in a corner off the curves, or hidden."""
     import rerun.blueprint as rrb
 
-    legend_arch = (rrb.archetypes.PlotLegend(legend, visible=True) if legend
-                   else rrb.archetypes.PlotLegend(visible=False))
+    legend_arch = (
+        rrb.archetypes.PlotLegend(legend, visible=True)
+        if legend
+        else rrb.archetypes.PlotLegend(visible=False)
+    )
     axis = rrb.archetypes.ScalarAxis(range=y_range, zoom_lock=True) if y_range else None
-    return rrb.TimeSeriesView(origin=f"plots/{key}", name=name, plot_legend=legend_arch, axis_y=axis)
+    return rrb.TimeSeriesView(
+        origin=f"plots/{key}", name=name, plot_legend=legend_arch, axis_y=axis
+    )
 
 
 def simulation_blueprint(robot_name: str, tracks):
@@ -58,7 +65,9 @@ def simulation_blueprint(robot_name: str, tracks):
     import rerun.blueprint as rrb
 
     return rrb.Blueprint(
-        rrb.Horizontal(_scene_column(robot_name, tracks), _plot_column(tracks), column_shares=[3, 2]),
+        rrb.Horizontal(
+            _scene_column(robot_name, tracks), _plot_column(tracks), column_shares=[3, 2]
+        ),
         rrb.TimePanel(timeline=TIMELINE, state="collapsed"),
         rrb.BlueprintPanel(state="collapsed"),
         rrb.SelectionPanel(state="collapsed"),
@@ -71,18 +80,36 @@ def _scene_column(robot_name: str, tracks):
     import rerun.blueprint as rrb
 
     half = 0.5 * (len(tracks) - 1) * ROBOT_SPACING
-    eye = rrb.archetypes.EyeControls3D(position=[1.8 + 0.75 * half, -1.25 - 0.85 * half, 1.55],
-                                       look_target=[0.0, 0.0, 0.72], eye_up=[0.0, 0.0, 1.0])
-    scene = rrb.Spatial3DView(origin="world", name=f"{robot_name}: {experiment_title(tracks[0].res)}",
-                              eye_controls=eye,
-                              line_grid=rrb.archetypes.LineGrid3D(visible=True, spacing=0.25))
+    eye = rrb.archetypes.EyeControls3D(
+        position=[1.8 + 0.75 * half, -1.25 - 0.85 * half, 1.55],
+        look_target=[0.0, 0.0, 0.72],
+        eye_up=[0.0, 0.0, 1.0],
+    )
+    scene = rrb.Spatial3DView(
+        origin="world",
+        name=f"{robot_name}: {experiment_title(tracks[0].res)}",
+        eye_controls=eye,
+        line_grid=rrb.archetypes.LineGrid3D(visible=True, spacing=0.25),
+    )
     floor = rrb.Spatial3DView(
-        origin="world", name="balance from above: support polygon, CoM projection (orange), net CoP (white)",
-        contents=[f"+ world/{tr.name}/{part}" for tr in tracks
-                  for part in ("support/**", "com/ground", "com/ground_desired", "contacts/sole_l/cop",
-                               "contacts/sole_r/cop")],
-        eye_controls=rrb.archetypes.EyeControls3D(position=[0.01, 0.0, 0.35 + 0.25 * half],
-                                                  look_target=[0.01, 0.0, 0.0], eye_up=[-1.0, 0.0, 0.0]),
+        origin="world",
+        name="balance from above: support polygon, CoM projection (orange), net CoP (white)",
+        contents=[
+            f"+ world/{tr.name}/{part}"
+            for tr in tracks
+            for part in (
+                "support/**",
+                "com/ground",
+                "com/ground_desired",
+                "contacts/sole_l/cop",
+                "contacts/sole_r/cop",
+            )
+        ],
+        eye_controls=rrb.archetypes.EyeControls3D(
+            position=[0.01, 0.0, 0.35 + 0.25 * half],
+            look_target=[0.01, 0.0, 0.0],
+            eye_up=[-1.0, 0.0, 0.0],
+        ),
         line_grid=rrb.archetypes.LineGrid3D(visible=True, spacing=0.05),
     )
     return rrb.Vertical(scene, floor, row_shares=[3, 1])
@@ -98,8 +125,12 @@ def _plot_column(tracks):
         return QUANTITIES[key].label + (" (right, left)" if key.startswith("hand") else "")
 
     qp = rrb.Vertical(
-        _series_view("relaxation", "QP scale factors s (1 = task wrench applied in full)", "LeftBottom",
-                     (0.0, 1.05)),
+        _series_view(
+            "relaxation",
+            "QP scale factors s (1 = task wrench applied in full)",
+            "LeftBottom",
+            (0.0, 1.05),
+        ),
         rrb.StateTimelineView(origin="plots/qp_status", name="controller status / contact model"),
         name="QP",
     )
@@ -107,13 +138,24 @@ def _plot_column(tracks):
         qp,
         rrb.Vertical(*[_series_view(k, title(k)) for k in others], name="other errors"),
         _series_view("normal_force", "sole normal forces [N]", "LeftBottom"),
-        *[rrb.TimeSeriesView(origin=f"plots/torques/{tr.name}", name=f"torques {tr.label} [Nm]",
-                             plot_legend=rrb.archetypes.PlotLegend(visible=False)) for tr in tracks],
+        *[
+            rrb.TimeSeriesView(
+                origin=f"plots/torques/{tr.name}",
+                name=f"torques {tr.label} [Nm]",
+                plot_legend=rrb.archetypes.PlotLegend(visible=False),
+            )
+            for tr in tracks
+        ],
         rrb.TextDocumentView(origin="info/summary", name="summary"),
         active_tab=0,
     )
-    return rrb.Vertical(_series_view("command", "command input (reference)"), _series_view(first, title(first)),
-                        _series_view(second, title(second)), tabs, row_shares=[0.7, 1.0, 1.0, 1.9])
+    return rrb.Vertical(
+        _series_view("command", "command input (reference)"),
+        _series_view(first, title(first)),
+        _series_view(second, title(second)),
+        tabs,
+        row_shares=[0.7, 1.0, 1.0, 1.9],
+    )
 
 
 def analysis_blueprint(robot_name: str, hierarchy: str):
@@ -126,12 +168,17 @@ def analysis_blueprint(robot_name: str, hierarchy: str):
             rrb.Vertical(
                 rrb.Horizontal(
                     rrb.TensorView(origin="analysis/coupling", name=f"coupling {title} (0 to 1)"),
-                    rrb.TensorView(origin="analysis/coupling_log10", name="log10 coupling (-8 to 0)"),
+                    rrb.TensorView(
+                        origin="analysis/coupling_log10", name="log10 coupling (-8 to 0)"
+                    ),
                 ),
                 rrb.TextDocumentView(origin="analysis/coupling_table", name="coupling table"),
             ),
-            rrb.TimeSeriesView(origin="energy", name="energy [J]",
-                               plot_legend=rrb.archetypes.PlotLegend("RightTop", visible=True)),
+            rrb.TimeSeriesView(
+                origin="energy",
+                name="energy [J]",
+                plot_legend=rrb.archetypes.PlotLegend("RightTop", visible=True),
+            ),
         ),
         rrb.TimePanel(timeline=TIMELINE, state="collapsed"),
         rrb.BlueprintPanel(state="collapsed"),

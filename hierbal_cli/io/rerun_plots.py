@@ -26,17 +26,27 @@ from .rerun_scene import TIMELINE, shade
 #: The torques are plotted at 1 kHz / TORQUE_DECIMATE (250 Hz: far above their bandwidth).
 TORQUE_DECIMATE = 4
 #: Colour of each status of the step in the state timeline (green: all task wrenches applied).
-STATUS_COLORS = {"ok": (60, 160, 60), "relaxed": (230, 170, 0), "singular": (70, 130, 230),
-                 "qp_fallback": (210, 30, 30), "bad_input": (150, 0, 0), "recovered": (170, 80, 200),
-                 "saturated": (240, 110, 20)}
-_CONTACT_STATES = (("inside", "contact wrench inside the contact model", (60, 160, 60)),
-                   ("violated", "contact wrench outside the contact model", (210, 30, 30)))
+STATUS_COLORS = {
+    "ok": (60, 160, 60),
+    "relaxed": (230, 170, 0),
+    "singular": (70, 130, 230),
+    "qp_fallback": (210, 30, 30),
+    "bad_input": (150, 0, 0),
+    "recovered": (170, 80, 200),
+    "saturated": (240, 110, 20),
+}
+_CONTACT_STATES = (
+    ("inside", "contact wrench inside the contact model", (60, 160, 60)),
+    ("violated", "contact wrench outside the contact model", (210, 30, 30)),
+)
 
 
 def joint_palette(n: int) -> list[tuple[int, int, int]]:
     """n distinct colours (HSV wheel)."""
-    return [tuple(int(round(255 * c)) for c in colorsys.hsv_to_rgb(k / max(n, 1), 0.75, 0.9))
-            for k in range(n)]
+    return [
+        tuple(int(round(255 * c)) for c in colorsys.hsv_to_rgb(k / max(n, 1), 0.75, 0.9))
+        for k in range(n)
+    ]
 
 
 def log_plots_static(rec, robot, tracks) -> None:
@@ -51,24 +61,50 @@ def log_plots_static(rec, robot, tracks) -> None:
             "com_pos_err": ([lab], [c], [2.0]),
             "com_rot_err": ([lab], [c], [2.0]),
             "command": ([lab], [c], [1.5]),
-            "relaxation": ([f"{lab} s_interaction", f"{lab} s_com", f"{lab} s_posture"],
-                           [c, light, dark], [2.0, 1.5, 1.0]),
-            "normal_force": ([f"{lab} left", f"{lab} right", f"{lab} left cmd", f"{lab} right cmd"],
-                             [light, c, light, dark], [1.5] * 4),
+            "relaxation": (
+                [f"{lab} s_interaction", f"{lab} s_com", f"{lab} s_posture"],
+                [c, light, dark],
+                [2.0, 1.5, 1.0],
+            ),
+            "normal_force": (
+                [f"{lab} left", f"{lab} right", f"{lab} left cmd", f"{lab} right cmd"],
+                [light, c, light, dark],
+                [1.5] * 4,
+            ),
         }
         for key, (names, colors, widths) in styles.items():
             visible = [True, True, False, False] if key == "normal_force" else None
-            rec.log(f"plots/{key}/{tr.name}", rr.SeriesLines(names=names, colors=colors, widths=widths,
-                                                            visible_series=visible), static=True)
+            rec.log(
+                f"plots/{key}/{tr.name}",
+                rr.SeriesLines(names=names, colors=colors, widths=widths, visible_series=visible),
+                static=True,
+            )
         joints = [j.removesuffix("_joint") for j in (tr.res.joint_names or robot.joint_names)]
-        rec.log(f"plots/torques/{tr.name}", rr.SeriesLines(names=joints, colors=joint_palette(len(joints)),
-                                                          widths=[1.0] * len(joints)), static=True)
-        rec.log(f"plots/qp_status/{tr.name}/controller", rr.StateConfiguration(
-            values=[name for name, _ in STATUSES], labels=[f"{lab}: {name}" for name, _ in STATUSES],
-            colors=[STATUS_COLORS.get(name, (128, 128, 128)) for name, _ in STATUSES]), static=True)
-        rec.log(f"plots/qp_status/{tr.name}/contact", rr.StateConfiguration(
-            values=[v for v, _, _ in _CONTACT_STATES], labels=[f"{lab}: {d}" for _, d, _ in _CONTACT_STATES],
-            colors=[col for _, _, col in _CONTACT_STATES]), static=True)
+        rec.log(
+            f"plots/torques/{tr.name}",
+            rr.SeriesLines(
+                names=joints, colors=joint_palette(len(joints)), widths=[1.0] * len(joints)
+            ),
+            static=True,
+        )
+        rec.log(
+            f"plots/qp_status/{tr.name}/controller",
+            rr.StateConfiguration(
+                values=[name for name, _ in STATUSES],
+                labels=[f"{lab}: {name}" for name, _ in STATUSES],
+                colors=[STATUS_COLORS.get(name, (128, 128, 128)) for name, _ in STATUSES],
+            ),
+            static=True,
+        )
+        rec.log(
+            f"plots/qp_status/{tr.name}/contact",
+            rr.StateConfiguration(
+                values=[v for v, _, _ in _CONTACT_STATES],
+                labels=[f"{lab}: {d}" for _, d, _ in _CONTACT_STATES],
+                colors=[col for _, _, col in _CONTACT_STATES],
+            ),
+            static=True,
+        )
 
 
 def _grid(lo: int, hi: int, d: int) -> np.ndarray:
@@ -76,7 +112,9 @@ def _grid(lo: int, hi: int, d: int) -> np.ndarray:
     return np.arange(-(-lo // d) * d, hi, d)
 
 
-def log_plots_block(rec, robot, tracks, k0: int, k1: int, n_rows: list[int], decimate: int = 1) -> None:
+def log_plots_block(
+    rec, robot, tracks, k0: int, k1: int, n_rows: list[int], decimate: int = 1
+) -> None:
     """Rows ``[k0, k1)`` of every track's series (a track with fewer rows stops at its last),
     every ``decimate``-th row (the status at every row: only its changes are logged)."""
     for tr, n in zip(tracks, n_rows):
@@ -96,8 +134,12 @@ def _log_track_rows(rec, robot, tr, lo: int, hi: int, decimate: int) -> None:
 
     def send(key, values, at=times):
         values = np.asarray(values, dtype=float).reshape(len(values), -1)
-        rec.send_columns(f"plots/{key}/{tr.name}", indexes=[at], columns=rr.Scalars.columns(scalars=values),
-                         strict=True)
+        rec.send_columns(
+            f"plots/{key}/{tr.name}",
+            indexes=[at],
+            columns=rr.Scalars.columns(scalars=values),
+            strict=True,
+        )
 
     if rows.size:
         view = {k: v[rows] for k, v in S.items() if k in ("e_int", "e_c")}
@@ -108,16 +150,34 @@ def _log_track_rows(rec, robot, tr, lo: int, hi: int, decimate: int) -> None:
             send("command", cmd.values)
         send("relaxation", S["s"][rows])
         F_bal = S["F_bal"][rows].reshape(-1, 2, 6)
-        send("normal_force", np.column_stack([S["F_sole"][rows, 0, 2], S["F_sole"][rows, 1, 2],
-                                              F_bal[:, 0, 2], F_bal[:, 1, 2]]))
+        send(
+            "normal_force",
+            np.column_stack(
+                [S["F_sole"][rows, 0, 2], S["F_sole"][rows, 1, 2], F_bal[:, 0, 2], F_bal[:, 1, 2]]
+            ),
+        )
     tk = _grid(lo, hi, max(TORQUE_DECIMATE, decimate))
     if tk.size:
         send("torques", S["tau"][tk], at=rr.TimeColumn(TIMELINE, duration=S["t"][tk]))
     names = [name for name, _ in STATUSES]
-    _send_changes(rec, f"plots/qp_status/{tr.name}/controller", S["t"], S["status"], lo, hi,
-                  lambda c: names[int(c)] if 0 <= int(c) < len(names) else f"code {int(c)}")
-    _send_changes(rec, f"plots/qp_status/{tr.name}/contact", S["t"], S["violated"], lo, hi,
-                  lambda v: "violated" if v else "inside")
+    _send_changes(
+        rec,
+        f"plots/qp_status/{tr.name}/controller",
+        S["t"],
+        S["status"],
+        lo,
+        hi,
+        lambda c: names[int(c)] if 0 <= int(c) < len(names) else f"code {int(c)}",
+    )
+    _send_changes(
+        rec,
+        f"plots/qp_status/{tr.name}/contact",
+        S["t"],
+        S["violated"],
+        lo,
+        hi,
+        lambda v: "violated" if v else "inside",
+    )
 
 
 def _send_changes(rec, ent: str, t, codes, lo: int, hi: int, name_of) -> None:
@@ -125,46 +185,65 @@ def _send_changes(rec, ent: str, t, codes, lo: int, hi: int, name_of) -> None:
     changes in ``[lo, hi)``."""
     import rerun as rr
 
-    c = np.asarray(codes[max(lo - 1, 0):hi])
+    c = np.asarray(codes[max(lo - 1, 0) : hi])
     changed = np.flatnonzero(c[1:] != c[:-1]) + 1
     idx = (changed + max(lo - 1, 0)).tolist()
     if lo == 0:
         idx = [0] + [i for i in idx if i != 0]
     if not idx:
         return
-    rec.send_columns(ent, indexes=[rr.TimeColumn(TIMELINE, duration=np.asarray(t)[idx])],
-                     columns=rr.StateChange.columns(state=[name_of(codes[i]) for i in idx]), strict=True)
+    rec.send_columns(
+        ent,
+        indexes=[rr.TimeColumn(TIMELINE, duration=np.asarray(t)[idx])],
+        columns=rr.StateChange.columns(state=[name_of(codes[i]) for i in idx]),
+        strict=True,
+    )
 
 
 def summary_markdown(tracks, robot_name: str) -> str:
     """Every run's metrics (mm, deg) and counters, and what the 3D scene draws."""
     results = [tr.res for tr in tracks]
-    head = [f"**{r.experiment}** / {tr.label}: {r.description} (plant {r.options.get('plant', '?')}, "
-            f"backend {r.options.get('backend', '?')}"
-            + (f", fell at {r.time_of_fall:.3f} s" if r.fell else "") + ")"
-            for tr, r in zip(tracks, results)]
-    lines = ["| metric | " + " | ".join(tr.label for tr in tracks) + " |", "|---|" + "---|" * len(tracks)]
+    head = [
+        f"**{r.experiment}** / {tr.label}: {r.description} (plant {r.options.get('plant', '?')}, "
+        f"backend {r.options.get('backend', '?')}"
+        + (f", fell at {r.time_of_fall:.3f} s" if r.fell else "")
+        + ")"
+        for tr, r in zip(tracks, results)
+    ]
+    lines = [
+        "| metric | " + " | ".join(tr.label for tr in tracks) + " |",
+        "|---|" + "---|" * len(tracks),
+    ]
     for k in sorted({k for r in results for k in r.metrics}):
         vals = [r.metrics.get(k) for r in results]
-        lines.append(f"| {k} | " + " | ".join("" if v is None else format_metric(k, v) for v in vals) + " |")
+        lines.append(
+            f"| {k} | " + " | ".join("" if v is None else format_metric(k, v) for v in vals) + " |"
+        )
     for key, text in COUNTERS:
-        lines.append(f"| {text} | " + " | ".join(str(r.counts.get(key, "")) for r in results) + " |")
+        lines.append(
+            f"| {text} | " + " | ".join(str(r.counts.get(key, "")) for r in results) + " |"
+        )
     rt = [f"{r.sim_time_s / r.wall_time_s:.1f}x" if r.wall_time_s else "" for r in results]
     lines.append("| real-time factor | " + " | ".join(rt) + " |")
-    legend = ("**Scene** (" + robot_name + "): orange sphere = CoM, green = its reference, with their "
-              "floor projections and the plumb line; coloured outline on the floor = support polygon, "
-              "white dot = net CoP; thick arrows = measured sole forces rising to their CoPs, thin light "
-              "arrows = commanded F_bal (drawn 4 cm outside the foot); purple arrows = external loads "
-              "(hand loads, pushes), labelled in N; axes = hand frames and CoM frame (large: actual, "
-              "small: desired).")
+    legend = (
+        "**Scene** (" + robot_name + "): orange sphere = CoM, green = its reference, with their "
+        "floor projections and the plumb line; coloured outline on the floor = support polygon, "
+        "white dot = net CoP; thick arrows = measured sole forces rising to their CoPs, thin light "
+        "arrows = commanded F_bal (drawn 4 cm outside the foot); purple arrows = external loads "
+        "(hand loads, pushes), labelled in N; axes = hand frames and CoM frame (large: actual, "
+        "small: desired)."
+    )
     return "\n\n".join(head) + "\n\n" + "\n".join(lines) + "\n\n" + legend + "\n"
 
 
 def log_summary(rec, tracks, robot_name: str) -> None:
     import rerun as rr
 
-    rec.log("info/summary", rr.TextDocument(summary_markdown(tracks, robot_name),
-                                            media_type=rr.MediaType.MARKDOWN), static=True)
+    rec.log(
+        "info/summary",
+        rr.TextDocument(summary_markdown(tracks, robot_name), media_type=rr.MediaType.MARKDOWN),
+        static=True,
+    )
 
 
 def entity_name(text: str) -> str:

@@ -88,8 +88,17 @@ def log_scene_static(rec, assets, tracks, opacity: float = 1.0) -> None:
     for tr in tracks:
         p, light = f"world/{tr.name}", shade(tr.color, 0.55)
         rec.log(p, rr.Transform3D(translation=[0.0, tr.offset_y, 0.0]), static=True)
-        rec.log(f"{p}/label", rr.Points3D([[0.0, 0.0, LABEL_HEIGHT]], radii=0.005, colors=[tr.color],
-                                          labels=[tr.label], show_labels=True), static=True)
+        rec.log(
+            f"{p}/label",
+            rr.Points3D(
+                [[0.0, 0.0, LABEL_HEIGHT]],
+                radii=0.005,
+                colors=[tr.color],
+                labels=[tr.label],
+                show_labels=True,
+            ),
+            static=True,
+        )
         styles = {
             "com/actual": rr.Points3D.from_fields(colors=[(255, 140, 0)], radii=[0.025]),
             "com/desired": rr.Points3D.from_fields(colors=[(0, 200, 120)], radii=[0.018]),
@@ -101,13 +110,25 @@ def log_scene_static(rec, assets, tracks, opacity: float = 1.0) -> None:
             "support/cop": rr.Points3D.from_fields(colors=[(255, 255, 255)], radii=[0.02]),
         }
         for side in ("sole_l", "sole_r"):
-            styles[f"contacts/{side}/force"] = rr.Arrows3D.from_fields(colors=[tr.color], radii=[0.009])
-            styles[f"contacts/{side}/force_cmd"] = rr.Arrows3D.from_fields(colors=[light], radii=[0.004])
-            styles[f"contacts/{side}/cop"] = rr.Points3D.from_fields(colors=[(230, 60, 0)], radii=[0.012])
+            styles[f"contacts/{side}/force"] = rr.Arrows3D.from_fields(
+                colors=[tr.color], radii=[0.009]
+            )
+            styles[f"contacts/{side}/force_cmd"] = rr.Arrows3D.from_fields(
+                colors=[light], radii=[0.004]
+            )
+            styles[f"contacts/{side}/cop"] = rr.Points3D.from_fields(
+                colors=[(230, 60, 0)], radii=[0.012]
+            )
         for ent, style in styles.items():
             rec.log(f"{p}/{ent}", style, static=True)
-        for key, length in (("hand_l", 0.12), ("hand_r", 0.12), ("hand_l_d", 0.07), ("hand_r_d", 0.07),
-                            ("com", 0.18), ("com_d", 0.10)):
+        for key, length in (
+            ("hand_l", 0.12),
+            ("hand_r", 0.12),
+            ("hand_l_d", 0.07),
+            ("hand_r_d", 0.07),
+            ("com", 0.18),
+            ("com_d", 0.10),
+        ):
             rec.log(f"{p}/frames/{key}", rr.TransformAxes3D(length), static=True)
 
 
@@ -115,17 +136,29 @@ def _log_asset(rec, ent: str, a, n: int, opacity: float) -> None:
     """One shape, static; a primitive repeats its size for its ``n`` instances."""
     import rerun as rr
 
-    rgba = tuple(int(round(255 * c)) for c in a.color[:3]) + (int(round(255 * a.color[3] * opacity)),)
+    rgba = tuple(int(round(255 * c)) for c in a.color[:3]) + (
+        int(round(255 * a.color[3] * opacity)),
+    )
     if a.kind == "mesh":
         rec.log(ent, rr.Asset3D(path=a.mesh_path, albedo_factor=rgba), static=True)
     elif a.kind == "box":
-        rec.log(ent, rr.Boxes3D(half_sizes=[a.size] * n, colors=[rgba], fill_mode="solid"), static=True)
+        rec.log(
+            ent, rr.Boxes3D(half_sizes=[a.size] * n, colors=[rgba], fill_mode="solid"), static=True
+        )
     elif a.kind == "cylinder":
-        rec.log(ent, rr.Cylinders3D(radii=[a.size[0]] * n, lengths=[a.size[1]] * n, colors=[rgba],
-                                    fill_mode="solid"), static=True)
+        rec.log(
+            ent,
+            rr.Cylinders3D(
+                radii=[a.size[0]] * n, lengths=[a.size[1]] * n, colors=[rgba], fill_mode="solid"
+            ),
+            static=True,
+        )
     elif a.kind == "sphere":
-        rec.log(ent, rr.Ellipsoids3D(half_sizes=[[a.size[0]] * 3] * n, colors=[rgba], fill_mode="solid"),
-                static=True)
+        rec.log(
+            ent,
+            rr.Ellipsoids3D(half_sizes=[[a.size[0]] * 3] * n, colors=[rgba], fill_mode="solid"),
+            static=True,
+        )
 
 
 @dataclass
@@ -147,19 +180,33 @@ def _kinematics(robot, visual, S: dict, rows: np.ndarray, n_rows: int) -> _Kinem
     R_wj, p_wj = joint_placements(robot.model, Q)
     geoms = visual.geometries
     if geoms:
-        R_wg, p_wg = compose(R_wj, p_wj, np.array([g.parent_joint for g in geoms]),
-                             np.stack([g.R_jg for g in geoms]), np.stack([g.p_jg for g in geoms]))
+        R_wg, p_wg = compose(
+            R_wj,
+            p_wj,
+            np.array([g.parent_joint for g in geoms]),
+            np.stack([g.R_jg for g in geoms]),
+            np.stack([g.p_jg for g in geoms]),
+        )
         quat_wg = quat_xyzw_from_rot(R_wg)
     else:
         quat_wg, p_wg = np.zeros((len(rows), 0, 4)), np.zeros((len(rows), 0, 3))
-    frames = [robot.model.frames[robot.frame_ids[k]] for k in ("sole_l", "sole_r", "hand_l", "hand_r", "hip")]
-    R_wf, p_wf = compose(R_wj, p_wj, np.array([f.parentJoint for f in frames]),
-                         np.stack([np.array(f.placement.rotation) for f in frames]),
-                         np.stack([np.array(f.placement.translation) for f in frames]))
+    frames = [
+        robot.model.frames[robot.frame_ids[k]]
+        for k in ("sole_l", "sole_r", "hand_l", "hand_r", "hip")
+    ]
+    R_wf, p_wf = compose(
+        R_wj,
+        p_wj,
+        np.array([f.parentJoint for f in frames]),
+        np.stack([np.array(f.placement.rotation) for f in frames]),
+        np.stack([np.array(f.placement.translation) for f in frames]),
+    )
     return _Kinematics(quat_wg, p_wg, R_wf, p_wf, R_wj, p_wj)
 
 
-def log_scene_block(rec, robot, visual, assets, tracks, rows: np.ndarray, n_rows: list[int]) -> None:
+def log_scene_block(
+    rec, robot, visual, assets, tracks, rows: np.ndarray, n_rows: list[int]
+) -> None:
     """The 3D frames at the series rows ``rows`` (one time stamp each) of every track;
     ``n_rows[i]``: the rows track i has (its robot holds its last pose after them, its overlays
     stop)."""
@@ -172,13 +219,26 @@ def log_scene_block(rec, robot, visual, assets, tracks, rows: np.ndarray, n_rows
     longest = max(live, key=lambda i: n_rows[i])
     t = tracks[longest].series["t"][np.minimum(rows, n_rows[longest] - 1)]
     kin = {i: _kinematics(robot, visual, tracks[i].series, rows, n_rows[i]) for i in live}
-    _log_robots(rec, visual, assets, [tracks[i] for i in live], [kin[i] for i in live],
-                rr.TimeColumn(TIMELINE, duration=t))
+    _log_robots(
+        rec,
+        visual,
+        assets,
+        [tracks[i] for i in live],
+        [kin[i] for i in live],
+        rr.TimeColumn(TIMELINE, duration=t),
+    )
     for i in live:
         sel = rows < n_rows[i]
         if np.any(sel):
-            _log_overlays(rec, robot, tracks[i], rows[sel], kin[i], sel,
-                          rr.TimeColumn(TIMELINE, duration=t[sel]))
+            _log_overlays(
+                rec,
+                robot,
+                tracks[i],
+                rows[sel],
+                kin[i],
+                sel,
+                rr.TimeColumn(TIMELINE, duration=t[sel]),
+            )
 
 
 def _log_robots(rec, visual, assets, tracks, kins, times) -> None:
@@ -188,22 +248,28 @@ def _log_robots(rec, visual, assets, tracks, kins, times) -> None:
     F = kins[0].p_wg.shape[0]
     for a in assets:
         m = list(a.members)
-        p = np.concatenate([k.p_wg[:, m] + np.array([0.0, tr.offset_y, 0.0]) for tr, k in zip(tracks, kins)],
-                           axis=1)  # (F, M K, 3)
+        p = np.concatenate(
+            [k.p_wg[:, m] + np.array([0.0, tr.offset_y, 0.0]) for tr, k in zip(tracks, kins)],
+            axis=1,
+        )  # (F, M K, 3)
         quat = np.concatenate([k.quat_wg[:, m] for k in kins], axis=1)
         n = p.shape[1]
         if a.kind == "mesh":
             scales = np.tile(np.array([visual.geometries[g].scale for g in m] * len(kins)), (F, 1))
-            cols = rr.InstancePoses3D.columns(translations=p.reshape(-1, 3), quaternions=quat.reshape(-1, 4),
-                                              scales=scales)
+            cols = rr.InstancePoses3D.columns(
+                translations=p.reshape(-1, 3), quaternions=quat.reshape(-1, 4), scales=scales
+            )
         elif a.kind == "box":
             cols = rr.Boxes3D.columns(centers=p.reshape(-1, 3), quaternions=quat.reshape(-1, 4))
         elif a.kind == "cylinder":
             cols = rr.Cylinders3D.columns(centers=p.reshape(-1, 3), quaternions=quat.reshape(-1, 4))
         else:
-            cols = rr.Ellipsoids3D.columns(centers=p.reshape(-1, 3), quaternions=quat.reshape(-1, 4))
-        rec.send_columns(f"world/robots/{a.key}", indexes=[times], columns=cols.partition([n] * F),
-                         strict=True)
+            cols = rr.Ellipsoids3D.columns(
+                centers=p.reshape(-1, 3), quaternions=quat.reshape(-1, 4)
+            )
+        rec.send_columns(
+            f"world/robots/{a.key}", indexes=[times], columns=cols.partition([n] * F), strict=True
+        )
 
 
 def _log_overlays(rec, robot, tr: Track, rows, kin: _Kinematics, sel, times) -> None:
@@ -214,22 +280,39 @@ def _log_overlays(rec, robot, tr: Track, rows, kin: _Kinematics, sel, times) -> 
     R_wf, p_wf = kin.R_wf[sel], kin.p_wf[sel]
     quat_wf = quat_xyzw_from_rot(R_wf)
     com, com_d = S["com"][rows], S["com_d"][rows]
-    poses = {"hand_l": (p_wf[:, 2], quat_wf[:, 2]), "hand_r": (p_wf[:, 3], quat_wf[:, 3]),
-             "hand_l_d": (S["hand_pos_d"][rows, 0], S["hand_quat_d"][rows, 0]),
-             "hand_r_d": (S["hand_pos_d"][rows, 1], S["hand_quat_d"][rows, 1]),
-             "com": (com, quat_wf[:, 4]), "com_d": (com_d, S["hip_quat_d"][rows])}
+    poses = {
+        "hand_l": (p_wf[:, 2], quat_wf[:, 2]),
+        "hand_r": (p_wf[:, 3], quat_wf[:, 3]),
+        "hand_l_d": (S["hand_pos_d"][rows, 0], S["hand_quat_d"][rows, 0]),
+        "hand_r_d": (S["hand_pos_d"][rows, 1], S["hand_quat_d"][rows, 1]),
+        "com": (com, quat_wf[:, 4]),
+        "com_d": (com_d, S["hip_quat_d"][rows]),
+    }
     for key, (pos, quat) in poses.items():
-        rec.send_columns(f"{p}/frames/{key}", indexes=[times],
-                         columns=rr.Transform3D.columns(translation=pos, quaternion=quat), strict=True)
-    points = {"com/actual": com, "com/desired": com_d, "com/ground": com * _GROUND + _ABOVE,
-              "com/ground_desired": com_d * _GROUND + 2 * _ABOVE, "support/cop": _net_cop(S, rows)}
+        rec.send_columns(
+            f"{p}/frames/{key}",
+            indexes=[times],
+            columns=rr.Transform3D.columns(translation=pos, quaternion=quat),
+            strict=True,
+        )
+    points = {
+        "com/actual": com,
+        "com/desired": com_d,
+        "com/ground": com * _GROUND + _ABOVE,
+        "com/ground_desired": com_d * _GROUND + 2 * _ABOVE,
+        "support/cop": _net_cop(S, rows),
+    }
     for key, pos in points.items():
         send_points(rec, f"{p}/{key}", times, pos)
     send_strips(rec, f"{p}/com/plumb", times, [[np.stack([c, c * _GROUND])] for c in com])
     soles = [_sole_outline(robot, R_wf[:, s], p_wf[:, s]) for s in range(2)]  # (F, 5, 3) each
     send_strips(rec, f"{p}/support/soles", times, [[a, b] for a, b in zip(*soles)])
-    send_strips(rec, f"{p}/support/polygon", times,
-                [[_hull_loop(np.concatenate([a[:4], b[:4]]))] for a, b in zip(*soles)])
+    send_strips(
+        rec,
+        f"{p}/support/polygon",
+        times,
+        [[_hull_loop(np.concatenate([a[:4], b[:4]]))] for a, b in zip(*soles)],
+    )
     _log_contacts(rec, p, S, rows, R_wf, p_wf, times)
     _log_loads(rec, robot, p, tr.res, rows, kin, sel, times)
 
@@ -257,18 +340,28 @@ def _log_loads(rec, robot, p: str, res, rows, kin: _Kinematics, sel, times) -> N
     for load in external_loads(robot, res, rows):
         norm = np.linalg.norm(load.force, axis=1, keepdims=True)
         with np.errstate(divide="ignore", invalid="ignore"):
-            vec = np.where(norm > 0, load.force / norm, 0.0) * np.minimum(norm * LOAD_SCALE, LOAD_MAX_LENGTH)
+            vec = np.where(norm > 0, load.force / norm, 0.0) * np.minimum(
+                norm * LOAD_SCALE, LOAD_MAX_LENGTH
+            )
         if load.point is not None:
             at = load.point
         else:
             f = robot.model.frames[robot.model.getFrameId(load.frame)]
-            _, at = compose(kin.R_wj[sel], kin.p_wj[sel], np.array([f.parentJoint]),
-                            np.array([f.placement.rotation]), np.array([f.placement.translation]))
+            _, at = compose(
+                kin.R_wj[sel],
+                kin.p_wj[sel],
+                np.array([f.parentJoint]),
+                np.array([f.placement.rotation]),
+                np.array([f.placement.translation]),
+            )
             at = at[:, 0]
         origin = at if load.name.startswith("load_") else at - vec
         ent = f"{p}/loads/{load.name}"
-        rec.log(ent, rr.Arrows3D.from_fields(colors=[(200, 40, 200)], radii=[0.008], show_labels=True),
-                static=True)
+        rec.log(
+            ent,
+            rr.Arrows3D.from_fields(colors=[(200, 40, 200)], radii=[0.008], show_labels=True),
+            static=True,
+        )
         labels = [f"{np.linalg.norm(f):.0f} N" for f in load.force]
         send_arrows(rec, ent, times, origin, vec, labels=labels)
 
@@ -288,8 +381,9 @@ def _net_cop(S: dict, rows) -> np.ndarray:
 def _sole_outline(robot, R_ws, p_ws) -> np.ndarray:
     """(F, 5, 3) closed rectangle of one sole's CoP limits, in world coordinates."""
     (x0, x1), (y0, y1) = robot.config.contact.px, robot.config.contact.py
-    local = np.column_stack([np.where(_CORNERS[:, 0] == 0, x0, x1), np.where(_CORNERS[:, 1] == 0, y0, y1),
-                             np.zeros(5)])
+    local = np.column_stack(
+        [np.where(_CORNERS[:, 0] == 0, x0, x1), np.where(_CORNERS[:, 1] == 0, y0, y1), np.zeros(5)]
+    )
     return np.einsum("fij,cj->fci", R_ws, local) + p_ws[:, None, :]
 
 
@@ -302,8 +396,14 @@ def _hull_loop(points: np.ndarray) -> np.ndarray:
     def half(seq):
         out = []
         for q in seq:
-            while len(out) >= 2 and ((out[-1][0] - out[-2][0]) * (q[1] - out[-2][1])
-                                     - (out[-1][1] - out[-2][1]) * (q[0] - out[-2][0])) <= 0:
+            while (
+                len(out) >= 2
+                and (
+                    (out[-1][0] - out[-2][0]) * (q[1] - out[-2][1])
+                    - (out[-1][1] - out[-2][1]) * (q[0] - out[-2][0])
+                )
+                <= 0
+            ):
                 out.pop()
             out.append(q)
         return out[:-1]
@@ -328,7 +428,9 @@ def send_arrows(rec, ent: str, times, origins, vectors, labels=None) -> None:
     kw = {"labels": [lb for lb, keep in zip(labels, ok) if keep]} if labels is not None else {}
     if not np.any(ok):
         kw = {}
-    cols = rr.Arrows3D.columns(origins=np.asarray(origins)[ok], vectors=np.asarray(vectors)[ok], **kw)
+    cols = rr.Arrows3D.columns(
+        origins=np.asarray(origins)[ok], vectors=np.asarray(vectors)[ok], **kw
+    )
     rec.send_columns(ent, indexes=[times], columns=cols.partition(ok.astype(np.int64)), strict=True)
 
 

@@ -64,10 +64,15 @@ class RerunTargets:
         check_writable(self.rrd)
         if self.connect is not None:
             check_url(self.connect)
-        if self.spawn and sys.platform.startswith("linux") and not (
-                os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
-            raise OutputError("--spawn needs a display (DISPLAY is not set): stream to a viewer elsewhere "
-                              "with --connect URL, or write the recording with --rrd FILE")
+        if (
+            self.spawn
+            and sys.platform.startswith("linux")
+            and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+        ):
+            raise OutputError(
+                "--spawn needs a display (DISPLAY is not set): stream to a viewer elsewhere "
+                "with --connect URL, or write the recording with --rrd FILE"
+            )
 
 
 def check_url(url: str, timeout: float = 2.0) -> None:
@@ -107,8 +112,10 @@ def start_viewer(targets: RerunTargets) -> None:
     try:
         ViewerClient.spawn(port=SPAWN_PORT, hide_welcome_screen=True, detach_process=True)
     except (ConnectionError, RuntimeError, OSError) as exc:
-        raise OutputError(f"--spawn: the Rerun viewer did not start ({exc}): open one with `rerun` and "
-                          f"use --connect, or write the recording with --rrd FILE") from None
+        raise OutputError(
+            f"--spawn: the Rerun viewer did not start ({exc}): open one with `rerun` and "
+            f"use --connect, or write the recording with --rrd FILE"
+        ) from None
 
 
 @contextlib.contextmanager
@@ -157,7 +164,9 @@ def _temporary_file(path: Path) -> str:
     try:
         return str(staged_file(path))
     except OSError as exc:
-        raise OutputError(f"cannot write {path}: {exc.strerror} (choose a writable folder)") from None
+        raise OutputError(
+            f"cannot write {path}: {exc.strerror} (choose a writable folder)"
+        ) from None
 
 
 def _finish(rec, targets: RerunTargets) -> None:
@@ -171,8 +180,10 @@ def _finish(rec, targets: RerunTargets) -> None:
                 raise RuntimeError(f"nothing answers at {url} any more") from None
         rec.flush(timeout_sec=FLUSH_TIMEOUT)
     except RuntimeError as exc:
-        raise OutputError(f"the recording did not reach the viewer ({exc}): check that it still runs at "
-                          f"{', '.join(targets.urls())}") from None
+        raise OutputError(
+            f"the recording did not reach the viewer ({exc}): check that it still runs at "
+            f"{', '.join(targets.urls())}"
+        ) from None
     finally:
         rec.disconnect()
 

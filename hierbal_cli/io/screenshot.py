@@ -41,16 +41,22 @@ def headless_viewer(port: int | None = None) -> Iterator:
     """A headless Rerun viewer on ``port`` (a free one by default), as a ``ViewerClient``; it is
     stopped when the block ends."""
     if not vulkan_available():
-        raise OutputError("a headless viewer needs a Vulkan driver: install mesa-vulkan-drivers (Debian) "
-                          "or a GPU driver")
+        raise OutputError(
+            "a headless viewer needs a Vulkan driver: install mesa-vulkan-drivers (Debian) "
+            "or a GPU driver"
+        )
     from rerun.experimental import ViewerClient
 
     os.environ.setdefault("WGPU_BACKEND", "vulkan")
     try:
-        viewer = ViewerClient.spawn(headless=True, port=port or free_port(), hide_welcome_screen=True)
+        viewer = ViewerClient.spawn(
+            headless=True, port=port or free_port(), hide_welcome_screen=True
+        )
     except (ConnectionError, RuntimeError, OSError) as exc:
-        raise OutputError(f"the headless Rerun viewer did not start ({exc}): check the Vulkan driver "
-                          f"(vulkaninfo) and WGPU_BACKEND=vulkan") from None
+        raise OutputError(
+            f"the headless Rerun viewer did not start ({exc}): check the Vulkan driver "
+            f"(vulkaninfo) and WGPU_BACKEND=vulkan"
+        ) from None
     try:
         yield viewer
     finally:

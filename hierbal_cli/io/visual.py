@@ -55,8 +55,9 @@ def load_visual(robot) -> RobotVisual:
     urdf = str(cfg.urdf_path)
     full = pin.buildModelFromUrdf(urdf, pin.JointModelFreeFlyer())
     try:
-        geom = pin.buildGeomFromUrdf(full, urdf, pin.GeometryType.VISUAL,
-                                     package_dirs=[str(p) for p in cfg.package_dirs])
+        geom = pin.buildGeomFromUrdf(
+            full, urdf, pin.GeometryType.VISUAL, package_dirs=[str(p) for p in cfg.package_dirs]
+        )
     except (ValueError, RuntimeError) as exc:
         msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise ModelError(
@@ -84,21 +85,35 @@ def load_visual(robot) -> RobotVisual:
         name = unique_name(re.sub(r"[^A-Za-z0-9_.-]", "_", go.name), used)
         shape = type(go.geometry).__name__
         color = tuple(float(c) for c in np.clip(np.asarray(go.meshColor, dtype=float), 0.0, 1.0))
-        common = dict(name=name, parent_joint=int(go.parentJoint),
-                      R_jg=np.array(go.placement.rotation), p_jg=np.array(go.placement.translation),
-                      color=color)
+        common = dict(
+            name=name,
+            parent_joint=int(go.parentJoint),
+            R_jg=np.array(go.placement.rotation),
+            p_jg=np.array(go.placement.translation),
+            color=color,
+        )
         if shape == "Box":
             half = tuple(float(h) for h in go.geometry.halfSide)
             out.append(VisualGeometry(kind="box", size=half, **common))
         elif shape == "Cylinder":
-            out.append(VisualGeometry(kind="cylinder", size=(float(go.geometry.radius),
-                                                             2.0 * float(go.geometry.halfLength)),
-                                      **common))
+            out.append(
+                VisualGeometry(
+                    kind="cylinder",
+                    size=(float(go.geometry.radius), 2.0 * float(go.geometry.halfLength)),
+                    **common,
+                )
+            )
         elif shape == "Sphere":
             out.append(VisualGeometry(kind="sphere", size=(float(go.geometry.radius),), **common))
         elif Path(go.meshPath).suffix.lower() in _ASSET_SUFFIXES and Path(go.meshPath).is_file():
-            out.append(VisualGeometry(kind="mesh", mesh_path=Path(go.meshPath),
-                                      scale=tuple(float(s) for s in go.meshScale), **common))
+            out.append(
+                VisualGeometry(
+                    kind="mesh",
+                    mesh_path=Path(go.meshPath),
+                    scale=tuple(float(s) for s in go.meshScale),
+                    **common,
+                )
+            )
         else:
             skipped.append(go.name)
     return RobotVisual(tuple(out), tuple(skipped))
@@ -131,22 +146,48 @@ def quat_xyzw_from_rot(R: np.ndarray) -> np.ndarray:
         d = r[:, 0, 0], r[:, 1, 1], r[:, 2, 2]
         if c == 0:
             s = 2.0 * np.sqrt(np.maximum(1.0 + d[0] + d[1] + d[2], 1e-300))
-            q[sel] = np.stack([(r[:, 2, 1] - r[:, 1, 2]) / s, (r[:, 0, 2] - r[:, 2, 0]) / s,
-                               (r[:, 1, 0] - r[:, 0, 1]) / s, 0.25 * s], axis=1)
+            q[sel] = np.stack(
+                [
+                    (r[:, 2, 1] - r[:, 1, 2]) / s,
+                    (r[:, 0, 2] - r[:, 2, 0]) / s,
+                    (r[:, 1, 0] - r[:, 0, 1]) / s,
+                    0.25 * s,
+                ],
+                axis=1,
+            )
         elif c == 1:
             s = 2.0 * np.sqrt(np.maximum(1.0 + d[0] - d[1] - d[2], 1e-300))
-            q[sel] = np.stack([0.25 * s, (r[:, 0, 1] + r[:, 1, 0]) / s,
-                               (r[:, 0, 2] + r[:, 2, 0]) / s, (r[:, 2, 1] - r[:, 1, 2]) / s],
-                              axis=1)
+            q[sel] = np.stack(
+                [
+                    0.25 * s,
+                    (r[:, 0, 1] + r[:, 1, 0]) / s,
+                    (r[:, 0, 2] + r[:, 2, 0]) / s,
+                    (r[:, 2, 1] - r[:, 1, 2]) / s,
+                ],
+                axis=1,
+            )
         elif c == 2:
             s = 2.0 * np.sqrt(np.maximum(1.0 + d[1] - d[0] - d[2], 1e-300))
-            q[sel] = np.stack([(r[:, 0, 1] + r[:, 1, 0]) / s, 0.25 * s,
-                               (r[:, 1, 2] + r[:, 2, 1]) / s, (r[:, 0, 2] - r[:, 2, 0]) / s],
-                              axis=1)
+            q[sel] = np.stack(
+                [
+                    (r[:, 0, 1] + r[:, 1, 0]) / s,
+                    0.25 * s,
+                    (r[:, 1, 2] + r[:, 2, 1]) / s,
+                    (r[:, 0, 2] - r[:, 2, 0]) / s,
+                ],
+                axis=1,
+            )
         else:
             s = 2.0 * np.sqrt(np.maximum(1.0 + d[2] - d[0] - d[1], 1e-300))
-            q[sel] = np.stack([(r[:, 0, 2] + r[:, 2, 0]) / s, (r[:, 1, 2] + r[:, 2, 1]) / s,
-                               0.25 * s, (r[:, 1, 0] - r[:, 0, 1]) / s], axis=1)
+            q[sel] = np.stack(
+                [
+                    (r[:, 0, 2] + r[:, 2, 0]) / s,
+                    (r[:, 1, 2] + r[:, 2, 1]) / s,
+                    0.25 * s,
+                    (r[:, 1, 0] - r[:, 0, 1]) / s,
+                ],
+                axis=1,
+            )
     q /= np.linalg.norm(q, axis=1, keepdims=True)
     q[q[:, 3] < 0] *= -1.0
     return q.reshape(*shape, 4)
@@ -236,7 +277,14 @@ def mesh_assets(visual: RobotVisual) -> tuple[MeshAsset, ...]:
     for (kind, _, _), members in groups.items():
         g = visual.geometries[members[0]]
         stem = g.mesh_path.stem if kind == "mesh" else g.name
-        out.append(MeshAsset(key=unique_name(re.sub(r"[^A-Za-z0-9_.-]", "_", stem), used),
-                             kind=kind, members=tuple(members), color=g.color,
-                             mesh_path=g.mesh_path, size=g.size))
+        out.append(
+            MeshAsset(
+                key=unique_name(re.sub(r"[^A-Za-z0-9_.-]", "_", stem), used),
+                kind=kind,
+                members=tuple(members),
+                color=g.color,
+                mesh_path=g.mesh_path,
+                size=g.size,
+            )
+        )
     return tuple(out)

@@ -28,6 +28,22 @@ from .schema import (
 from .spec import JointValues, is_identifier
 
 __all__ = [
-    "SCHEMA", "CartesianGains", "ContactParams", "CustomFrame", "Gains", "JointValues", "ModelConfig", "RobotModel",
-    "Workspace", "is_identifier", "known_models", "load_model", "locate_package_data", "models_dir", "parse_config", "resolve_toml", "user_cache_dir", "workspace",
+    "SCHEMA",
+    "CartesianGains",
+    "ContactParams",
+    "CustomFrame",
+    "Gains",
+    "JointValues",
+    "ModelConfig",
+    "RobotModel",
+    "Workspace",
+    "is_identifier",
+    "known_models",
+    "load_model",
+    "locate_package_data",
+    "models_dir",
+    "parse_config",
+    "resolve_toml",
+    "user_cache_dir",
+    "workspace",
 ]

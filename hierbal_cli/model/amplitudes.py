@@ -26,14 +26,22 @@ from .schema import AMPLITUDES
 log = logging.getLogger(__name__)
 
 #: The paper's amplitudes (TORO) and the TORO figures they are scaled against.
-PAPER = {"com_step": 0.05, "com_rotation_deg": 12.0, "hand_step": 0.10, "hand_sine": 0.25, "hand_load": 5.0}
+PAPER = {
+    "com_step": 0.05,
+    "com_rotation_deg": 12.0,
+    "hand_step": 0.10,
+    "hand_sine": 0.25,
+    "hand_load": 5.0,
+}
 TORO_MASS = 76.4  # kg
 TORO_COM_HEIGHT = 0.9  # m, above the soles at the stance (approximate)
 #: Share of the arms' capacity (:func:`arm_capacity`) the scaled hand load may take.
 LOAD_SHARE = 0.6
 
 
-def arm_capacity(model, data, q0: np.ndarray, frame_ids: dict[str, int], tau_max: np.ndarray) -> float:
+def arm_capacity(
+    model, data, q0: np.ndarray, frame_ids: dict[str, int], tau_max: np.ndarray
+) -> float:
     """Largest mass [kg] on each hand held at ``q0`` with ``|τ_j| <= τ_max,j`` on every joint
     between the base and the hands: ``τ = g(q0) + m b``, ``b = g0 Σ_hands J_z,handᵀ`` (n,)."""
     g = pin.computeGeneralizedGravity(model, data, q0)[6:]  # (n,) holding torque without load
@@ -51,7 +59,9 @@ def arm_capacity(model, data, q0: np.ndarray, frame_ids: dict[str, int], tau_max
     return float(cap)
 
 
-def scaled_amplitudes(model, q0: np.ndarray, frame_ids: dict[str, int], tau_max: np.ndarray) -> dict:
+def scaled_amplitudes(
+    model, q0: np.ndarray, frame_ids: dict[str, int], tau_max: np.ndarray
+) -> dict:
     """Every amplitude scaled from the robot (module docstring), with the figures used:
     ``{"amplitudes": {...}, "com_height": h, "mass": m, "arm_capacity": kg}``."""
     data = model.createData()
@@ -61,11 +71,21 @@ def scaled_amplitudes(model, q0: np.ndarray, frame_ids: dict[str, int], tau_max:
     h = float(com[2] - z_soles)
     mass = float(sum(i.mass for i in model.inertias))
     r = max(h, 0.0) / TORO_COM_HEIGHT
-    amp = {k: min(0.5, max(0.001, round(PAPER[k] * r, 3))) for k in ("com_step", "hand_step", "hand_sine")}
+    amp = {
+        k: min(0.5, max(0.001, round(PAPER[k] * r, 3)))
+        for k in ("com_step", "hand_step", "hand_sine")
+    }
     amp["com_rotation_deg"] = PAPER["com_rotation_deg"]
     cap = arm_capacity(model, data, q0, frame_ids, tau_max)
-    amp["hand_load"] = math.floor(10.0 * min(50.0, PAPER["hand_load"] * mass / TORO_MASS, LOAD_SHARE * cap)) / 10.0
-    return {"amplitudes": {k: amp[k] for k in AMPLITUDES}, "com_height": h, "mass": mass, "arm_capacity": cap}
+    amp["hand_load"] = (
+        math.floor(10.0 * min(50.0, PAPER["hand_load"] * mass / TORO_MASS, LOAD_SHARE * cap)) / 10.0
+    )
+    return {
+        "amplitudes": {k: amp[k] for k in AMPLITUDES},
+        "com_height": h,
+        "mass": mass,
+        "arm_capacity": cap,
+    }
 
 
 def with_amplitudes(cfg, model, q0: np.ndarray, frame_ids: dict[str, int], tau_max: np.ndarray):
@@ -78,7 +98,14 @@ def with_amplitudes(cfg, model, q0: np.ndarray, frame_ids: dict[str, int], tau_m
     log.warning(
         "%s: [experiments] gives no %s: scaled from the robot (CoM height %.2f m against TORO's %.1f m, "
         "mass %.1f kg against %.1f kg, arms hold %.1f kg per hand): %s; give them under [experiments] to choose",
-        cfg.toml_path.name, ", ".join(scaled), s["com_height"], TORO_COM_HEIGHT, s["mass"], TORO_MASS,
-        s["arm_capacity"], ", ".join(f"{k} = {v:g}" for k, v in scaled.items()))
+        cfg.toml_path.name,
+        ", ".join(scaled),
+        s["com_height"],
+        TORO_COM_HEIGHT,
+        s["mass"],
+        TORO_MASS,
+        s["arm_capacity"],
+        ", ".join(f"{k} = {v:g}" for k, v in scaled.items()),
+    )
     experiments = {k: cfg.experiments.get(k, scaled.get(k)) for k in AMPLITUDES}
     return replace(cfg, experiments=experiments)

@@ -32,7 +32,8 @@ def check_feasible(model, q0: np.ndarray, frame_ids: dict[str, int], cfg) -> Non
         weight = f_max * N_SOLES
         raise ConfigError(
             f"{toml}: [contact] f_min = {c.f_min:g} N per sole cannot be met: the two soles together carry "
-            f"the weight, {weight:.1f} N ({mass:.2f} kg), so f_min must be at most {f_max:.1f} N: lower it")
+            f"the weight, {weight:.1f} N ({mass:.2f} kg), so f_min must be at most {f_max:.1f} N: lower it"
+        )
     com = pin.centerOfMass(model, data, q0)
     pin.framesForwardKinematics(model, data, q0)
     corners = []
@@ -47,4 +48,5 @@ def check_feasible(model, q0: np.ndarray, frame_ids: dict[str, int], cfg) -> Non
         raise ConfigError(
             f"{toml}: at the stance the CoM (x, y) = ({com[0]:.3f}, {com[1]:.3f}) m is {1e3 * margin.max():.1f} mm "
             f"outside the support polygon of the soles ([contact] px, py): change the stance, the sole frames "
-            f"or the sole rectangles")
+            f"or the sole rectangles"
+        )

@@ -34,18 +34,26 @@ def resolve_toml(name_or_path: str | Path) -> Path:
     try:
         if p.suffix == ".toml":
             if not p.exists():
-                raise ConfigError(f"model TOML {shown(str(p))} does not exist: give an existing file or a model name")
+                raise ConfigError(
+                    f"model TOML {shown(str(p))} does not exist: give an existing file or a model name"
+                )
             if not p.is_file():
-                raise ConfigError(f"model TOML {shown(str(p))} is not a regular file: give a TOML file")
+                raise ConfigError(
+                    f"model TOML {shown(str(p))} is not a regular file: give a TOML file"
+                )
             return p.resolve()
         name = str(name_or_path)
         candidate = models_dir() / f"{name}.toml"
-        if not is_identifier(name) or not candidate.is_file():  # a name never reaches outside models/
+        if (
+            not is_identifier(name) or not candidate.is_file()
+        ):  # a name never reaches outside models/
             raise UnknownModelError(name if len(name) <= 60 else name[:57] + "...", known_models())
         return candidate
     except OSError as exc:  # a name too long for the file system, a symlink loop, ...
-        raise ConfigError(f"model {shown(str(name_or_path))} cannot be read ({exc.strerror}): give a model name "
-                          f"or the path of a model TOML") from None
+        raise ConfigError(
+            f"model {shown(str(name_or_path))} cannot be read ({exc.strerror}): give a model name "
+            f"or the path of a model TOML"
+        ) from None
 
 
 # --------------------------------------------------------------------------- data classes
@@ -63,9 +71,7 @@ def locate_package_data(package: str, relpath: str) -> tuple[Path, Path]:
     try:
         dist = importlib.metadata.distribution(package)
     except importlib.metadata.PackageNotFoundError:
-        raise ModelError(
-            f"package {package!r} is not installed: pip install {package}"
-        ) from None
+        raise ModelError(f"package {package!r} is not installed: pip install {package}") from None
     rel = _package_relpath(package, relpath)
     marker = f"share/{package}/"
     wanted = marker + rel
@@ -75,7 +81,7 @@ def locate_package_data(package: str, relpath: str) -> tuple[Path, Path]:
         s = str(f).replace("\\", "/")
         if marker not in s:
             continue
-        inside = s[s.index(marker) + len(marker):]
+        inside = s[s.index(marker) + len(marker) :]
         if inside == rel:
             path = Path(dist.locate_file(f)).resolve()
             if path.is_file():
@@ -83,8 +89,11 @@ def locate_package_data(package: str, relpath: str) -> tuple[Path, Path]:
                 return path, share
         elif PurePosixPath(inside).name == name:
             near.append(inside)
-    hint = (f"; files of that name there: {', '.join(sorted(near)[:4])}{' ...' if len(near) > 4 else ''}"
-            if near else "")
+    hint = (
+        f"; files of that name there: {', '.join(sorted(near)[:4])}{' ...' if len(near) > 4 else ''}"
+        if near
+        else ""
+    )
     raise ModelError(
         f"{rel!r} is not in the installed {package!r} wheel (looked for {wanted!r}{hint}): give "
         f"[urdf] path as the file's full path below share/{package}/, or reinstall {package}"
@@ -97,8 +106,10 @@ def _package_relpath(package: str, relpath: str) -> str:
     wheel."""
     pure = PurePosixPath(relpath.replace("\\", "/"))
     if pure.is_absolute() or ".." in pure.parts or not pure.parts or str(pure) == ".":
-        raise ModelError(f"[urdf] path {relpath!r} must be a relative path inside the {package!r} wheel's "
-                         f"share folder (no leading /, no ..): fix [urdf] path")
+        raise ModelError(
+            f"[urdf] path {relpath!r} must be a relative path inside the {package!r} wheel's "
+            f"share folder (no leading /, no ..): fix [urdf] path"
+        )
     return str(pure)
 
 
@@ -147,28 +158,37 @@ def chosen_folder(value, what: str) -> Path:
     try:
         path = Path(text).expanduser()
     except RuntimeError:
-        raise BuildError(f"{what} {shown(str(text))}: its ~user is not a known user: give the folder "
-                         "without ~") from None
+        raise BuildError(
+            f"{what} {shown(str(text))}: its ~user is not a known user: give the folder without ~"
+        ) from None
     try:
         path = Path(os.path.abspath(path))  # a relative folder means the current one, decided now
     except OSError:
-        raise BuildError(f"{what} {shown(str(text))}: the current folder no longer exists: change to an "
-                         "existing folder or give an absolute path") from None
+        raise BuildError(
+            f"{what} {shown(str(text))}: the current folder no longer exists: change to an "
+            "existing folder or give an absolute path"
+        ) from None
     long = [c for c in path.parts if len(os.fsencode(c)) > NAME_MAX]
     if long:
-        raise BuildError(f"{what} {shown(str(text))}: the name {shown(long[0])} is longer than {NAME_MAX} "
-                         "bytes: choose a shorter one")
+        raise BuildError(
+            f"{what} {shown(str(text))}: the name {shown(long[0])} is longer than {NAME_MAX} "
+            "bytes: choose a shorter one"
+        )
     try:
         real = Path(os.path.realpath(path, strict=True))
     except FileNotFoundError:
         real = Path(os.path.realpath(path))  # made when needed
     except OSError as exc:  # a symlink loop, a file where a folder is
-        raise BuildError(f"{what} {shown(str(text))}: {exc.strerror}: choose another folder") from None
+        raise BuildError(
+            f"{what} {shown(str(text))}: {exc.strerror}: choose another folder"
+        ) from None
     root = Path(os.path.realpath(project_root()))
     for name in SOURCE_FOLDERS:
         if real == root / name or (root / name) in real.parents:
-            raise BuildError(f"{what} {shown(str(text))} is inside hierbal's {name}/: choose a folder outside "
-                             "hierbal's sources")
+            raise BuildError(
+                f"{what} {shown(str(text))} is inside hierbal's {name}/: choose a folder outside "
+                "hierbal's sources"
+            )
     return path
 
 
@@ -181,7 +201,9 @@ def user_cache_dir() -> Path:
     try:
         home = Path.home()
     except (RuntimeError, KeyError):
-        raise BuildError("the home folder is unknown: set $HIERBAL_CACHE to a folder for the builds") from None
+        raise BuildError(
+            "the home folder is unknown: set $HIERBAL_CACHE to a folder for the builds"
+        ) from None
     return chosen_folder(home / ".cache", "~/.cache") / "hierbal"
 
 

@@ -86,7 +86,9 @@ class RobotModel:
             "joint_names": list(self.joint_names),
             "armature": [float(a) for a in self.model.armature[6:]],
             "frames": {"soles": list(cfg.soles), "hands": list(cfg.hands), "hip": cfg.hip},
-            "custom_frames": [[f.name, f.parent, list(f.xyz), list(f.rpy)] for f in cfg.custom_frames],
+            "custom_frames": [
+                [f.name, f.parent, list(f.xyz), list(f.rpy)] for f in cfg.custom_frames
+            ],
             "q0": [float(x) for x in self.q0],
             "mass": self.mass,
             "tau_max": [float(x) for x in self.tau_max],
@@ -99,13 +101,22 @@ class RobotModel:
         c = cfg.contact
 
         def cart(g: CartesianGains) -> dict:
-            return {k: [float(x) for x in getattr(g, k)] for k in ("K", "D", "L", "B")} | {"e_max": float(g.e_max)}
+            return {k: [float(x) for x in getattr(g, k)] for k in ("K", "D", "L", "B")} | {
+                "e_max": float(g.e_max)
+            }
 
         return {
-            "hands": cart(cfg.hand_gains), "com": cart(cfg.com_gains),
-            "K_pose": _joint_values(cfg.K_pose), "D_pose": _joint_values(cfg.D_pose),
-            "contact": {"f_min": c.f_min, "mu": c.mu, "px": list(c.px), "py": list(c.py),
-                        "Q": [float(x) for x in c.Q]},
+            "hands": cart(cfg.hand_gains),
+            "com": cart(cfg.com_gains),
+            "K_pose": _joint_values(cfg.K_pose),
+            "D_pose": _joint_values(cfg.D_pose),
+            "contact": {
+                "f_min": c.f_min,
+                "mu": c.mu,
+                "px": list(c.px),
+                "py": list(c.py),
+                "Q": [float(x) for x in c.Q],
+            },
             "relax": dict(zip(cfg.relax_order, cfg.relax_weights)),
         }
 
@@ -147,9 +158,15 @@ def load_model(name_or_path: str | Path) -> RobotModel:
     frame_ids = _frame_ids(model, cfg)
     joint_names = [model.names[j] for j in range(2, model.njoints)]
     armature = cfg.armature.resolve(joint_names)
-    cfg = replace(cfg, armature=armature, K_pose=cfg.K_pose.resolve(joint_names),
-                  D_pose=cfg.D_pose.resolve(joint_names))
-    model.armature = np.concatenate([np.zeros(6), armature])  # reflected rotor inertia (M and the plant)
+    cfg = replace(
+        cfg,
+        armature=armature,
+        K_pose=cfg.K_pose.resolve(joint_names),
+        D_pose=cfg.D_pose.resolve(joint_names),
+    )
+    model.armature = np.concatenate(
+        [np.zeros(6), armature]
+    )  # reflected rotor inertia (M and the plant)
     tau_max = _torque_limits(model, joint_names)
     q0 = _stance(model, cfg, frame_ids)
     check_feasible(model, q0, frame_ids, cfg)
@@ -199,7 +216,9 @@ def _check_inertials(urdf_path) -> None:
         try:
             mass = float(mass_el.get("value", "0")) if mass_el is not None else 0.0
         except ValueError:
-            raise ModelError(f"{where} has mass {mass_el.get('value')!r}, not a number: fix the file") from None
+            raise ModelError(
+                f"{where} has mass {mass_el.get('value')!r}, not a number: fix the file"
+            ) from None
         if not (math.isfinite(mass) and mass >= 0.0):
             raise ModelError(f"{where} has mass {mass:g} kg: give a finite mass >= 0")
         total += mass
@@ -207,19 +226,27 @@ def _check_inertials(urdf_path) -> None:
         if el is None or mass == 0.0:
             continue
         try:
-            ixx, ixy, ixz, iyy, iyz, izz = (float(el.get(k, "0")) for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz"))
+            ixx, ixy, ixz, iyy, iyz, izz = (
+                float(el.get(k, "0")) for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
+            )
         except ValueError:
-            raise ModelError(f"{where} has an inertia entry that is not a number: fix the file") from None
+            raise ModelError(
+                f"{where} has an inertia entry that is not a number: fix the file"
+            ) from None
         inertia = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
         if not np.isfinite(inertia).all():
             raise ModelError(f"{where} has a non-finite inertia: fix the file")
         lowest = float(np.linalg.eigvalsh(inertia)[0])
         if lowest < -1e-9 * max(1.0, float(np.abs(inertia).max())):
-            raise ModelError(f"{where} has an inertia matrix that is not positive semi-definite (eigenvalue "
-                             f"{lowest:.3g} kg m²): fix ixx..izz")
+            raise ModelError(
+                f"{where} has an inertia matrix that is not positive semi-definite (eigenvalue "
+                f"{lowest:.3g} kg m²): fix ixx..izz"
+            )
     if total <= 0.0:
-        raise ModelError(f"URDF {Path(urdf_path).name}: the links' masses add up to {total:g} kg: give the links "
-                         "their masses")
+        raise ModelError(
+            f"URDF {Path(urdf_path).name}: the links' masses add up to {total:g} kg: give the links "
+            "their masses"
+        )
 
 
 def _load_urdf(cfg: ModelConfig):
@@ -248,24 +275,36 @@ def _reduce(full, cfg: ModelConfig):
     stance angle; every remaining joint must be a 1-DoF joint."""
     toml = cfg.toml_path.name
     names = [full.names[i] for i in range(2, full.njoints)]
-    for key, jn in [("[joints] locked", j) for j in cfg.locked] + [("[stance] joints", j) for j in cfg.stance]:
+    for key, jn in [("[joints] locked", j) for j in cfg.locked] + [
+        ("[stance] joints", j) for j in cfg.stance
+    ]:
         if not full.existJointName(jn):
             fixed = any(f.name == jn and f.type == pin.FrameType.FIXED_JOINT for f in full.frames)
             if fixed:
-                raise ConfigError(f"{toml}: {key} names {jn!r}, a fixed joint of the URDF (it has no angle): "
-                                  f"remove it")
-            raise ConfigError(f"{toml}: {key} names {jn!r}, not a joint of the URDF; valid joints: {', '.join(names)}")
+                raise ConfigError(
+                    f"{toml}: {key} names {jn!r}, a fixed joint of the URDF (it has no angle): "
+                    f"remove it"
+                )
+            raise ConfigError(
+                f"{toml}: {key} names {jn!r}, not a joint of the URDF; valid joints: {', '.join(names)}"
+            )
         jid = full.getJointId(jn)
         if jid == 0:
-            raise ConfigError(f"{toml}: {key} names {jn!r}, Pinocchio's world (not a joint of the robot): remove it")
+            raise ConfigError(
+                f"{toml}: {key} names {jn!r}, Pinocchio's world (not a joint of the robot): remove it"
+            )
         if jid == 1:
-            raise ConfigError(f"{toml}: {key} names {jn!r}, the free-flyer root joint of the floating base "
-                              f"(the base is never locked, and its pose is solved for at the stance): remove it")
+            raise ConfigError(
+                f"{toml}: {key} names {jn!r}, the free-flyer root joint of the floating base "
+                f"(the base is never locked, and its pose is solved for at the stance): remove it"
+            )
     for jn in cfg.locked:
         j = full.joints[full.getJointId(jn)]
         if j.nv != 1:
-            raise ConfigError(f"{toml}: [joints] locked names {jn!r} ({j.shortname()}, {j.nv} DoF): only actuated "
-                              f"1-DoF joints (revolute, continuous, prismatic) can be locked; remove it")
+            raise ConfigError(
+                f"{toml}: [joints] locked names {jn!r} ({j.shortname()}, {j.nv} DoF): only actuated "
+                f"1-DoF joints (revolute, continuous, prismatic) can be locked; remove it"
+            )
     q_ref = pin.neutral(full)
     for jn, val in cfg.stance.items():
         j = full.joints[full.getJointId(jn)]
@@ -273,8 +312,10 @@ def _reduce(full, cfg: ModelConfig):
             raise ConfigError(f"{toml}: [stance] joints.{jn} is not a 1-DoF joint: remove it")
         lo, hi = full.lowerPositionLimit[j.idx_q], full.upperPositionLimit[j.idx_q]
         if np.isfinite(lo) and np.isfinite(hi) and lo < hi and not lo - 1e-9 <= val <= hi + 1e-9:
-            raise ConfigError(f"{toml}: [stance] joints.{jn} = {val:g} rad is outside the joint's limits "
-                              f"[{lo:g}, {hi:g}]: fix the angle")
+            raise ConfigError(
+                f"{toml}: [stance] joints.{jn} = {val:g} rad is outside the joint's limits "
+                f"[{lo:g}, {hi:g}]: fix the angle"
+            )
         q_ref[j.idx_q] = val
     lock_ids = [full.getJointId(j) for j in cfg.locked]
     model = pin.buildReducedModel(full, lock_ids, q_ref) if lock_ids else full
@@ -282,7 +323,8 @@ def _reduce(full, cfg: ModelConfig):
         if model.joints[j].nq != 1 or model.joints[j].nv != 1:
             raise ModelError(
                 f"joint {model.names[j]!r} ({model.joints[j].shortname()}) is not a 1-DoF revolute/prismatic "
-                f"joint: lock it under [joints] locked in {toml}")
+                f"joint: lock it under [joints] locked in {toml}"
+            )
     if model.nv <= 6:
         raise ConfigError(f"{toml}: [joints] locked leaves no actuated joint: lock fewer joints")
     return model
@@ -292,14 +334,25 @@ def _add_custom_frames(model, cfg: ModelConfig) -> None:
     """The ``[[frames.custom]]`` frames, at their offsets from existing frames."""
     for cf in cfg.custom_frames:
         if model.existFrame(cf.name):
-            raise ConfigError(f"{cfg.toml_path.name}: [[frames.custom]] {cf.name!r} is already a frame of the "
-                              f"URDF: use it as it is or give the new frame another name")
+            raise ConfigError(
+                f"{cfg.toml_path.name}: [[frames.custom]] {cf.name!r} is already a frame of the "
+                f"URDF: use it as it is or give the new frame another name"
+            )
         if not model.existFrame(cf.parent):
-            raise UnknownFrameError(cf.parent, f"frames.custom {cf.name!r} parent", cfg.toml_path.name)
+            raise UnknownFrameError(
+                cf.parent, f"frames.custom {cf.name!r} parent", cfg.toml_path.name
+            )
         pf = model.frames[model.getFrameId(cf.parent)]
         placement = pf.placement * pin.SE3(pin.rpy.rpyToMatrix(*cf.rpy), np.asarray(cf.xyz))
-        model.addFrame(pin.Frame(cf.name, pf.parentJoint, model.getFrameId(cf.parent), placement,
-                                 pin.FrameType.OP_FRAME))
+        model.addFrame(
+            pin.Frame(
+                cf.name,
+                pf.parentJoint,
+                model.getFrameId(cf.parent),
+                placement,
+                pin.FrameType.OP_FRAME,
+            )
+        )
 
 
 def _frame_ids(model, cfg: ModelConfig) -> dict[str, int]:
@@ -317,14 +370,16 @@ def _frame_ids(model, cfg: ModelConfig) -> dict[str, int]:
     keys = list(frame_ids)
     for i, a in enumerate(keys):
         fa = model.frames[frame_ids[a]]
-        for b in keys[i + 1:]:
+        for b in keys[i + 1 :]:
             fb = model.frames[frame_ids[b]]
-            if frame_ids[a] == frame_ids[b] or (fa.parentJoint == fb.parentJoint and fa.placement.isApprox(
-                    fb.placement, 1e-9)):
+            if frame_ids[a] == frame_ids[b] or (
+                fa.parentJoint == fb.parentJoint and fa.placement.isApprox(fb.placement, 1e-9)
+            ):
                 raise ConfigError(
                     f"{toml}: [frames] {labels[a]} ({fa.name!r}) and {labels[b]} ({fb.name!r}) are the same frame "
                     f"of the robot: the five operational frames (soles, hands, hip) must be distinct, give each "
-                    f"its own frame")
+                    f"its own frame"
+                )
     return frame_ids
 
 
@@ -333,13 +388,17 @@ def _torque_limits(model, joint_names: list[str]) -> np.ndarray:
     tau_max = np.asarray(model.effortLimit[6:], dtype=float).copy()
     bad = [j for j, t in zip(joint_names, tau_max) if not (np.isfinite(t) and t > 0)]
     if bad or tau_max.shape != (len(joint_names),):
-        raise ModelError(f"the URDF gives no positive effort limit for {', '.join(bad)}: add "
-                         f"<limit effort=...> or lock them under [joints] locked")
+        raise ModelError(
+            f"the URDF gives no positive effort limit for {', '.join(bad)}: add "
+            f"<limit effort=...> or lock them under [joints] locked"
+        )
     r = PARAM_RANGES["tau_max"]  # the range the library checks
     huge = [f"{j} ({t:g} Nm)" for j, t in zip(joint_names, tau_max) if not r.contains(float(t))]
     if huge:
-        raise ModelError(f"the URDF's effort limit of {', '.join(huge)} is outside {r.text}: give the "
-                         f"actuator's real limit in <limit effort=...>")
+        raise ModelError(
+            f"the URDF's effort limit of {', '.join(huge)} is outside {r.text}: give the "
+            f"actuator's real limit in <limit effort=...>"
+        )
     return tau_max
 
 
@@ -366,8 +425,10 @@ def _stance(model, cfg: ModelConfig, frame_ids: dict[str, int]) -> np.ndarray:
     _check_sides(model, data, cfg, frame_ids)
     z = [data.oMf[frame_ids[k]].translation[2] for k in ("sole_l", "sole_r")]
     if abs(z[0] - z[1]) > 1e-6:
-        raise ConfigError(f"{cfg.toml_path.name}: at the stance the soles are {abs(z[0] - z[1]) * 1e3:.1f} mm "
-                          f"apart in height: change the stance so that both are on the floor")
+        raise ConfigError(
+            f"{cfg.toml_path.name}: at the stance the soles are {abs(z[0] - z[1]) * 1e3:.1f} mm "
+            f"apart in height: change the stance so that both are on the floor"
+        )
     return q
 
 
@@ -383,4 +444,5 @@ def _check_sides(model, data, cfg: ModelConfig, frame_ids: dict[str, int]) -> No
         raise ConfigError(
             f"{cfg.toml_path.name}: at the stance the left sole {left!r} is not to the left of the right sole "
             f"{right!r} (y = {y[0]:+.3f} m and {y[1]:+.3f} m in the base frame): the two are swapped, list them "
-            f"as soles = [left, right] in [frames]")
+            f"as soles = [left, right] in [frames]"
+        )

@@ -88,74 +88,186 @@ def _cartesian(doc: str, frame: str) -> Key:
     def gains3(kind: str) -> Numbers:
         return Numbers(3, _param(f"{kind}_{frame}"), scalar=True)
 
-    return Key(Table({
-        "K": Key(gains3("K"), doc="translational stiffness (x, y, z)"),
-        "L": Key(gains3("L"), doc="rotational stiffness"),
-        "D": Key(gains3("D"), doc="translational damping"),
-        "B": Key(gains3("B"), doc="rotational damping"),
-        "e_max": Key(_param("e_max"), 0.0, "error at which the spring saturates (0: never)"),
-    }), doc=doc)
+    return Key(
+        Table(
+            {
+                "K": Key(gains3("K"), doc="translational stiffness (x, y, z)"),
+                "L": Key(gains3("L"), doc="rotational stiffness"),
+                "D": Key(gains3("D"), doc="translational damping"),
+                "B": Key(gains3("B"), doc="rotational damping"),
+                "e_max": Key(
+                    _param("e_max"), 0.0, "error at which the spring saturates (0: never)"
+                ),
+            }
+        ),
+        doc=doc,
+    )
 
 
 #: Every key of a model TOML: type, shape, range, unit, default.
-SCHEMA = Table({
-    "model": Key(Table({
-        "name": Key(Identifier(), doc="the model's name: C symbol prefix and folder name"),
-        "description": Key(Text(), None, "one line for people"),
-    }), doc="the robot"),
-    "urdf": Key(Table({
-        "package": Key(Text(), None, "an installed wheel with the URDF in its share folder"),
-        "path": Key(Text(), None, "the URDF's path inside that share folder"),
-        "file": Key(Text(4096), None, "or: the URDF's path, relative to this TOML"),
-        "package_dirs": Key(Names(noun="folder"), [], "with file: where package:// URIs resolve"),
-    }), doc="where the URDF is: package + path, or file"),
-    "joints": Key(Table({
-        "locked": Key(Names(noun="joint name"), [], "joints locked at their stance angle"),
-        "armature": Key(PerJoint(Number(0.0, 100.0, "kg m^2")), 0.0, "reflected rotor inertia"),
-    }), {}, "the reduced model"),
-    "frames": Key(Table({
-        "soles": Key(Names(2, "frame name"), doc="level 1: left, right sole"),
-        "hands": Key(Names(2, "frame name"), doc="level 2: left, right hand"),
-        "hip": Key(Text(), doc="level 3: the frame whose orientation the CoM frame takes"),
-        "custom": Key(TableArray(Table({
-            "name": Key(Text(), doc="the new frame's name"),
-            "parent": Key(Text(), doc="an existing frame"),
-            "xyz": Key(Numbers(3, Number(-10.0, 10.0, "m")), [0, 0, 0], "offset in the parent frame"),
-            "rpy": Key(Numbers(3, Number(-_TAU, _TAU, "rad")), [0, 0, 0], "roll, pitch, yaw to the parent"),
-        })), [], "frames at an offset from a URDF frame"),
-    }), doc="the operational frames of the hierarchy levels"),
-    "contact": Key(Table({
-        "f_min": Key(_param("f_min"), doc="least normal force per sole, eq. (13)"),
-        "mu": Key(_param("mu"), doc="friction coefficient, eq. (14)"),
-        "px": Key(Interval(_param("px")), doc="CoP limits along the sole x axis, eq. (15)"),
-        "py": Key(Interval(_param("py")), doc="CoP limits along the sole y axis, eq. (15)"),
-        "Q": Key(Numbers(6, _param("Q_sole"), scalar=True), doc="weights of (f, m), eq. (12)"),
-    }), doc="the contact model of each sole, in the sole frame"),
-    "gains": Key(Table({
-        "hands": _cartesian("interaction task, Table II", "h"),
-        "com": _cartesian("CoM frame task", "c"),
-        "posture": Key(Table({
-            "K": Key(PerJoint(_param("K_pose")), doc="joint stiffness"),
-            "D": Key(PerJoint(_param("D_pose")), doc="joint damping"),
-        }), doc="posture task (level 4), per joint"),
-    }), doc="impedances of the task levels"),
-    "stance": Key(Table({
-        "joints": Key(NumberTable(Number(-_TAU, _TAU, "rad")), {}, "stance angles (others zero)"),
-    }), doc="the nominal stance q0"),
-    "qp": Key(Table({
-        "relax_order": Key(Permutation(("posture", "interaction", "com")), ["posture", "interaction", "com"],
-                           "order in which the lower tasks are given up"),
-        "relax_weights": Key(Numbers(3, _param("relax_w")), [1e4, 1e6, 1e8],
-                             "their weights, increasing along relax_order"),
-    }), {}, "soft constraints of Sec. II-E"),
-    "experiments": Key(Table({
-        "com_step": Key(Number(0.0, 0.5, "m", lo_open=True), None, "vertical CoM step"),
-        "com_rotation_deg": Key(Number(0.0, 45.0, "deg", lo_open=True), None, "CoM-frame rotation"),
-        "hand_step": Key(Number(0.0, 0.5, "m", lo_open=True), None, "vertical hand step"),
-        "hand_sine": Key(Number(0.0, 0.5, "m", lo_open=True), None, "antiphase hand amplitude"),
-        "hand_load": Key(Number(0.0, 50.0, "kg", lo_open=True), None, "mass hung on each hand"),
-    }), {}, "amplitudes of the experiments (scaled from the robot when not given)"),
-})
+SCHEMA = Table(
+    {
+        "model": Key(
+            Table(
+                {
+                    "name": Key(
+                        Identifier(), doc="the model's name: C symbol prefix and folder name"
+                    ),
+                    "description": Key(Text(), None, "one line for people"),
+                }
+            ),
+            doc="the robot",
+        ),
+        "urdf": Key(
+            Table(
+                {
+                    "package": Key(
+                        Text(), None, "an installed wheel with the URDF in its share folder"
+                    ),
+                    "path": Key(Text(), None, "the URDF's path inside that share folder"),
+                    "file": Key(Text(4096), None, "or: the URDF's path, relative to this TOML"),
+                    "package_dirs": Key(
+                        Names(noun="folder"), [], "with file: where package:// URIs resolve"
+                    ),
+                }
+            ),
+            doc="where the URDF is: package + path, or file",
+        ),
+        "joints": Key(
+            Table(
+                {
+                    "locked": Key(
+                        Names(noun="joint name"), [], "joints locked at their stance angle"
+                    ),
+                    "armature": Key(
+                        PerJoint(Number(0.0, 100.0, "kg m^2")), 0.0, "reflected rotor inertia"
+                    ),
+                }
+            ),
+            {},
+            "the reduced model",
+        ),
+        "frames": Key(
+            Table(
+                {
+                    "soles": Key(Names(2, "frame name"), doc="level 1: left, right sole"),
+                    "hands": Key(Names(2, "frame name"), doc="level 2: left, right hand"),
+                    "hip": Key(
+                        Text(), doc="level 3: the frame whose orientation the CoM frame takes"
+                    ),
+                    "custom": Key(
+                        TableArray(
+                            Table(
+                                {
+                                    "name": Key(Text(), doc="the new frame's name"),
+                                    "parent": Key(Text(), doc="an existing frame"),
+                                    "xyz": Key(
+                                        Numbers(3, Number(-10.0, 10.0, "m")),
+                                        [0, 0, 0],
+                                        "offset in the parent frame",
+                                    ),
+                                    "rpy": Key(
+                                        Numbers(3, Number(-_TAU, _TAU, "rad")),
+                                        [0, 0, 0],
+                                        "roll, pitch, yaw to the parent",
+                                    ),
+                                }
+                            )
+                        ),
+                        [],
+                        "frames at an offset from a URDF frame",
+                    ),
+                }
+            ),
+            doc="the operational frames of the hierarchy levels",
+        ),
+        "contact": Key(
+            Table(
+                {
+                    "f_min": Key(_param("f_min"), doc="least normal force per sole, eq. (13)"),
+                    "mu": Key(_param("mu"), doc="friction coefficient, eq. (14)"),
+                    "px": Key(
+                        Interval(_param("px")), doc="CoP limits along the sole x axis, eq. (15)"
+                    ),
+                    "py": Key(
+                        Interval(_param("py")), doc="CoP limits along the sole y axis, eq. (15)"
+                    ),
+                    "Q": Key(
+                        Numbers(6, _param("Q_sole"), scalar=True), doc="weights of (f, m), eq. (12)"
+                    ),
+                }
+            ),
+            doc="the contact model of each sole, in the sole frame",
+        ),
+        "gains": Key(
+            Table(
+                {
+                    "hands": _cartesian("interaction task, Table II", "h"),
+                    "com": _cartesian("CoM frame task", "c"),
+                    "posture": Key(
+                        Table(
+                            {
+                                "K": Key(PerJoint(_param("K_pose")), doc="joint stiffness"),
+                                "D": Key(PerJoint(_param("D_pose")), doc="joint damping"),
+                            }
+                        ),
+                        doc="posture task (level 4), per joint",
+                    ),
+                }
+            ),
+            doc="impedances of the task levels",
+        ),
+        "stance": Key(
+            Table(
+                {
+                    "joints": Key(
+                        NumberTable(Number(-_TAU, _TAU, "rad")), {}, "stance angles (others zero)"
+                    ),
+                }
+            ),
+            doc="the nominal stance q0",
+        ),
+        "qp": Key(
+            Table(
+                {
+                    "relax_order": Key(
+                        Permutation(("posture", "interaction", "com")),
+                        ["posture", "interaction", "com"],
+                        "order in which the lower tasks are given up",
+                    ),
+                    "relax_weights": Key(
+                        Numbers(3, _param("relax_w")),
+                        [1e4, 1e6, 1e8],
+                        "their weights, increasing along relax_order",
+                    ),
+                }
+            ),
+            {},
+            "soft constraints of Sec. II-E",
+        ),
+        "experiments": Key(
+            Table(
+                {
+                    "com_step": Key(Number(0.0, 0.5, "m", lo_open=True), None, "vertical CoM step"),
+                    "com_rotation_deg": Key(
+                        Number(0.0, 45.0, "deg", lo_open=True), None, "CoM-frame rotation"
+                    ),
+                    "hand_step": Key(
+                        Number(0.0, 0.5, "m", lo_open=True), None, "vertical hand step"
+                    ),
+                    "hand_sine": Key(
+                        Number(0.0, 0.5, "m", lo_open=True), None, "antiphase hand amplitude"
+                    ),
+                    "hand_load": Key(
+                        Number(0.0, 50.0, "kg", lo_open=True), None, "mass hung on each hand"
+                    ),
+                }
+            ),
+            {},
+            "amplitudes of the experiments (scaled from the robot when not given)",
+        ),
+    }
+)
 
 #: The experiment amplitudes, in the order of ``[experiments]``.
 AMPLITUDES = tuple(SCHEMA.keys["experiments"].type.keys)
@@ -270,11 +382,15 @@ def read_toml(toml_path: Path) -> dict:
     try:
         text = data.decode("utf-8")
         if text.startswith("\ufeff"):
-            raise ConfigError(f"{name} starts with a byte-order mark (BOM), which TOML does not allow: save it "
-                              "as UTF-8 without BOM")
+            raise ConfigError(
+                f"{name} starts with a byte-order mark (BOM), which TOML does not allow: save it "
+                "as UTF-8 without BOM"
+            )
     except UnicodeDecodeError as exc:
-        raise ConfigError(f"{name} is not UTF-8 text (byte 0x{data[exc.start]:02x} at offset {exc.start}): "
-                          f"save it as UTF-8") from None
+        raise ConfigError(
+            f"{name} is not UTF-8 text (byte 0x{data[exc.start]:02x} at offset {exc.start}): "
+            f"save it as UTF-8"
+        ) from None
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -294,16 +410,30 @@ def parse_config(toml_path: Path) -> ModelConfig:
     c, g, fr = v["contact"], v["gains"], v["frames"]
     experiments = {k: a for k, a in v["experiments"].items() if a is not None}
     return ModelConfig(
-        name=v["model"]["name"], toml_path=toml_path, urdf_path=urdf_path, package_dirs=package_dirs,
-        locked=v["joints"]["locked"], armature=v["joints"]["armature"], soles=fr["soles"], hands=fr["hands"],
+        name=v["model"]["name"],
+        toml_path=toml_path,
+        urdf_path=urdf_path,
+        package_dirs=package_dirs,
+        locked=v["joints"]["locked"],
+        armature=v["joints"]["armature"],
+        soles=fr["soles"],
+        hands=fr["hands"],
         hip=fr["hip"],
-        custom_frames=tuple(CustomFrame(f["name"], f["parent"], tuple(f["xyz"]), tuple(f["rpy"]))
-                            for f in fr["custom"]),
+        custom_frames=tuple(
+            CustomFrame(f["name"], f["parent"], tuple(f["xyz"]), tuple(f["rpy"]))
+            for f in fr["custom"]
+        ),
         contact=ContactParams(c["f_min"], c["mu"], c["px"], c["py"], c["Q"]),
-        hand_gains=CartesianGains(**g["hands"]), com_gains=CartesianGains(**g["com"]),
-        K_pose=g["posture"]["K"], D_pose=g["posture"]["D"], stance=v["stance"]["joints"],
-        relax_order=v["qp"]["relax_order"], relax_weights=tuple(float(w) for w in v["qp"]["relax_weights"]),
-        experiments=experiments, raw=raw, description=v["model"]["description"] or "",
+        hand_gains=CartesianGains(**g["hands"]),
+        com_gains=CartesianGains(**g["com"]),
+        K_pose=g["posture"]["K"],
+        D_pose=g["posture"]["D"],
+        stance=v["stance"]["joints"],
+        relax_order=v["qp"]["relax_order"],
+        relax_weights=tuple(float(w) for w in v["qp"]["relax_weights"]),
+        experiments=experiments,
+        raw=raw,
+        description=v["model"]["description"] or "",
         experiments_scaled=tuple(k for k in AMPLITUDES if k not in experiments),
     )
 
@@ -320,8 +450,10 @@ def _urdf(u: dict, toml: Path, where: Where) -> tuple[Path, tuple[Path, ...]]:
         dirs = tuple((toml.parent / p).resolve() for p in u["package_dirs"])
         return urdf_path, dirs or (urdf_path.parent,)
     if u["package"] is None or u["path"] is None:
-        raise where.error(f"{where.label} needs package + path (an installed wheel) or file (a URDF next to "
-                          f"the TOML): add them")
+        raise where.error(
+            f"{where.label} needs package + path (an installed wheel) or file (a URDF next to "
+            f"the TOML): add them"
+        )
     if u["package_dirs"]:
         raise where.error(f"{where.label} package_dirs goes with file, not package: remove it")
     try:
@@ -332,8 +464,13 @@ def _urdf(u: dict, toml: Path, where: Where) -> tuple[Path, tuple[Path, ...]]:
 
 
 #: The TOML keys of the five operational frames, in the order of the loader's frame ids.
-FRAME_KEYS = (("sole_l", "soles[0]"), ("sole_r", "soles[1]"), ("hand_l", "hands[0]"), ("hand_r", "hands[1]"),
-              ("hip", "hip"))
+FRAME_KEYS = (
+    ("sole_l", "soles[0]"),
+    ("sole_r", "soles[1]"),
+    ("hand_l", "hands[0]"),
+    ("hand_r", "hands[1]"),
+    ("hip", "hip"),
+)
 #: Pinocchio's name of the world: frame 0 and joint 0 of every model, fixed in the world.
 UNIVERSE = "universe"
 
@@ -354,20 +491,28 @@ def _check_frames(fr: dict, where: Where) -> None:
     custom = [f["name"] for f in fr["custom"]]
     dup = sorted({n for n in custom if custom.count(n) > 1})
     if dup:
-        raise where.error(f"[[frames.custom]] declares {', '.join(dup)} more than once: give each frame once")
+        raise where.error(
+            f"[[frames.custom]] declares {', '.join(dup)} more than once: give each frame once"
+        )
     seen: dict[str, str] = {}
     for _, key, name in operational_frames(fr):
         if name == UNIVERSE:
-            raise where.error(f"[frames] {key} is {UNIVERSE!r}, the world frame (it does not move with the robot): "
-                              f"name a frame of the robot")
+            raise where.error(
+                f"[frames] {key} is {UNIVERSE!r}, the world frame (it does not move with the robot): "
+                f"name a frame of the robot"
+            )
         if name in seen:
-            raise where.error(f"[frames] {seen[name]} and {key} both name {name!r}: the five operational frames "
-                              f"(soles, hands, hip) must be distinct, give each its own frame")
+            raise where.error(
+                f"[frames] {seen[name]} and {key} both name {name!r}: the five operational frames "
+                f"(soles, hands, hip) must be distinct, give each its own frame"
+            )
         seen[name] = key
     for i, f in enumerate(fr["custom"]):
         if f["parent"] == UNIVERSE:
-            raise where.error(f"[frames.custom #{i + 1}] parent is {UNIVERSE!r}, the world frame: hang "
-                              f"{f['name']!r} on a frame of the robot")
+            raise where.error(
+                f"[frames.custom #{i + 1}] parent is {UNIVERSE!r}, the world frame: hang "
+                f"{f['name']!r} on a frame of the robot"
+            )
 
 
 def _check_relax(qp: dict, Q: np.ndarray, where: Where) -> None:
@@ -376,14 +521,29 @@ def _check_relax(qp: dict, Q: np.ndarray, where: Where) -> None:
     if not all(a < b for a, b in zip(w[:-1], w[1:])):
         raise where.at("relax_weights").wrong(
             f"increasing along relax_order ({', '.join(qp['relax_order'])}: the first given up weighs least)",
-            [float(x) for x in w])
+            [float(x) for x in w],
+        )
     if w[0] <= float(np.max(Q)):
         raise where.at("relax_weights").wrong(
             f"above every [contact] Q entry (max {float(np.max(Q)):g}: giving up a task must cost more than "
-            f"moving the sole wrenches)", [float(x) for x in w])
+            f"moving the sole wrenches)",
+            [float(x) for x in w],
+        )
 
 
 __all__ = [
-    "AMPLITUDES", "CartesianGains", "ContactParams", "CustomFrame", "Gains", "JointValues", "ModelConfig",
-    "FRAME_KEYS", "REQUIRED", "SCHEMA", "UNIVERSE", "operational_frames", "parse_config", "read_toml",
+    "AMPLITUDES",
+    "CartesianGains",
+    "ContactParams",
+    "CustomFrame",
+    "Gains",
+    "JointValues",
+    "ModelConfig",
+    "FRAME_KEYS",
+    "REQUIRED",
+    "SCHEMA",
+    "UNIVERSE",
+    "operational_frames",
+    "parse_config",
+    "read_toml",
 ]

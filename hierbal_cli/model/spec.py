@@ -160,7 +160,9 @@ class Numbers:
     def parse(self, value: Any, where: Where) -> np.ndarray:
         if self.scalar and self.item.ok(value):
             return np.full(self.n, float(value))
-        if not (isinstance(value, list) and len(value) == self.n and all(self.item.ok(x) for x in value)):
+        if not (
+            isinstance(value, list) and len(value) == self.n and all(self.item.ok(x) for x in value)
+        ):
             raise where.wrong(self.what, value)
         return np.array([float(x) for x in value])
 
@@ -176,8 +178,12 @@ class Interval:
         return f"[min, max] with min < max, {self.item.words('each a', False)}"
 
     def parse(self, value: Any, where: Where) -> tuple[float, float]:
-        if not (isinstance(value, list) and len(value) == 2 and all(self.item.ok(x) for x in value)
-                and float(value[0]) < float(value[1])):
+        if not (
+            isinstance(value, list)
+            and len(value) == 2
+            and all(self.item.ok(x) for x in value)
+            and float(value[0]) < float(value[1])
+        ):
             raise where.wrong(self.what, value)
         return float(value[0]), float(value[1])
 
@@ -209,8 +215,10 @@ class Identifier:
 
     @property
     def what(self) -> str:
-        return (f"a C identifier (ASCII letters, digits and _, not starting with a digit, at most "
-                f"{MAX_NAME} characters)")
+        return (
+            f"a C identifier (ASCII letters, digits and _, not starting with a digit, at most "
+            f"{MAX_NAME} characters)"
+        )
 
     def parse(self, value: Any, where: Where) -> str:
         if not is_identifier(value):
@@ -236,8 +244,12 @@ class Names:
         return f"a list of {count}distinct {self.noun}s (strings)"
 
     def parse(self, value: Any, where: Where) -> tuple[str, ...]:
-        if not (isinstance(value, list) and all(Text().ok(x) for x in value)
-                and len(set(value)) == len(value) and (self.n is None or len(value) == self.n)):
+        if not (
+            isinstance(value, list)
+            and all(Text().ok(x) for x in value)
+            and len(set(value)) == len(value)
+            and (self.n is None or len(value) == self.n)
+        ):
             raise where.wrong(self.what, value)
         return tuple(value)
 
@@ -253,8 +265,11 @@ class Permutation:
         return "a list ordering exactly " + ", ".join(f'"{o}"' for o in self.options)
 
     def parse(self, value: Any, where: Where) -> tuple[str, ...]:
-        if not (isinstance(value, list) and all(isinstance(x, str) for x in value)
-                and sorted(value) == sorted(self.options)):
+        if not (
+            isinstance(value, list)
+            and all(isinstance(x, str) for x in value)
+            and sorted(value) == sorted(self.options)
+        ):
             raise where.wrong(self.what, value)
         return tuple(value)
 
@@ -278,18 +293,21 @@ class JointValues:
             if len(v) != n:
                 raise self.where.error(
                     f"{self.where.label} lists {len(v)} values but the robot has {n} actuated joints: give "
-                    f"one per joint ({', '.join(joints)}), one number, or a table by joint name")
+                    f"one per joint ({', '.join(joints)}), one number, or a table by joint name"
+                )
             return np.array(v)
         unknown = [key_text(k) for k in sorted(set(v) - set(joints) - {"*"})]
         if unknown:
             raise self.where.error(
                 f"{self.where.label} names {', '.join(unknown)}, not actuated joints of the robot: "
-                f"valid names are {', '.join(joints)} and \"*\" (every joint not named)")
+                f'valid names are {", ".join(joints)} and "*" (every joint not named)'
+            )
         missing = [j for j in joints if j not in v]
         if missing and "*" not in v:
             raise self.where.error(
-                f"{self.where.label} gives no value for {', '.join(missing)}: add them or \"*\" = value "
-                f"for every joint not named")
+                f'{self.where.label} gives no value for {", ".join(missing)}: add them or "*" = value '
+                f"for every joint not named"
+            )
         return np.array([v.get(j, v.get("*")) for j in joints], dtype=float)
 
 
@@ -301,8 +319,10 @@ class PerJoint:
 
     @property
     def what(self) -> str:
-        return (f"{self.item.what}, a list of such numbers in joint order, or a table joint name = "
-                f"number (\"*\" for the joints not named)")
+        return (
+            f"{self.item.what}, a list of such numbers in joint order, or a table joint name = "
+            f'number ("*" for the joints not named)'
+        )
 
     def parse(self, value: Any, where: Where) -> JointValues:
         if self.item.ok(value):
@@ -312,11 +332,15 @@ class PerJoint:
         if isinstance(value, dict) and value:  # the names are checked at load, the entries here
             for k, x in value.items():
                 if not self.item.ok(x):
-                    raise Where(where.file, where.section, f"{where.key}.{key_text(k)}").wrong(self.item.what, x)
+                    raise Where(where.file, where.section, f"{where.key}.{key_text(k)}").wrong(
+                        self.item.what, x
+                    )
             return JointValues(where, self.item, {k: float(x) for k, x in value.items()})
         if isinstance(value, list) and value:  # name the first bad entry
             bad = next(i for i, x in enumerate(value) if not self.item.ok(x))
-            raise Where(where.file, where.section, f"{where.key}[{bad}]").wrong(self.item.what, value[bad])
+            raise Where(where.file, where.section, f"{where.key}[{bad}]").wrong(
+                self.item.what, value[bad]
+            )
         raise where.wrong(self.what, value)
 
 
@@ -336,7 +360,9 @@ class NumberTable:
             raise where.wrong(self.what, value)
         for k, x in value.items():
             if not self.item.ok(x):
-                raise Where(where.file, where.section, f"{where.key}.{key_text(k)}").wrong(self.item.what, x)
+                raise Where(where.file, where.section, f"{where.key}.{key_text(k)}").wrong(
+                    self.item.what, x
+                )
         return {k: float(x) for k, x in value.items()}
 
 
@@ -370,7 +396,9 @@ class Table:
             raise _unknown(unknown[0], self, where)
         out = {}
         for name, key in self.keys.items():
-            sub = where.inside(name) if isinstance(key.type, (Table, TableArray)) else where.at(name)
+            sub = (
+                where.inside(name) if isinstance(key.type, (Table, TableArray)) else where.at(name)
+            )
             if name in value:
                 out[name] = key.type.parse(value[name], sub)
             elif key.default is REQUIRED:
@@ -390,26 +418,35 @@ class TableArray:
 
     def parse(self, value: Any, where: Where) -> tuple[dict[str, Any], ...]:
         if not (isinstance(value, list) and all(isinstance(x, dict) for x in value)):
-            raise Where(where.file, where.section.rpartition(".")[0], where.section.rpartition(".")[2]).wrong(
-                self.what, value)
-        return tuple(self.table.parse(x, Where(where.file, f"{where.section} #{i + 1}"))
-                     for i, x in enumerate(value))
+            raise Where(
+                where.file, where.section.rpartition(".")[0], where.section.rpartition(".")[2]
+            ).wrong(self.what, value)
+        return tuple(
+            self.table.parse(x, Where(where.file, f"{where.section} #{i + 1}"))
+            for i, x in enumerate(value)
+        )
 
 
 def _unknown(name: str, table: Table, where: Where) -> ConfigError:
     valid = list(table.keys)
     if not where.section:
         kinds = ", ".join(f"[{k}]" for k in valid)
-        return where.error(f"unknown section [{key_text(name)}] (a typo?): valid sections are {kinds}")
-    return where.error(f"unknown key {where.at(name).label} (a typo?): valid keys of [{where.section}] are "
-                       f"{', '.join(valid)}")
+        return where.error(
+            f"unknown section [{key_text(name)}] (a typo?): valid sections are {kinds}"
+        )
+    return where.error(
+        f"unknown key {where.at(name).label} (a typo?): valid keys of [{where.section}] are "
+        f"{', '.join(valid)}"
+    )
 
 
 def _missing(name: str, key: Key, where: Where) -> ConfigError:
     if isinstance(key.type, Table):
         sec = where.inside(name).section
         return where.error(f"section [{sec}] is missing: add it (see models/talos.toml)")
-    return where.error(f"{where.at(name).label} is missing: add it ({key.type.what}; see models/talos.toml)")
+    return where.error(
+        f"{where.at(name).label} is missing: add it ({key.type.what}; see models/talos.toml)"
+    )
 
 
 def walk(document: dict, schema: Table, toml: Path) -> dict[str, Any]:

@@ -80,15 +80,30 @@ def time_calls(fn, args_seq: list[tuple], n_calls: int, warmup: int = 50) -> Tim
         fn(*a)
         ts[i] = clock() - t0
     ts *= 1e-3
-    return Timing(float(np.median(ts)), float(np.percentile(ts, 95)), float(np.percentile(ts, 99)), float(ts.max()))
+    return Timing(
+        float(np.median(ts)),
+        float(np.percentile(ts, 95)),
+        float(np.percentile(ts, 99)),
+        float(ts.max()),
+    )
 
 
 def row(name: str, t: Timing, ref: Timing | None = None, note: str = "") -> Row:
-    return Row(name, t.median, t.p95, None if ref is None else ref.median, None if ref is None else ref.p95, note,
-               t.p99, t.max)
+    return Row(
+        name,
+        t.median,
+        t.p95,
+        None if ref is None else ref.median,
+        None if ref is None else ref.p95,
+        note,
+        t.p99,
+        t.max,
+    )
 
 
-def trajectory(robot, n: int = 200, amplitude: float = 0.2, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+def trajectory(
+    robot, n: int = 200, amplitude: float = 0.2, seed: int = 0
+) -> tuple[np.ndarray, np.ndarray]:
     """A smooth periodic trajectory (q_k, v_k) around the stance: each joint a sine of its own
     frequency and phase (seeded)."""
     rng = np.random.default_rng(seed)
@@ -131,7 +146,10 @@ class PinocchioReference:
         pin = self.pin
         pin.computeJointJacobians(self.model, self.data, q)
         pin.updateFramePlacements(self.model, self.data)
-        J = [pin.getFrameJacobian(self.model, self.data, f, pin.LOCAL_WORLD_ALIGNED) for f in self.fids]
+        J = [
+            pin.getFrameJacobian(self.model, self.data, f, pin.LOCAL_WORLD_ALIGNED)
+            for f in self.fids
+        ]
         J_com = pin.jacobianCenterOfMass(self.model, self.data, q, False)
         return np.vstack(J[0:2]), np.vstack(J[2:4]), np.vstack([J_com, J[4][3:6]])
 
@@ -169,16 +187,32 @@ def bench_model(robot, lib, n_calls: int = 2000, seed: int = 0) -> list[Row]:
     for name, f_gen, f_ref in pairs:
         rows.append(row(name, time_calls(f_gen, args, n_calls), time_calls(f_ref, args, n_calls)))
     qv = [(q, v) for q, v in zip(qs, vs)]
-    rows.append(row("nonlinear_effects", time_calls(lib.nonlinear_effects, qv, n_calls),
-                    time_calls(lambda q, v: ref.pin.nonLinearEffects(ref.model, ref.data, q, v), qv, n_calls)))
+    rows.append(
+        row(
+            "nonlinear_effects",
+            time_calls(lib.nonlinear_effects, qv, n_calls),
+            time_calls(
+                lambda q, v: ref.pin.nonLinearEffects(ref.model, ref.data, q, v), qv, n_calls
+            ),
+        )
+    )
     for var in ("int_over_com", "com_over_int"):
         f = lambda q, var=var: lib.hierarchy(q, var, which=("N2", "N3", "N4"))
-        rows.append(row(f"model_and_projectors_{var}", time_calls(f, args, n_calls),
-                        time_calls(lambda q, var=var: ref.projectors(q, var), args, n_calls),
-                        "M + Jacobians + CoM + N_2..N_4 in one call"))
-    rows.append(row("hierarchy_int_over_com", time_calls(lambda q: lib.hierarchy(q, "int_over_com"), args,
-                                                         max(200, n_calls // 4)),
-                    note="N_i, Z, Jbar, Lambda (analysis only)"))
+        rows.append(
+            row(
+                f"model_and_projectors_{var}",
+                time_calls(f, args, n_calls),
+                time_calls(lambda q, var=var: ref.projectors(q, var), args, n_calls),
+                "M + Jacobians + CoM + N_2..N_4 in one call",
+            )
+        )
+    rows.append(
+        row(
+            "hierarchy_int_over_com",
+            time_calls(lambda q: lib.hierarchy(q, "int_over_com"), args, max(200, n_calls // 4)),
+            note="N_i, Z, Jbar, Lambda (analysis only)",
+        )
+    )
     return rows
 
 
@@ -212,8 +246,10 @@ STATES_MAGIC = 0x48425354
 def write_states_file(path, robot, lib, states) -> None:
     """The states as the C timing loop reads them: an int64 header, then (q, v, ref) rows."""
     with open(path, "wb") as fh:
-        np.array([STATES_MAGIC, robot.nq, robot.nv, lib.layouts["ref"]["size"], len(states), 0],
-                 dtype=np.int64).tofile(fh)
+        np.array(
+            [STATES_MAGIC, robot.nq, robot.nv, lib.layouts["ref"]["size"], len(states), 0],
+            dtype=np.int64,
+        ).tofile(fh)
         for q, v, refs in states:
             for a in (q, v, refs.buffer):
                 np.asarray(a, dtype=float).tofile(fh)
@@ -224,26 +260,54 @@ def bench_embedded_c(robot, lib, ws, states, n_calls: int = 20000) -> list[Row]:
     moving state — no Python in the loop — with its heap-allocation count, for each variant."""
     exe = ws.build / "csrc" / "examples" / "hb_bench"
     if not exe.is_file():
-        return [Row("embedded_step_c", float("nan"), float("nan"),
-                    note=f"{exe} not built: run `hierbal codegen --model {robot.config.rebuild_arg}`")]
+        return [
+            Row(
+                "embedded_step_c",
+                float("nan"),
+                float("nan"),
+                note=f"{exe} not built: run `hierbal codegen --model {robot.config.rebuild_arg}`",
+            )
+        ]
     rows = []
     with tempfile.TemporaryDirectory(prefix="hierbal-bench-") as tmp:
         path = Path(tmp) / "states.bin"
         write_states_file(path, robot, lib, states)
         for variant, suffix in ((0, ""), (1, "_com_over_int"), (2, "_hro")):
-            proc = subprocess.run([str(exe), str(path), str(max(10000, n_calls)), str(variant)], capture_output=True,
-                                  text=True, check=False, cwd=tmp)
+            proc = subprocess.run(
+                [str(exe), str(path), str(max(10000, n_calls)), str(variant)],
+                capture_output=True,
+                text=True,
+                check=False,
+                cwd=tmp,
+            )
             try:
                 r = json.loads(proc.stdout)
             except json.JSONDecodeError:
-                rows.append(Row(f"embedded_step_c{suffix}", float("nan"), float("nan"),
-                                note=f"hb_bench failed: {proc.stderr.strip()[-200:]}"))
+                rows.append(
+                    Row(
+                        f"embedded_step_c{suffix}",
+                        float("nan"),
+                        float("nan"),
+                        note=f"hb_bench failed: {proc.stderr.strip()[-200:]}",
+                    )
+                )
                 continue
             t = Timing(r["median_us"], r["p95_us"], r["p99_us"], r["max_us"])
-            rows.append(Row(f"embedded_step_c{suffix}", t.median, t.p95, note=(
-                f"C loop, {r['calls']} calls, heap allocations {r['heap_allocations']}"), p99_us=t.p99, max_us=t.max,
-                extra={"heap_allocations": r["heap_allocations"], "heap_allocations_per_step":
-                       r["heap_allocations"] / r["calls"], "statuses": r["statuses"]}))
+            rows.append(
+                Row(
+                    f"embedded_step_c{suffix}",
+                    t.median,
+                    t.p95,
+                    note=(f"C loop, {r['calls']} calls, heap allocations {r['heap_allocations']}"),
+                    p99_us=t.p99,
+                    max_us=t.max,
+                    extra={
+                        "heap_allocations": r["heap_allocations"],
+                        "heap_allocations_per_step": r["heap_allocations"] / r["calls"],
+                        "statuses": r["statuses"],
+                    },
+                )
+            )
     return rows
 
 
@@ -255,31 +319,60 @@ def bench_controller(robot, lib, ws, n_calls: int = 2000) -> list[Row]:
     c_cl = Controller(robot, "int-over-com", backend="clarabel", lib=lib)
     ref_impl = ReferenceController(robot, "int-over-com")
     n_ref = max(500, n_calls // 4)
-    rows = [row("controller_core", time_calls(c_cl.core, states, n_calls), time_calls(ref_impl.core, states, n_ref),
-                "task wrenches + projected columns, no QP")]
+    rows = [
+        row(
+            "controller_core",
+            time_calls(c_cl.core, states, n_calls),
+            time_calls(ref_impl.core, states, n_ref),
+            "task wrenches + projected columns, no QP",
+        )
+    ]
     problems = []
     sl = c_cl._sl
     for q, v, r in states:
         _, out = c_cl.core(q, v, r)
         Rf = out[sl["R_frames"]].reshape((3, 15), order="F")
-        problems.append((WrenchProblem(out[sl["Xi_bal"]].reshape((robot.nv, 12), order="F").copy(),
-                                       out[sl["W"]].reshape((robot.nv, 3), order="F").copy(),
-                                       out[sl["g"]].copy(), np.array([Rf[:, 0:3], Rf[:, 3:6]]),
-                                       out[sl["F_bal_d"]].copy()),))
+        problems.append(
+            (
+                WrenchProblem(
+                    out[sl["Xi_bal"]].reshape((robot.nv, 12), order="F").copy(),
+                    out[sl["W"]].reshape((robot.nv, 3), order="F").copy(),
+                    out[sl["g"]].copy(),
+                    np.array([Rf[:, 0:3], Rf[:, 3:6]]),
+                    out[sl["F_bal_d"]].copy(),
+                ),
+            )
+        )
     for backend, note in (("clarabel", "exact friction cone"), ("daqp", "pyramid, hot-started")):
         qp = WrenchDistributionQP(c_cl.qp_params, backend=backend)
         rows.append(row(f"qp_{backend}", time_calls(qp.solve, problems, n_calls), note=note))
     qp_dq = WrenchDistributionQP(c_cl.qp_params, backend="daqp")
-    rows.append(row("controller_step", time_calls(c_cl.step, states, n_calls), time_calls(ref_impl.step, states, n_ref),
-                    "whole step, clarabel (reference: Pinocchio+NumPy+clarabel)"))
+    rows.append(
+        row(
+            "controller_step",
+            time_calls(c_cl.step, states, n_calls),
+            time_calls(ref_impl.step, states, n_ref),
+            "whole step, clarabel (reference: Pinocchio+NumPy+clarabel)",
+        )
+    )
     c_dq = Controller(robot, "int-over-com", backend="daqp", lib=lib)
-    rows.append(row("controller_step_daqp", time_calls(c_dq.step, states, n_calls),
-                    time_calls(lambda q, v, r: ref_impl.step(q, v, r, qp=qp_dq), states, n_ref),
-                    "whole step, daqp in Python"))
+    rows.append(
+        row(
+            "controller_step_daqp",
+            time_calls(c_dq.step, states, n_calls),
+            time_calls(lambda q, v, r: ref_impl.step(q, v, r, qp=qp_dq), states, n_ref),
+            "whole step, daqp in Python",
+        )
+    )
     c_em = Controller(robot, "int-over-com", backend="embedded", lib=lib)
-    rows.append(row("controller_step_embedded", time_calls(c_em.step, states, n_calls),
-                    time_calls(c_dq.step, states, n_ref),
-                    "whole step in C through one ctypes call (reference: controller_step_daqp)"))
+    rows.append(
+        row(
+            "controller_step_embedded",
+            time_calls(c_em.step, states, n_calls),
+            time_calls(c_dq.step, states, n_ref),
+            "whole step in C through one ctypes call (reference: controller_step_daqp)",
+        )
+    )
     rows += bench_embedded_c(robot, lib, ws, states, max(10000, 5 * n_calls))
     return rows
 
@@ -306,7 +399,9 @@ def bench_build(robot) -> list[Row]:
     ]
 
 
-def bench_simulation(robot, lib, runs: int = 5, duration: float = 4.0, record: bool = True) -> list[Row]:
+def bench_simulation(
+    robot, lib, runs: int = 5, duration: float = 4.0, record: bool = True
+) -> list[Row]:
     """Wall time per simulated second of the closed loop (controller + plant + recording), median
     and max of ``runs`` runs of ``hand-sine`` (Int-over-CoM), for both QP backends and both
     plants. The MuJoCo rows carry the rigid plant's figure as their reference."""
@@ -316,15 +411,26 @@ def bench_simulation(robot, lib, runs: int = 5, duration: float = 4.0, record: b
     rows, rigid = [], {}
     with tempfile.TemporaryDirectory(prefix="hierbal-bench-") as tmp:
         if record:  # the first recording of a process pays Rerun's start-up (~0.4 s): not timed
-            warm = run_simulation(robot, "hand-sine", "int-over-com", SimOptions(backend="daqp", duration=0.1), lib=lib)
+            warm = run_simulation(
+                robot,
+                "hand-sine",
+                "int-over-com",
+                SimOptions(backend="daqp", duration=0.1),
+                lib=lib,
+            )
             write_rrd(os.path.join(tmp, "warm.rrd"), robot, [warm], visual=visual)
         for plant in ("rigid", "mujoco"):
             for backend in ("clarabel", "daqp", "embedded"):
                 walls = []
                 for k in range(runs):
                     t0 = time.perf_counter()
-                    res = run_simulation(robot, "hand-sine", "int-over-com",
-                                         SimOptions(plant=plant, backend=backend, duration=duration), lib=lib)
+                    res = run_simulation(
+                        robot,
+                        "hand-sine",
+                        "int-over-com",
+                        SimOptions(plant=plant, backend=backend, duration=duration),
+                        lib=lib,
+                    )
                     if record:
                         write_rrd(os.path.join(tmp, "bench.rrd"), robot, [res], visual=visual)
                     walls.append((time.perf_counter() - t0) / res.sim_time_s)
@@ -332,11 +438,17 @@ def bench_simulation(robot, lib, runs: int = 5, duration: float = 4.0, record: b
                 ref = rigid.get(backend) if plant == "mujoco" else None
                 if plant == "rigid":
                     rigid[backend] = (med, worst)
-                rows.append(Row(
-                    f"sim_{plant}_{backend}_wall_per_sim_s", med * 1e6, worst * 1e6,
-                    None if ref is None else ref[0] * 1e6, None if ref is None else ref[1] * 1e6,
-                    f"{1.0 / med:.2f}x real time (median of {runs}; p95 column = slowest run)"
-                    + (", recording on" if record else "")))
+                rows.append(
+                    Row(
+                        f"sim_{plant}_{backend}_wall_per_sim_s",
+                        med * 1e6,
+                        worst * 1e6,
+                        None if ref is None else ref[0] * 1e6,
+                        None if ref is None else ref[1] * 1e6,
+                        f"{1.0 / med:.2f}x real time (median of {runs}; p95 column = slowest run)"
+                        + (", recording on" if record else ""),
+                    )
+                )
     return rows
 
 
@@ -346,8 +458,14 @@ def bench_c_loop(robot, lib, ws, runs: int = 3) -> list[Row]:
     ``runs`` runs each; the Python closed loop on the same plant is the reference."""
     exe = ws.build / "csrc" / "examples" / "hb_mujoco_loop"
     if not exe.is_file():
-        return [Row("sim_c_mujoco_realtime_factor", float("nan"), float("nan"),
-                    note=f"{exe} not built (MuJoCo's C library not found at configure time)")]
+        return [
+            Row(
+                "sim_c_mujoco_realtime_factor",
+                float("nan"),
+                float("nan"),
+                note=f"{exe} not built (MuJoCo's C library not found at configure time)",
+            )
+        ]
     walls, py_walls, rts = [], [], []
     with tempfile.TemporaryDirectory(prefix="hierbal-bench-") as tmp:
         for exp in ("com-step", "hand-load"):
@@ -359,8 +477,15 @@ def bench_c_loop(robot, lib, ws, runs: int = 3) -> list[Row]:
                 walls.append(1.0 / r["realtime_factor"])
                 py_walls.append(1.0 / r["python_realtime_factor"])
     med, worst = float(np.median(walls)), float(np.max(walls))
-    return [Row("sim_c_mujoco_realtime_factor", med * 1e6, worst * 1e6, float(np.median(py_walls)) * 1e6,
-                float(np.max(py_walls)) * 1e6,
-                f"{1.0 / med:.1f}x real time in C (median of {len(walls)} runs, com-step and hand-load; reference: "
-                f"the Python closed loop with the embedded step, {1.0 / np.median(py_walls):.1f}x)",
-                extra={"realtime_factor": 1.0 / med, "realtime_factors": rts})]
+    return [
+        Row(
+            "sim_c_mujoco_realtime_factor",
+            med * 1e6,
+            worst * 1e6,
+            float(np.median(py_walls)) * 1e6,
+            float(np.max(py_walls)) * 1e6,
+            f"{1.0 / med:.1f}x real time in C (median of {len(walls)} runs, com-step and hand-load; reference: "
+            f"the Python closed loop with the embedded step, {1.0 / np.median(py_walls):.1f}x)",
+            extra={"realtime_factor": 1.0 / med, "realtime_factors": rts},
+        )
+    ]

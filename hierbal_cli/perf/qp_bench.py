@@ -45,7 +45,9 @@ def moving_problems(robot, n_steps: int, seed: int = 0, dt: float = 1e-3) -> lis
         Minv = np.linalg.inv(np.triu(M) + np.triu(M, 1).T)
         pin.computeJointJacobians(model, data, q)
         pin.updateFramePlacements(model, data)
-        J = {key: pin.getFrameJacobian(model, data, fid[key], pin.LOCAL_WORLD_ALIGNED) for key in fid}
+        J = {
+            key: pin.getFrameJacobian(model, data, fid[key], pin.LOCAL_WORLD_ALIGNED) for key in fid
+        }
         J_bal = np.vstack([J["sole_l"], J["sole_r"]])  # (12, nv)
         J_int = np.vstack([J["hand_l"], J["hand_r"]])  # (12, nv)
         J_c = np.vstack([pin.jacobianCenterOfMass(model, data, q), J["hip"][3:]])  # (6, nv)
@@ -55,15 +57,23 @@ def moving_problems(robot, n_steps: int, seed: int = 0, dt: float = 1e-3) -> lis
         W[:, 0] = projector(J_bal, Minv) @ (J_int.T @ (hand_amp * s_t))
         W[:, 1] = projector(np.vstack([J_bal, J_int]), Minv) @ (J_c.T @ (com_amp * s_t))
         W[:, 2] = projector(np.vstack([J_bal, J_int, J_c]), Minv) @ np.concatenate(
-            [np.zeros(6), pose_amp * np.cos(2 * np.pi * 0.7 * t)])
+            [np.zeros(6), pose_amp * np.cos(2 * np.pi * 0.7 * t)]
+        )
         R_ws = np.stack([data.oMf[fid["sole_l"]].rotation, data.oMf[fid["sole_r"]].rotation])
         out.append(WrenchProblem(J_bal.T.copy(), W, g.copy(), R_ws))
     return out
 
 
-def benchmark_qp(n_calls: int = 2000, seed: int = 0, model: str = "talos",
-                 configs: tuple[tuple[str, str], ...] = (("clarabel", "cone"), ("clarabel", "pyramid"),
-                                                         ("daqp", "pyramid"))) -> dict[str, dict[str, float]]:
+def benchmark_qp(
+    n_calls: int = 2000,
+    seed: int = 0,
+    model: str = "talos",
+    configs: tuple[tuple[str, str], ...] = (
+        ("clarabel", "cone"),
+        ("clarabel", "pyramid"),
+        ("daqp", "pyramid"),
+    ),
+) -> dict[str, dict[str, float]]:
     """Time :meth:`WrenchDistributionQP.solve` over ``n_calls`` steps of :func:`moving_problems`.
 
     Generating the problems is not timed; the first call (workspace setup) is excluded. Returns
@@ -98,5 +108,3 @@ def benchmark_qp(n_calls: int = 2000, seed: int = 0, model: str = "talos",
             "ok_fraction": oks / n_calls,
         }
     return stats
-
-

@@ -42,10 +42,18 @@ from ..sweep.execute import register_runner
 def bench_study(n: int, duration: float) -> dict:
     """The benchmark's study as a parsed TOML: ``n`` runs of ``duration`` s (n a multiple of 3)."""
     per = max(1, n // 3)
-    return {"study": {"name": "bench", "duration": duration},
-            "axes": {"hierarchy": ["int-over-com", "com-over-int", "hro"],
-                     "push": {"magnitude": 60.0, "onset": min(0.5, duration / 2), "duration": 0.1,
-                              "azimuth": {"start": 0.0, "stop": 360.0 * (per - 1) / per, "num": per}}}}
+    return {
+        "study": {"name": "bench", "duration": duration},
+        "axes": {
+            "hierarchy": ["int-over-com", "com-over-int", "hro"],
+            "push": {
+                "magnitude": 60.0,
+                "onset": min(0.5, duration / 2),
+                "duration": 0.1,
+                "azimuth": {"start": 0.0, "stop": 360.0 * (per - 1) / per, "num": per},
+            },
+        },
+    }
 
 
 def _warm(plugin: str, task, dask_worker=None) -> int:
@@ -96,18 +104,30 @@ def _time_dask(plan, runner: TaskRunner, workers: int, build_dir) -> tuple[float
         t0 = time.perf_counter()
         run = run_plan(plan, tmp, client, runner.model_hash, stored, build_dir)
         elapsed = time.perf_counter() - t0
-        cpu = _cpu_seconds() - c0 + sum(c - w0.get(w, 0.0) for w, c in client.run(_cpu_seconds).items())
+        cpu = (
+            _cpu_seconds()
+            - c0
+            + sum(c - w0.get(w, 0.0) for w, c in client.run(_cpu_seconds).items())
+        )
         runs = float(sum(read_results(tmp).column("wall_time_s").to_pylist()))
     if run.failures or run.done != plan.total:
         raise RuntimeError(f"the benchmark sweep did not finish: {run.failures[:1]}")
     return elapsed, cpu, runs
 
 
-def bench_sweep(model: str = "talos", build_dir=None, n: int = 36, duration: float = 2.0, repeats: int = 3,
-                progress=None) -> dict:
+def bench_sweep(
+    model: str = "talos",
+    build_dir=None,
+    n: int = 36,
+    duration: float = 2.0,
+    repeats: int = 3,
+    progress=None,
+) -> dict:
     """Times [s] of each way per repeat and the medians' figures (see the module docstring).
     ``progress(text)`` is told what runs next."""
-    plan = build_plan(parse_study(bench_study(n, duration)), (runner := TaskRunner(model, build_dir)).robot)
+    plan = build_plan(
+        parse_study(bench_study(n, duration)), (runner := TaskRunner(model, build_dir)).robot
+    )
     runner.run(plan.tasks[0])
     times: dict[str, list[float]] = {"plain": [], "dask-1": [], "dask-2": []}
     cpu: dict[str, list[float]] = {k: [] for k in times}
@@ -131,8 +151,13 @@ def bench_sweep(model: str = "talos", build_dir=None, n: int = 36, duration: flo
     rate = statistics.median(scheduler_rate() for _ in range(repeats))
     N = plan.total
     return {
-        "tasks": N, "duration_s": duration, "repeats": repeats, "times_s": times, "median_s": med,
-        "cpu_s": cpu, "median_cpu_s": med_cpu,
+        "tasks": N,
+        "duration_s": duration,
+        "repeats": repeats,
+        "times_s": times,
+        "median_s": med,
+        "cpu_s": cpu,
+        "median_cpu_s": med_cpu,
         "tasks_per_s": {k: N / v for k, v in med.items()},
         "speedup_1_to_2": med["dask-1"] / med["dask-2"],
         "overhead_per_task_ms": 1e3 * (med["dask-1"] - med["plain"]) / N,
@@ -140,6 +165,8 @@ def bench_sweep(model: str = "talos", build_dir=None, n: int = 36, duration: flo
         "cpu_overhead_per_task_ms": 1e3 * (med_cpu["dask-1"] - med_cpu["plain"]) / N,
         "cpu_overhead_pct": 100.0 * (med_cpu["dask-1"] / med_cpu["plain"] - 1.0),
         "dask_gap_per_task_ms": 1e3 * statistics.median(gaps),
-        "run_wall_ms": 1e3 * med["plain"] / N, "load_average_1min": loads, "cpus": os.cpu_count(),
+        "run_wall_ms": 1e3 * med["plain"] / N,
+        "load_average_1min": loads,
+        "cpus": os.cpu_count(),
         "noop_tasks_per_s": rate,
     }

@@ -92,8 +92,13 @@ class WrenchDistributionQP:
     the hot-start working set and the last certified solution.
     """
 
-    def __init__(self, params: QPParams, backend: str = "clarabel", friction: str | None = None,
-                 settings: Mapping[str, object] | None = None):
+    def __init__(
+        self,
+        params: QPParams,
+        backend: str = "clarabel",
+        friction: str | None = None,
+        settings: Mapping[str, object] | None = None,
+    ):
         """Build the constant rows, the staging matrix and its strided views, the certificate's limits
         and the backend. One function on purpose: the views alias one preallocated matrix, and
         building them in one place keeps their shapes and strides next to each other."""
@@ -105,7 +110,9 @@ class WrenchDistributionQP:
         if friction is None:
             friction = "cone" if backend == "clarabel" else "pyramid"
         if not isinstance(friction, str) or friction not in FRICTION_MODELS:
-            raise QPError(f"unknown friction model {shown(friction)}: use one of {', '.join(FRICTION_MODELS)}")
+            raise QPError(
+                f"unknown friction model {shown(friction)}: use one of {', '.join(FRICTION_MODELS)}"
+            )
         if backend == "daqp" and friction == "cone":
             raise QPError(
                 "backend 'daqp' solves only friction='pyramid': use backend='clarabel' for the cone"
@@ -133,13 +140,19 @@ class WrenchDistributionQP:
         self._D_W, self._D_Xi = D[:nv, :3], D[:nv, 3:]
         rs, cs = D.strides
         self._D_contact = as_strided(  # (sole, part f|m, row, col) window on the sole blocks of D
-            D[nv:, 3:], shape=(2, 2, npr, 3), strides=(npr * rs + 6 * cs, 3 * cs, rs, cs), writeable=True
+            D[nv:, 3:],
+            shape=(2, 2, npr, 3),
+            strides=(npr * rs + 6 * cs, 3 * cs, rs, cs),
+            writeable=True,
         )
         self._Rt_s = np.empty((2, 2, 3, 3))  # R_wsᵀ with the column scaling of f and m
         self._x_ref = np.zeros(15)  # x̂ of (s = 0, F_bal^d): D x̂_ref = (W 1 + Xi F_d, C_R F_d)
         self._x_ref_F = self._x_ref[3:]
         self._h = np.zeros(nv + nc)
-        self._h_E, self._h_c = self._h[:nv], self._h[nv:]  # after assembly: rE = g − W 1 − Xi F_d, C_R F_d
+        self._h_E, self._h_c = (
+            self._h[:nv],
+            self._h[nv:],
+        )  # after assembly: rE = g − W 1 − Xi F_d, C_R F_d
         self._tmax_ext = np.concatenate([np.zeros(6), params.tau_max])  # (nv,)
         self._F_d_default = _readonly(default_F_bal_d(params.mass))
         self._shapes = ((nv, 12), (nv, 3), (nv,), (2, 3, 3), (12,))  # Xi_bal, W, g, R_ws, F_bal_d
@@ -147,20 +160,29 @@ class WrenchDistributionQP:
         # Certification (see CERT_REL_TOL): a row passes when its residual is ≤ its limit, i.e.
         # v = (|u| − lim_E, C̃ w̃ − c_tol, ‖f̃_t‖ − μ f̃_z − tol_f) ≤ 0 everywhere.
         mg = params.weight
-        cop_len = max(abs(v) for v in (*params.contact.px, *params.contact.py, params.contact.mu_torsion or 0.0))
-        self._scale_E = np.concatenate([np.full(6, mg), params.tau_max])  # eq. (11) N | Nm·(1 m); τ_max
-        self._lim_E = np.concatenate([CERT_REL_TOL * self._scale_E[:6], (1.0 + CERT_REL_TOL) * params.tau_max])
+        cop_len = max(
+            abs(v)
+            for v in (*params.contact.px, *params.contact.py, params.contact.mu_torsion or 0.0)
+        )
+        self._scale_E = np.concatenate(
+            [np.full(6, mg), params.tau_max]
+        )  # eq. (11) N | Nm·(1 m); τ_max
+        self._lim_E = np.concatenate(
+            [CERT_REL_TOL * self._scale_E[:6], (1.0 + CERT_REL_TOL) * params.tau_max]
+        )
         scale_c = np.where(is_moment, mg * cop_len, mg)
         if ns:
             scale_c = np.concatenate([scale_c, np.full(3, np.inf)])  # SOC rows: checked as a cone
         c_all = np.concatenate([c, np.zeros(ns)])
         self._scale_c = np.concatenate([scale_c, scale_c])
-        self._c_tol = np.concatenate([c_all, c_all]) + CERT_REL_TOL * self._scale_c  # inf on SOC rows
+        self._c_tol = (
+            np.concatenate([c_all, c_all]) + CERT_REL_TOL * self._scale_c
+        )  # inf on SOC rows
         self._tol_f = CERT_REL_TOL * mg
         # One residual vector v, one max: v = ([|u|; C̃ w̃] − [lim_E; c_tol], cone rows) ≤ 0.
         self._lim_all = np.concatenate([self._lim_E, self._c_tol])  # (nv + nc,)
         self._viol = np.empty(nv + nc + (2 if ns else 0))
-        self._viol_lin, self._viol_s = self._viol[: nv + nc], self._viol[nv + nc:]
+        self._viol_lin, self._viol_s = self._viol[: nv + nc], self._viol[nv + nc :]
         self._spec = certificate_spec(params, friction)
 
         self._settings = dict(settings or {})
@@ -182,14 +204,20 @@ class WrenchDistributionQP:
         self._S = 1.0 / np.sqrt(self._P_diag)
         self._P_hat = self._P_diag * self._S**2  # Hessian in x̂ (= 1 up to round-off)
         self._neg_S_d = -self._S[:3]
-        self._S_signed = np.concatenate([self._neg_S_d, self._S[3:]])  # x̂ of (−s, F_bal) → (s, F_bal)
+        self._S_signed = np.concatenate(
+            [self._neg_S_d, self._S[3:]]
+        )  # x̂ of (−s, F_bal) → (s, F_bal)
         self._S_y = self._S[3:]
         self._inv_S_d = 1.0 / self._S[:3]  # bound δ ≤ 1 → δ̂ ≤ 1/S_δ
-        self._D[self.nv + self.nc:, :3] = np.diag(self._S[:3])  # Clarabel's rows 0 ≤ δ ≤ 1, in units of δ
+        self._D[self.nv + self.nc :, :3] = np.diag(
+            self._S[:3]
+        )  # Clarabel's rows 0 ≤ δ ≤ 1, in units of δ
         S_fm = self._S_y[:6].reshape(2, 3)  # (part f|m, world axis), both soles alike
         # If each part is isotropic (the usual Q), the column scaling commutes with R: fold it into C̃.
         self._iso = bool(np.all(S_fm == S_fm[:, :1]))
-        self._Cfm = np.ascontiguousarray(self._C_fm * S_fm[:, :1, None] if self._iso else self._C_fm)
+        self._Cfm = np.ascontiguousarray(
+            self._C_fm * S_fm[:, :1, None] if self._iso else self._C_fm
+        )
         self._S_fm = S_fm[None, :, None, :]  # broadcast over (sole, part, row, col)
         self._x_ref[:3] = -1.0 / self._S[:3]
         self._q_lin_hat = p.relax_linear * self._w * self._S[:3]  # linear cost in δ̂
@@ -297,7 +325,14 @@ class WrenchDistributionQP:
         # ---- solve
         try:
             a = self._impl.solve(self._h_E, self._h_c)
-            x, status, iters, t_setup, t_solve, msg = a.x, a.status, a.iterations, a.setup_time_s, a.solve_time_s, a.message
+            x, status, iters, t_setup, t_solve, msg = (
+                a.x,
+                a.status,
+                a.iterations,
+                a.setup_time_s,
+                a.solve_time_s,
+                a.message,
+            )
         except QPError:
             raise
         except Exception as exc:  # noqa: BLE001 — extension modules raise assorted types; reported below
@@ -341,9 +376,17 @@ class WrenchDistributionQP:
                 vs -= rc[:, nl]
                 vs -= self._tol_f
             passed = np.maximum.reduce(v) <= 0.0 and s_viol <= S_CLIP_TOL  # False on NaN
-            if not passed and not (math.isfinite(np.add.reduce(x)) and math.isfinite(np.add.reduce(r))):
-                status, msg, u, rc, s_viol, relaxed = "failed", msg or "solver returned non-finite values", \
-                    None, None, math.inf, {}
+            if not passed and not (
+                math.isfinite(np.add.reduce(x)) and math.isfinite(np.add.reduce(r))
+            ):
+                status, msg, u, rc, s_viol, relaxed = (
+                    "failed",
+                    msg or "solver returned non-finite values",
+                    None,
+                    None,
+                    math.inf,
+                    {},
+                )
             elif s_lo < 1.0 - RELAXED_TOL:
                 relaxed = {t: 1.0 - sk for t, sk in zip(TASKS, s_list) if sk < 1.0 - RELAXED_TOL}
             if not passed and u is not None and status in ("solved", "almost_solved"):
@@ -371,12 +414,29 @@ class WrenchDistributionQP:
                 F_out, s_out = _readonly(F_d.copy()), _readonly(np.zeros(3))
                 tau_max = self.params.tau_max
                 tau_out = _readonly(np.clip(g[6:] - Xi[6:] @ F_d, -tau_max, tau_max))
-            relaxed = {t: 1.0 - sk for t, sk in zip(TASKS, s_out.tolist()) if sk < 1.0 - RELAXED_TOL}
+            relaxed = {
+                t: 1.0 - sk for t, sk in zip(TASKS, s_out.tolist()) if sk < 1.0 - RELAXED_TOL
+            }
         # Positional, in QPResult's field order (keyword arguments cost 1 µs more per step).
         return QPResult(
-            F_out, s_out, tau_out, status, ok, not ok, self.backend, self.friction, int(iters),
-            t_setup, t_build, t_solve, time.perf_counter() - t0, s_viol, relaxed, self._failures,
-            msg, u, rc, self._spec,
+            F_out,
+            s_out,
+            tau_out,
+            status,
+            ok,
+            not ok,
+            self.backend,
+            self.friction,
+            int(iters),
+            t_setup,
+            t_build,
+            t_solve,
+            time.perf_counter() - t0,
+            s_viol,
+            relaxed,
+            self._failures,
+            msg,
+            u,
+            rc,
+            self._spec,
         )
-
-

@@ -55,8 +55,9 @@ def _ranged(value, field: str, what: str) -> float:
     """``value`` as a number in the range of the params field ``field`` (the contract's, the one
     the TOML schema and the library check)."""
     r = _PARAM_RANGES[field]
-    return number(value, what, QPError, r.lo, r.hi, f" {r.unit}" if r.unit else "", open_lo=r.lo_open)
-
+    return number(
+        value, what, QPError, r.lo, r.hi, f" {r.unit}" if r.unit else "", open_lo=r.lo_open
+    )
 
 
 @dataclass(frozen=True)
@@ -82,9 +83,13 @@ class ContactModel:
             for x in (lo, hi):
                 _ranged(float(x), name, f"ContactModel.{name}")
             if not lo < hi:
-                raise QPError(f"ContactModel.{name} must be (min, max) in metres with min < max, got ({lo}, {hi})")
+                raise QPError(
+                    f"ContactModel.{name} must be (min, max) in metres with min < max, got ({lo}, {hi})"
+                )
         if self.mu_torsion is not None:
-            number(self.mu_torsion, "ContactModel.mu_torsion", QPError, 0.0, 1.0, " m", open_lo=True)
+            number(
+                self.mu_torsion, "ContactModel.mu_torsion", QPError, 0.0, 1.0, " m", open_lo=True
+            )
 
 
 @dataclass(frozen=True)
@@ -116,25 +121,42 @@ class QPParams:
     relax_linear: float = 0.0
 
     def __post_init__(self):
-        instance(self.contact, ContactModel, "QPParams.contact", QPError, "a ContactModel(f_min, mu, px, py)")
+        instance(
+            self.contact,
+            ContactModel,
+            "QPParams.contact",
+            QPError,
+            "a ContactModel(f_min, mu, px, py)",
+        )
         try:
             tau_max = float_array(self.tau_max, copy=True).reshape(-1)
         except NotNumbers as why:
             raise QPError(f"QPParams.tau_max must be positive torques [Nm], got {why}") from None
         if tau_max.size == 0 or not np.all(np.isfinite(tau_max)) or np.any(tau_max <= 0):
-            raise QPError("QPParams.tau_max must be a non-empty vector of positive finite torques [Nm]")
+            raise QPError(
+                "QPParams.tau_max must be a non-empty vector of positive finite torques [Nm]"
+            )
         Q_sole = array(self.Q_sole, (6,), "QPParams.Q_sole (6 weights of f, m)", QPError).copy()
         rq = _PARAM_RANGES["Q_sole"]
         if not all(rq.contains(float(x)) for x in Q_sole):
-            raise QPError(f"QPParams.Q_sole must be 6 weights of (f, m) in {rq.text} (Q positive definite), "
-                          f"got {Q_sole.tolist()}")
+            raise QPError(
+                f"QPParams.Q_sole must be 6 weights of (f, m) in {rq.text} (Q positive definite), "
+                f"got {Q_sole.tolist()}"
+            )
         number(self.mass, "QPParams.mass", QPError, 0.0, 1e5, " kg", open_lo=True)
-        instance(self.relax_weights, Mapping, "QPParams.relax_weights", QPError,
-                 f"a mapping of {', '.join(TASKS)} to weights")
+        instance(
+            self.relax_weights,
+            Mapping,
+            "QPParams.relax_weights",
+            QPError,
+            f"a mapping of {', '.join(TASKS)} to weights",
+        )
         weights = dict(self.relax_weights)
         if sorted(map(str, weights)) != sorted(TASKS):
-            raise QPError(f"QPParams.relax_weights must give a weight for exactly {', '.join(TASKS)}, "
-                          f"got {shown(sorted(map(str, weights)))}")
+            raise QPError(
+                f"QPParams.relax_weights must give a weight for exactly {', '.join(TASKS)}, "
+                f"got {shown(sorted(map(str, weights)))}"
+            )
         for t, w in weights.items():
             _ranged(w, "relax_w", f"QPParams.relax_weights[{t!r}]")
         _ranged(self.relax_linear, "relax_linear", "QPParams.relax_linear")
@@ -177,5 +199,3 @@ def default_F_bal_d(mass: float, g0: float = GRAVITY) -> np.ndarray:
     F = np.zeros(12)
     F[2] = F[8] = 0.5 * mass * g0
     return F
-
-

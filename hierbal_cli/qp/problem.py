@@ -23,8 +23,6 @@ class WrenchProblem:
     F_bal_d: np.ndarray | None = None  # (12,)
 
 
-
-
 # =========================================================================== sole-frame rows
 
 
@@ -50,12 +48,14 @@ def sole_rows(contact: ContactModel, friction: str):
         rows += [([0, 0, -mt, 0, 0, 1], 0.0, True), ([0, 0, -mt, 0, 0, -1], 0.0, True)]
     K = None
     if friction == "pyramid":
-        rows += [([s * (i == 0), s * (i == 1), -mu, 0, 0, 0], 0.0, False) for i in (0, 1) for s in (1, -1)]
+        rows += [
+            ([s * (i == 0), s * (i == 1), -mu, 0, 0, 0], 0.0, False)
+            for i in (0, 1)
+            for s in (1, -1)
+        ]
     else:  # (μ f̃_z, f̃_x, f̃_y) ∈ SOC
         K = np.array([[0, 0, mu, 0, 0, 0], [1, 0, 0, 0, 0, 0], [0, 1, 0, 0, 0, 0]], dtype=float)
     C = np.array([r[0] for r in rows], dtype=float)
     c = np.array([r[1] for r in rows], dtype=float)
     is_moment = np.array([r[2] for r in rows], dtype=bool)
     return C, c, is_moment, K
-
-

@@ -55,15 +55,24 @@ class RecoveryQP:
       ``e = S_e ê`` — the recovery of the embedded step (``csrc/hb_qp.cpp``), term by term.
     """
 
-    def __init__(self, params: QPParams, w_e: float = _C["recovery_w_e"], backend: str = "clarabel",
-                 task_scale: float = _C["recovery_task_scale"]):
+    def __init__(
+        self,
+        params: QPParams,
+        w_e: float = _C["recovery_w_e"],
+        backend: str = "clarabel",
+        task_scale: float = _C["recovery_task_scale"],
+    ):
         if backend not in BACKENDS:
-            raise QPError(f"unknown recovery backend {shown(backend)}: use one of {', '.join(BACKENDS)}")
+            raise QPError(
+                f"unknown recovery backend {shown(backend)}: use one of {', '.join(BACKENDS)}"
+            )
         self.params = params
         self.w_e = float(w_e)
         self.task_scale = float(task_scale)
         self.backend = backend
-        self.C, self.c, _, self.K = sole_rows(params.contact, "cone" if backend == "clarabel" else "pyramid")
+        self.C, self.c, _, self.K = sole_rows(
+            params.contact, "cone" if backend == "clarabel" else "pyramid"
+        )
         self._asm = WrenchDistributionQP(params, backend="daqp") if backend == "daqp" else None
 
     def solve(self, problem: WrenchProblem) -> RecoveryResult:
@@ -78,7 +87,11 @@ class RecoveryQP:
     def _solve_daqp(self, problem: WrenchProblem) -> RecoveryResult:
         p, a = self.params, self._asm
         nv, nc = a.nv, a.nc
-        F_d0 = default_F_bal_d(p.mass) if problem.F_bal_d is None else np.asarray(problem.F_bal_d, dtype=float)
+        F_d0 = (
+            default_F_bal_d(p.mass)
+            if problem.F_bal_d is None
+            else np.asarray(problem.F_bal_d, dtype=float)
+        )
         Xi, g, F_d = a.assemble(problem)
         S_e = 1.0 / math.sqrt(2.0 * self.w_e)
         c_d = 1.0 / math.sqrt(self.task_scale)  # δ̂ of the recovery = δ̂ of the main QP / c_d
@@ -89,14 +102,16 @@ class RecoveryQP:
         bu = np.empty(3 + nv + nc)
         bl = np.empty(3 + nv + nc)
         bu[:3], bl[:3] = a._inv_S_d / c_d, 0.0
-        bu[3:3 + nv] = a._h_E + a._tmax_ext
-        bl[3:3 + nv] = a._h_E - a._tmax_ext
-        bu[3 + nv:] = a._c_lin2 - a._h_c
-        bl[3 + nv:] = -np.inf
+        bu[3 : 3 + nv] = a._h_E + a._tmax_ext
+        bl[3 : 3 + nv] = a._h_E - a._tmax_ext
+        bu[3 + nv :] = a._c_lin2 - a._h_c
+        bl[3 + nv :] = -np.inf
         sense = np.zeros(3 + nv + nc, dtype=np.int32)
         sense[3:9] = SENSE_EQ
         try:
-            x, _f, exitflag, _info = daqp.solve(np.eye(21), np.zeros(21), A, bu, bl, sense, **DAQP_SETTINGS)
+            x, _f, exitflag, _info = daqp.solve(
+                np.eye(21), np.zeros(21), A, bu, bl, sense, **DAQP_SETTINGS
+            )
         except Exception as exc:  # noqa: BLE001 - solver trouble is reported, never raised
             return self._failed(F_d0, f"recovery solver error: {exc}")
         if DAQP_STATUS.get(exitflag) != "solved":
@@ -110,11 +125,15 @@ class RecoveryQP:
         r = a._Dv @ z
         u = g - r[:nv]
         rc = r[nv:]
-        viol = max(float(np.max((rc - a._c_lin2) / p.weight)),
-                   float(np.max((np.abs(u[6:]) - p.tau_max) / p.tau_max)))
+        viol = max(
+            float(np.max((rc - a._c_lin2) / p.weight)),
+            float(np.max((np.abs(u[6:]) - p.tau_max) / p.tau_max)),
+        )
         if not viol <= _C["recovery_tol"]:
             return self._failed(F_d0, f"recovery answer violates the constraints by {viol:.2e}")
-        return RecoveryResult(True, F, s, np.clip(u[6:], -p.tau_max, p.tau_max), float(np.abs(u[:6]).max()))
+        return RecoveryResult(
+            True, F, s, np.clip(u[6:], -p.tau_max, p.tau_max), float(np.abs(u[:6]).max())
+        )
 
     def _solve_clarabel(self, problem: WrenchProblem) -> RecoveryResult:
         """The recovery with the exact cone on Clarabel, assembled anew (it runs only on the steps that
@@ -122,13 +141,21 @@ class RecoveryQP:
         row order the certificate below relies on."""
         p = self.params
         n = p.n
-        Xi, W, g, R = (np.asarray(a, dtype=float) for a in (problem.Xi_bal, problem.W, problem.g, problem.R_ws))
-        F_d = default_F_bal_d(p.mass) if problem.F_bal_d is None else np.asarray(problem.F_bal_d, dtype=float)
+        Xi, W, g, R = (
+            np.asarray(a, dtype=float) for a in (problem.Xi_bal, problem.W, problem.g, problem.R_ws)
+        )
+        F_d = (
+            default_F_bal_d(p.mass)
+            if problem.F_bal_d is None
+            else np.asarray(problem.F_bal_d, dtype=float)
+        )
         nx = 12 + 3 + 6
         Q = np.tile(p.Q_sole, 2)
         wts = np.array([p.relax_weights[t] for t in TASKS]) * self.task_scale
         scale = 1.0 / max(wts.max(), self.w_e)  # keep the cost O(1)
-        P = sp.diags(np.concatenate([2 * Q, 2 * wts, np.full(6, 2 * self.w_e)]) * scale, format="csc")
+        P = sp.diags(
+            np.concatenate([2 * Q, 2 * wts, np.full(6, 2 * self.w_e)]) * scale, format="csc"
+        )
         qv = np.concatenate([-2 * Q * F_d, -2 * wts, np.zeros(6)]) * scale
         rows_A, rows_b, cones = [], [], []
         # equality (11) with slack
@@ -143,7 +170,7 @@ class RecoveryQP:
             Rt[:3, :3] = R[k].T
             Rt[3:, 3:] = R[k].T
             blk = np.zeros((self.C.shape[0], nx))
-            blk[:, 6 * k:6 * k + 6] = self.C @ Rt
+            blk[:, 6 * k : 6 * k + 6] = self.C @ Rt
             lin_A.append(blk)
             lin_b.append(self.c)
         T = np.hstack([Xi[6:], W[6:], np.zeros((n, 6))])  # τ = g_θ − T x
@@ -163,7 +190,7 @@ class RecoveryQP:
             Rt[:3, :3] = R[k].T
             Rt[3:, 3:] = R[k].T
             blk = np.zeros((3, nx))
-            blk[:, 6 * k:6 * k + 6] = -self.K @ Rt
+            blk[:, 6 * k : 6 * k + 6] = -self.K @ Rt
             rows_A.append(blk)
             rows_b.append(np.zeros(3))
             cones.append(clarabel.SecondOrderConeT(3))
@@ -183,7 +210,7 @@ class RecoveryQP:
         # certify: contact rows and torque limits (the equality is soft here)
         viol = 0.0
         for k in range(2):
-            w = np.concatenate([R[k].T @ F[6 * k:6 * k + 3], R[k].T @ F[6 * k + 3:6 * k + 6]])
+            w = np.concatenate([R[k].T @ F[6 * k : 6 * k + 3], R[k].T @ F[6 * k + 3 : 6 * k + 6]])
             viol = max(viol, float(np.max(self.C @ w - self.c)) / p.weight)
             ft = np.hypot(w[0], w[1])
             viol = max(viol, (ft - p.contact.mu * w[2]) / p.weight)
@@ -191,4 +218,6 @@ class RecoveryQP:
         if viol > 1e-5:
             return self._failed(F_d, f"recovery answer violates the constraints by {viol:.2e}")
         e = g[:6] - Xi[:6] @ F - W[:6] @ s
-        return RecoveryResult(True, F, s, np.clip(tau, -p.tau_max, p.tau_max), float(np.abs(e).max()))
+        return RecoveryResult(
+            True, F, s, np.clip(tau, -p.tau_max, p.tau_max), float(np.abs(e).max())
+        )

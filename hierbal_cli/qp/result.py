@@ -74,8 +74,12 @@ class QPResult:
     relaxed: dict[str, float]  # task → 1 − s_k for every returned s_k < 1 − RELAXED_TOL
     consecutive_failures: int
     message: str = ""
-    _u: np.ndarray | None = field(default=None, repr=False)  # (nv,) u = g − Xi F − W s of the answer
-    _rc: np.ndarray | None = field(default=None, repr=False)  # (2, rows) sole rows C̃ w̃ of the answer
+    _u: np.ndarray | None = field(
+        default=None, repr=False
+    )  # (nv,) u = g − Xi F − W s of the answer
+    _rc: np.ndarray | None = field(
+        default=None, repr=False
+    )  # (2, rows) sole rows C̃ w̃ of the answer
     _spec: _CertSpec | None = field(default=None, repr=False)
 
     @property
@@ -158,13 +162,23 @@ def certificate_spec(params: QPParams, friction: str) -> _CertSpec:
     C, c, is_moment, K = sole_rows(params.contact, friction)
     nl, ns = C.shape[0], 0 if K is None else 3
     mg = params.weight
-    cop_len = max(abs(v) for v in (*params.contact.px, *params.contact.py, params.contact.mu_torsion or 0.0))
+    cop_len = max(
+        abs(v) for v in (*params.contact.px, *params.contact.py, params.contact.mu_torsion or 0.0)
+    )
     scale_E = np.concatenate([np.full(6, mg), params.tau_max])
     scale_c = np.where(is_moment, mg * cop_len, mg)
     if ns:
         scale_c = np.concatenate([scale_c, np.full(3, np.inf)])
-    return _CertSpec(params.tau_max, c, nl, bool(ns), slice(nl - 4, nl) if friction == "pyramid" else None,
-                     scale_E, np.concatenate([scale_c, scale_c]), mg)
+    return _CertSpec(
+        params.tau_max,
+        c,
+        nl,
+        bool(ns),
+        slice(nl - 4, nl) if friction == "pyramid" else None,
+        scale_E,
+        np.concatenate([scale_c, scale_c]),
+        mg,
+    )
 
 
 def _describe(u, rc, s_viol, spec) -> str:
@@ -189,7 +203,7 @@ def _contact_scaled(rc, spec) -> float:
     nl = spec.n_lin
     worst = float(((rc[:, :nl] - spec.c_sole) / spec.scale_c[:nl]).max())
     if spec.cone:
-        worst = max(worst, float(((np.hypot(rc[:, nl + 1], rc[:, nl + 2]) - rc[:, nl]) / spec.mg).max()))
+        worst = max(
+            worst, float(((np.hypot(rc[:, nl + 1], rc[:, nl + 2]) - rc[:, nl]) / spec.mg).max())
+        )
     return worst
-
-

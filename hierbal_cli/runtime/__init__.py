@@ -12,6 +12,14 @@ from .library import CasadiFunction, GeneratedLibrary
 from .manifest import MANIFEST_VERSION, STAMP, Contract, file_sha256, load_manifest, read_stamp
 
 __all__ = [
-    "MANIFEST_VERSION", "STAMP", "CasadiFunction", "Contract", "CoreWorkspace", "GeneratedLibrary", "StepContext",
-    "file_sha256", "load_manifest", "read_stamp",
+    "MANIFEST_VERSION",
+    "STAMP",
+    "CasadiFunction",
+    "Contract",
+    "CoreWorkspace",
+    "GeneratedLibrary",
+    "StepContext",
+    "file_sha256",
+    "load_manifest",
+    "read_stamp",
 ]

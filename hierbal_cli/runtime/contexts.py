@@ -29,7 +29,11 @@ class CoreWorkspace:
         self.out = np.zeros(lay["core"]["size"])
         self._bad = C.c_int(0)
         self._p_bad = C.byref(self._bad)
-        self._p_q, self._p_v, self._p_out = self.q.ctypes.data, self.v.ctypes.data, self.out.ctypes.data
+        self._p_q, self._p_v, self._p_out = (
+            self.q.ctypes.data,
+            self.v.ctypes.data,
+            self.out.ctypes.data,
+        )
 
     def __del__(self):
         ctx = getattr(self, "_ctx", None)
@@ -40,11 +44,18 @@ class CoreWorkspace:
     def controller_core(self, q, v, ref, params, variant: int) -> tuple[int, np.ndarray]:
         """Checked call: shapes of q, v, ref, params and the variant. Returns (core code, out)."""
         if variant not in range(len(self._lib.contract.variants)):
-            raise ControllerError(f"core variant {variant} unknown: 0 int-over-com, 1 com-over-int, 2 hro")
+            raise ControllerError(
+                f"core variant {variant} unknown: 0 int-over-com, 1 com-over-int, 2 hro"
+            )
         ref = np.ascontiguousarray(checked(ref, (self.ref_size,), "ref"))
         params = np.ascontiguousarray(checked(params, (self.params_size,), "params"))
-        st, _ = self.core_raw(checked(q, self.q.shape, "q"), checked(v, self.v.shape, "v"),
-                              ref.ctypes.data, params.ctypes.data, variant)
+        st, _ = self.core_raw(
+            checked(q, self.q.shape, "q"),
+            checked(v, self.v.shape, "v"),
+            ref.ctypes.data,
+            params.ctypes.data,
+            variant,
+        )
         return st, self.out
 
     def core_raw(self, q, v, p_ref: int, p_params: int, variant: int) -> tuple[int, int]:
@@ -53,7 +64,9 @@ class CoreWorkspace:
         code, bad-input reason); the outputs are in :attr:`out`."""
         self.q[:] = q
         self.v[:] = v
-        st = self._core(self._ctx, self._p_q, self._p_v, p_ref, p_params, variant, self._p_out, self._p_bad)
+        st = self._core(
+            self._ctx, self._p_q, self._p_v, p_ref, p_params, variant, self._p_out, self._p_bad
+        )
         return st, self._bad.value
 
 
@@ -75,7 +88,11 @@ class StepContext:
         self.out = np.zeros(lib.layouts["step"]["size"])
         self.q = np.zeros(lib.robot.nq)
         self.v = np.zeros(lib.robot.nv)
-        self._p_q, self._p_v, self._p_out = self.q.ctypes.data, self.v.ctypes.data, self.out.ctypes.data
+        self._p_q, self._p_v, self._p_out = (
+            self.q.ctypes.data,
+            self.v.ctypes.data,
+            self.out.ctypes.data,
+        )
         if params is not None:
             self.set_params(params)
 
@@ -96,8 +113,10 @@ class StepContext:
         code = self._lib._set_params(self._ctx, p.ctypes.data)
         if code != 0:  # pragma: no cover - the checks above are the library's
             names = self._lib.contract.params_refusal_messages
-            raise ControllerError(f"the library refused the parameters ({names[code] if 0 < code < len(names) else code})"
-                                  f": check them with GeneratedLibrary.check_params")
+            raise ControllerError(
+                f"the library refused the parameters ({names[code] if 0 < code < len(names) else code})"
+                f": check them with GeneratedLibrary.check_params"
+            )
 
     def reset(self) -> None:
         self._lib._reset(self._ctx)
@@ -108,5 +127,3 @@ class StepContext:
         self.q[:] = q
         self.v[:] = v
         return self._step(self._ctx, self._p_q, self._p_v, p_ref, self._p_out)
-
-

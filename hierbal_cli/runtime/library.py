@@ -61,11 +61,17 @@ class CasadiFunction:
         self.name = name
         try:
             self._f = getattr(lib, name)
-            syms = {s: getattr(lib, name + s) for s in ("_n_in", "_n_out", "_sparsity_in", "_sparsity_out", "_work")}
+            syms = {
+                s: getattr(lib, name + s)
+                for s in ("_n_in", "_n_out", "_sparsity_in", "_sparsity_out", "_work")
+            }
         except AttributeError:
-            raise LibraryError(f"symbol {name} missing from the library: rebuild with `hierbal codegen`") from None
+            raise LibraryError(
+                f"symbol {name} missing from the library: rebuild with `hierbal codegen`"
+            ) from None
         for suffix, restype, argtypes in (
-            ("_n_in", _CASADI_INT, []), ("_n_out", _CASADI_INT, []),
+            ("_n_in", _CASADI_INT, []),
+            ("_n_out", _CASADI_INT, []),
             ("_sparsity_in", C.POINTER(_CASADI_INT), [_CASADI_INT]),
             ("_sparsity_out", C.POINTER(_CASADI_INT), [_CASADI_INT]),
             ("_work", C.c_int, [C.POINTER(_CASADI_INT)] * 4),
@@ -76,8 +82,12 @@ class CasadiFunction:
         self._f.restype = C.c_int
         self._f.argtypes = [C.POINTER(_DP), C.POINTER(_DP), C.POINTER(_CASADI_INT), _DP, C.c_int]
         n_in, n_out = int(self._c_n_in()), int(self._c_n_out())
-        self.in_shapes = [self._dense_shape(self._c_sparsity_in(i), f"input {i}") for i in range(n_in)]
-        self.out_shapes = [self._dense_shape(self._c_sparsity_out(i), f"output {i}") for i in range(n_out)]
+        self.in_shapes = [
+            self._dense_shape(self._c_sparsity_in(i), f"input {i}") for i in range(n_in)
+        ]
+        self.out_shapes = [
+            self._dense_shape(self._c_sparsity_out(i), f"output {i}") for i in range(n_out)
+        ]
         sz = [_CASADI_INT() for _ in range(4)]
         self._c_work(*[C.byref(s) for s in sz])
         self._iw = np.zeros(max(1, sz[2].value), dtype=np.int64)
@@ -105,7 +115,9 @@ class CasadiFunction:
         for buf, x in zip(self._in, inputs):
             x = as_float(x, f"{self.name} input")
             if x.size != buf.size:
-                raise ControllerError(f"{self.name}: input of size {x.size}, expected shape {buf.shape}")
+                raise ControllerError(
+                    f"{self.name}: input of size {x.size}, expected shape {buf.shape}"
+                )
             buf.reshape(-1, order="F")[:] = x.reshape(-1, order="F")
         st = self._f(self._arg, self._res, self._iw_p, self._w_p, 0)
         if st != 0:
@@ -128,8 +140,13 @@ class GeneratedLibrary:
     refusal is a :class:`LibraryError` naming the command that rebuilds the library.
     """
 
-    def __init__(self, robot, gen_dir: Path | None = None, lib_path: Path | None = None,
-                 ws: Workspace | None = None):
+    def __init__(
+        self,
+        robot,
+        gen_dir: Path | None = None,
+        lib_path: Path | None = None,
+        ws: Workspace | None = None,
+    ):
         self.robot = robot_model(robot, LibraryError)
         gen_dir = None if gen_dir is None else path_like(gen_dir, "gen_dir", LibraryError)
         lib_path = None if lib_path is None else path_like(lib_path, "lib_path", LibraryError)
@@ -145,11 +162,16 @@ class GeneratedLibrary:
             try:
                 self._lib = C.CDLL(str(self.lib_path))
             except OSError as exc:
-                raise LibraryError(f"cannot load {self.lib_path} ({str(exc).splitlines()[0]}): {self._fix}") from None
+                raise LibraryError(
+                    f"cannot load {self.lib_path} ({str(exc).splitlines()[0]}): {self._fix}"
+                ) from None
         self._check_loaded()
         self._bind()
-        log.info("loaded %s (hash %s; manifest, stamp, digest and the library's own hash agree)",
-                 self.lib_path, self.manifest["hash"][:12])
+        log.info(
+            "loaded %s (hash %s; manifest, stamp, digest and the library's own hash agree)",
+            self.lib_path,
+            self.manifest["hash"][:12],
+        )
         m = self.manifest
         self.contract = Contract(m)
         self.layouts = m["layouts"]
@@ -161,10 +183,12 @@ class GeneratedLibrary:
             raise LibraryError("the library could not allocate its workspace")
         self.functions = {}
         for f in m["functions"]:
-            self.functions[f["name"][len(robot.name) + 1:]] = CasadiFunction(self._lib, f["name"])
+            self.functions[f["name"][len(robot.name) + 1 :]] = CasadiFunction(self._lib, f["name"])
         nv = robot.nv
         self._q = np.zeros(robot.nq)
-        self._hier_out = {k: np.zeros((nv, nv), order="F") for k in ("N2", "N3", "N4", "Z", "Jbar", "Lambda")}
+        self._hier_out = {
+            k: np.zeros((nv, nv), order="F") for k in ("N2", "N3", "N4", "Z", "Jbar", "Lambda")
+        }
         self._p_q = _ptr(self._q)
         self._p_hier = {k: _ptr(a) for k, a in self._hier_out.items()}
         self._hier_ptrs: dict = {}
@@ -202,25 +226,37 @@ class GeneratedLibrary:
             raise LibraryError(f"library {self.lib_path} {problem}: remove it, then {fix}")
         stamp = read_stamp(self.lib_path.parent / STAMP)
         if stamp is None:
-            raise LibraryError(f"the build stamp beside {self.lib_path} is missing or corrupt: {fix}")
+            raise LibraryError(
+                f"the build stamp beside {self.lib_path} is missing or corrupt: {fix}"
+            )
         if stamp["hash"] != self.manifest["hash"]:
             raise LibraryError(f"library {self.lib_path} was built from other sources: {fix}")
         if stamp["sha256"] != file_sha256(self.lib_path):
-            raise LibraryError(f"library {self.lib_path} is corrupt or was replaced since it was built: {fix}")
+            raise LibraryError(
+                f"library {self.lib_path} is corrupt or was replaced since it was built: {fix}"
+            )
         if stamp.get("library") != self.lib_path.name:
-            raise LibraryError(f"the build stamp beside {self.lib_path} describes another file: {fix}")
+            raise LibraryError(
+                f"the build stamp beside {self.lib_path} describes another file: {fix}"
+            )
         if stamp["native"] and stamp["cpu"] != cpu_signature():
-            raise LibraryError(f"library {self.lib_path} was built with --native for another CPU: {fix} on this "
-                               "machine")
+            raise LibraryError(
+                f"library {self.lib_path} was built with --native for another CPU: {fix} on this "
+                "machine"
+            )
         mpath = self.gen_dir / "manifest.json"
-        if stamp.get("manifest_sha256") != file_sha256(mpath):  # every deeper field is then codegen's own
+        if stamp.get("manifest_sha256") != file_sha256(
+            mpath
+        ):  # every deeper field is then codegen's own
             raise LibraryError(f"{mpath} was changed since the library was built from it: {fix}")
 
     def _sym(self, suffix: str, restype, argtypes):
         try:
             f = getattr(self._lib, f"{self.robot.name}_{suffix}")
         except AttributeError:
-            raise LibraryError(f"library {self.lib_path} lacks {self.robot.name}_{suffix}: {self._fix}") from None
+            raise LibraryError(
+                f"library {self.lib_path} lacks {self.robot.name}_{suffix}: {self._fix}"
+            ) from None
         f.restype, f.argtypes = restype, argtypes
         return f
 
@@ -228,7 +264,10 @@ class GeneratedLibrary:
         """The loaded library reports the manifest's casadi_int width, dimensions, hash and sizes."""
         robot, m, fix, sym = self.robot, self.manifest, self._fix, self._sym
         mpath = self.gen_dir / "manifest.json"
-        if sym("hb_casadi_int_size", C.c_int, [])() != C.sizeof(_CASADI_INT) or m["casadi_int_size"] != 8:
+        if (
+            sym("hb_casadi_int_size", C.c_int, [])() != C.sizeof(_CASADI_INT)
+            or m["casadi_int_size"] != 8
+        ):
             raise LibraryError(f"library {self.lib_path} uses another casadi_int width: {fix}")
         if (sym("hb_nq", C.c_int, [])(), sym("hb_nv", C.c_int, [])()) != (robot.nq, robot.nv):
             raise LibraryError(f"library {self.lib_path} was compiled for other dimensions: {fix}")
@@ -251,7 +290,9 @@ class GeneratedLibrary:
         self._reset = sym("hb_reset", None, [vp])
         self._step = sym("hb_step", C.c_int, [vp] * 5)
         self._hier = sym("hb_hierarchy", C.c_int, [vp, _DP, C.c_int] + [_DP] * 6)
-        self._core = sym("hb_controller_core", C.c_int, [vp] * 5 + [C.c_int, vp, C.POINTER(C.c_int)])
+        self._core = sym(
+            "hb_controller_core", C.c_int, [vp] * 5 + [C.c_int, vp, C.POINTER(C.c_int)]
+        )
         self._refs_at = sym("hb_references_at", C.c_int, [vp, _DP, _DP])
 
     def __del__(self):
@@ -301,7 +342,9 @@ class GeneratedLibrary:
 
     # -------------------------------------------------------------- hierarchy (C++ core)
 
-    def hierarchy(self, q, variant: str = "int_over_com", which=("N2", "N3", "N4", "Z", "Jbar", "Lambda")):
+    def hierarchy(
+        self, q, variant: str = "int_over_com", which=("N2", "N3", "N4", "Z", "Jbar", "Lambda")
+    ):
         """Explicit N_2..N_4 (eq. 3), stacked Z (eq. 22), stacked Jbar (eqs. 23–24) and
         Lambda = Jbar⁻ᵀ M Jbar⁻¹ (eq. 8) for ``int_over_com`` or ``com_over_int``.
 
@@ -311,13 +354,20 @@ class GeneratedLibrary:
         if not self.contract.variants[variant.replace("-", "_")]["projected"]:
             raise ControllerError("hro has no hierarchy of projectors (N_2 = N_3 = I, N_4 = 0)")
         names = ("N2", "N3", "N4", "Z", "Jbar", "Lambda")
-        if isinstance(which, str) or not isinstance(which, (tuple, list)) or not set(which) <= set(names):
+        if (
+            isinstance(which, str)
+            or not isinstance(which, (tuple, list))
+            or not set(which) <= set(names)
+        ):
             raise ControllerError(f"which must be a list of {', '.join(names)}, got {shown(which)}")
         self._q[:] = checked(q, self._q.shape, "q")
         key = tuple(which)
         ptrs = self._hier_ptrs.get(key)
         if ptrs is None:
-            ptrs = [self._p_hier[k] if k in which else None for k in ("N2", "N3", "N4", "Z", "Jbar", "Lambda")]
+            ptrs = [
+                self._p_hier[k] if k in which else None
+                for k in ("N2", "N3", "N4", "Z", "Jbar", "Lambda")
+            ]
             self._hier_ptrs[key] = ptrs
         st = self._hier(self._ctx, self._p_q, vidx, *ptrs)
         if st != 0:
@@ -352,5 +402,3 @@ class GeneratedLibrary:
     def step_context(self, variant: str, params: np.ndarray | None = None) -> "StepContext":
         """A context of the whole embedded step (``<m>_hb_step``) for one variant."""
         return StepContext(self, variant, params)
-
-

@@ -23,9 +23,22 @@ from ..errors import LibraryError
 
 #: Keys a usable manifest must have, with their types.
 _MANIFEST_KEYS = {
-    "manifest_version": int, "model": str, "hash": str, "model_hash": str, "nq": int, "nv": int,
-    "casadi_int_size": int, "layouts": dict, "contract": dict, "functions": list, "params_default": list,
-    "passive_joints": list, "joint_names": list, "mass": float, "q0": list, "params_fields": dict,
+    "manifest_version": int,
+    "model": str,
+    "hash": str,
+    "model_hash": str,
+    "nq": int,
+    "nv": int,
+    "casadi_int_size": int,
+    "layouts": dict,
+    "contract": dict,
+    "functions": list,
+    "params_default": list,
+    "passive_joints": list,
+    "joint_names": list,
+    "mass": float,
+    "q0": list,
+    "params_fields": dict,
     "f_min_max": float,
 }
 
@@ -48,7 +61,9 @@ def load_manifest(path: Path, fix: str) -> dict:
                 continue
             raise LibraryError(f"{path} is corrupt or from another hierbal (key {key!r}): {fix}")
     if data["manifest_version"] != MANIFEST_VERSION:
-        raise LibraryError(f"{path} is from another hierbal (manifest version {data['manifest_version']}): {fix}")
+        raise LibraryError(
+            f"{path} is from another hierbal (manifest version {data['manifest_version']}): {fix}"
+        )
     for name in ("ref", "params", "core", "step"):
         lay = data["layouts"].get(name)
         if not isinstance(lay, dict) or not isinstance(lay.get("size"), int):
@@ -57,12 +72,25 @@ def load_manifest(path: Path, fix: str) -> dict:
 
 
 #: Functions the runtime calls by name (the rest are the analysis functions of each variant).
-REQUIRED_FUNCTIONS = ("mass_matrix", "gravity", "nonlinear_effects", "frames", "com", "task_jacobians")
+REQUIRED_FUNCTIONS = (
+    "mass_matrix",
+    "gravity",
+    "nonlinear_effects",
+    "frames",
+    "com",
+    "task_jacobians",
+)
 
 
 def _numbers(val, n: int) -> bool:
-    return (isinstance(val, list) and len(val) == n
-            and all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in val))
+    return (
+        isinstance(val, list)
+        and len(val) == n
+        and all(
+            isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+            for x in val
+        )
+    )
 
 
 def check_manifest_values(data: dict, robot, path: Path, fix: str) -> None:
@@ -70,26 +98,61 @@ def check_manifest_values(data: dict, robot, path: Path, fix: str) -> None:
     (``codegen/contract.py``, imported) and the model: a manifest that passes carries nothing the
     runtime would misread. Called once its hash, dimensions and model hash are known to match."""
     nq, nv, n = robot.nq, robot.nv, robot.n
-    expected = {"contract": json.loads(json.dumps(_contract.manifest_contract())),
-                "layouts": {lay.name: json.loads(json.dumps(lay.as_dict())) for lay in _contract.layouts(nv)},
-                "params_fields": dict(_contract.params_layout(n).fields)}
+    expected = {
+        "contract": json.loads(json.dumps(_contract.manifest_contract())),
+        "layouts": {
+            lay.name: json.loads(json.dumps(lay.as_dict())) for lay in _contract.layouts(nv)
+        },
+        "params_fields": dict(_contract.params_layout(n).fields),
+    }
     for key, want in expected.items():
         if data[key] != want:
-            raise LibraryError(f"{path} is from another hierbal ({key} differ from this hierbal's contract): {fix}")
+            raise LibraryError(
+                f"{path} is from another hierbal ({key} differ from this hierbal's contract): {fix}"
+            )
     psize = _contract.params_layout(n).size
-    bad = [k for k, ok in (
-        ("q0", _numbers(data["q0"], nq)),
-        ("mass", isinstance(data["mass"], (int, float)) and math.isfinite(data["mass"]) and data["mass"] > 0),
-        ("f_min_max", isinstance(data["mass"], (int, float)) and data["f_min_max"] == _contract.f_min_max(data["mass"])),
-        ("params_default", _numbers(data["params_default"], psize)),
-        ("passive_joints", isinstance(data["passive_joints"], list) and len(data["passive_joints"]) == n
-         and all(type(x) is int and x in (0, 1) for x in data["passive_joints"])),
-        ("joint_names", isinstance(data["joint_names"], list) and len(data["joint_names"]) == n
-         and all(isinstance(x, str) for x in data["joint_names"])),
-        ("functions", all(isinstance(f, dict) and isinstance(f.get("name"), str)
-                          and f["name"].startswith(robot.name + "_") for f in data["functions"])
-         and set(REQUIRED_FUNCTIONS) <= {f["name"][len(robot.name) + 1:] for f in data["functions"]}),
-    ) if not ok]
+    bad = [
+        k
+        for k, ok in (
+            ("q0", _numbers(data["q0"], nq)),
+            (
+                "mass",
+                isinstance(data["mass"], (int, float))
+                and math.isfinite(data["mass"])
+                and data["mass"] > 0,
+            ),
+            (
+                "f_min_max",
+                isinstance(data["mass"], (int, float))
+                and data["f_min_max"] == _contract.f_min_max(data["mass"]),
+            ),
+            ("params_default", _numbers(data["params_default"], psize)),
+            (
+                "passive_joints",
+                isinstance(data["passive_joints"], list)
+                and len(data["passive_joints"]) == n
+                and all(type(x) is int and x in (0, 1) for x in data["passive_joints"]),
+            ),
+            (
+                "joint_names",
+                isinstance(data["joint_names"], list)
+                and len(data["joint_names"]) == n
+                and all(isinstance(x, str) for x in data["joint_names"]),
+            ),
+            (
+                "functions",
+                all(
+                    isinstance(f, dict)
+                    and isinstance(f.get("name"), str)
+                    and f["name"].startswith(robot.name + "_")
+                    for f in data["functions"]
+                )
+                and set(REQUIRED_FUNCTIONS)
+                <= {f["name"][len(robot.name) + 1 :] for f in data["functions"]},
+            ),
+        )
+        if not ok
+    ]
     if bad:
         raise LibraryError(f"{path} is corrupt ({', '.join(bad)}): {fix}")
 
@@ -110,12 +173,20 @@ class Contract:
         self.constants: dict[str, float] = dict(c["constants"])
         #: The range of each params field, in the layout's order (the TOML schema's ranges).
         self.param_ranges: dict[str, _contract.ParamRange] = {
-            r["field"]: _contract.ParamRange(float(r["lo"]), float(r["hi"]), bool(r["lo_open"]), r["unit"],
-                                             tuple(r["toml"]), r["doc"])
+            r["field"]: _contract.ParamRange(
+                float(r["lo"]),
+                float(r["hi"]),
+                bool(r["lo_open"]),
+                r["unit"],
+                tuple(r["toml"]),
+                r["doc"],
+            )
             for r in c["param_ranges"]
         }
         self.params_refusals: tuple[str, ...] = tuple(s["name"] for s in c["params_refusals"])
-        self.params_refusal_messages: tuple[str, ...] = tuple(s["message"] for s in c["params_refusals"])
+        self.params_refusal_messages: tuple[str, ...] = tuple(
+            s["message"] for s in c["params_refusals"]
+        )
         #: The largest f_min [N] of this model: its weight per sole.
         self.f_min_max: float = float(manifest["f_min_max"])
         self.layouts: dict[str, dict] = manifest["layouts"]
@@ -126,5 +197,3 @@ class Contract:
 
     def slices(self, layout: str) -> dict[str, slice]:
         return {k: slice(o, o + n) for k, (o, n) in self.offsets[layout].items()}
-
-

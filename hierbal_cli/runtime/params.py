@@ -46,7 +46,7 @@ def params_refusal(contract, params: np.ndarray) -> ParamsRefusal | None:
 
     for field, r in contract.param_ranges.items():
         o, n = off[field]
-        x = p[o:o + n]
+        x = p[o : o + n]
         finite = np.isfinite(x)
         inside = finite & ((x > r.lo) if r.lo_open else (x >= r.lo)) & (x <= r.hi)
         if inside.all():
@@ -54,29 +54,50 @@ def params_refusal(contract, params: np.ndarray) -> ParamsRefusal | None:
         i = int(np.argmax(~inside))
         where = f"{r.doc}" + (f", TOML {' / '.join(r.toml)}" if r.toml else "")
         if not finite[i]:
-            return refusal("nonfinite", field, i, f"parameter {field}[{i}] ({where}) is {x[i]}: give a finite "
-                                                  f"value in {r.text}")
-        return refusal("range", field, i, f"parameter {field}[{i}] ({where}) = {_g(x[i])} is outside {r.text}: "
-                                          f"give a value in that range")
+            return refusal(
+                "nonfinite",
+                field,
+                i,
+                f"parameter {field}[{i}] ({where}) is {x[i]}: give a finite value in {r.text}",
+            )
+        return refusal(
+            "range",
+            field,
+            i,
+            f"parameter {field}[{i}] ({where}) = {_g(x[i])} is outside {r.text}: "
+            f"give a value in that range",
+        )
     for field in ("px", "py"):
         o, _ = off[field]
         if not p[o] < p[o + 1]:
-            return refusal("cop_interval", field, -1,
-                           f"parameter {field} = [{_g(p[o])}, {_g(p[o + 1])}] ({contract.param_ranges[field].doc}) "
-                           f"is not (min, max) with min < max: order or widen it")
+            return refusal(
+                "cop_interval",
+                field,
+                -1,
+                f"parameter {field} = [{_g(p[o])}, {_g(p[o + 1])}] ({contract.param_ranges[field].doc}) "
+                f"is not (min, max) with min < max: order or widen it",
+            )
     o, _ = off["f_min"]
     if not p[o] <= contract.f_min_max:
-        return refusal("f_min_weight", "f_min", -1,
-                       f"parameter f_min = {_g(p[o])} N is above {contract.f_min_max:.6g} N, the weight per sole "
-                       f"m g / 2 (no standing robot can meet it): lower it")
+        return refusal(
+            "f_min_weight",
+            "f_min",
+            -1,
+            f"parameter f_min = {_g(p[o])} N is above {contract.f_min_max:.6g} N, the weight per sole "
+            f"m g / 2 (no standing robot can meet it): lower it",
+        )
     o, n = off["relax_w"]
-    w = p[o:o + n]
+    w = p[o : o + n]
     oq, nq = off["Q_sole"]
-    q_max = float(np.max(p[oq:oq + nq]))
+    q_max = float(np.max(p[oq : oq + nq]))
     if not (np.all(w > q_max) and len(set(w.tolist())) == n):
         tasks = ", ".join(contract.tasks)
-        return refusal("relax_weights", "relax_w", -1,
-                       f"parameters relax_w = [{', '.join(_g(v) for v in w.tolist())}] ({tasks}) must be distinct (their "
-                       f"order is the order the tasks are given up) and each above every Q_sole entry (max "
-                       f"{_g(q_max)}): fix the weights")
+        return refusal(
+            "relax_weights",
+            "relax_w",
+            -1,
+            f"parameters relax_w = [{', '.join(_g(v) for v in w.tolist())}] ({tasks}) must be distinct (their "
+            f"order is the order the tasks are given up) and each above every Q_sole entry (max "
+            f"{_g(q_max)}): fix the weights",
+        )
     return None

@@ -21,9 +21,26 @@ from .pushes import Push, PushSchedule, parse_push
 from .rigid import PlantStep, RigidContactPlant
 
 __all__ = [
-    "ALL_EXPERIMENTS", "EXPERIMENTS", "Experiment", "MAX_DURATION", "MujocoPlant", "PLANTS", "PlantStep", "Profile",
-    "Push", "PushSchedule", "RigidContactPlant", "STAND", "STATUS_CODES", "SimOptions", "SimResult",
-    "get_experiment", "make_plant", "metrics", "parse_push", "run_simulation",
+    "ALL_EXPERIMENTS",
+    "EXPERIMENTS",
+    "Experiment",
+    "MAX_DURATION",
+    "MujocoPlant",
+    "PLANTS",
+    "PlantStep",
+    "Profile",
+    "Push",
+    "PushSchedule",
+    "RigidContactPlant",
+    "STAND",
+    "STATUS_CODES",
+    "SimOptions",
+    "SimResult",
+    "get_experiment",
+    "make_plant",
+    "metrics",
+    "parse_push",
+    "run_simulation",
 ]
 
 

@@ -31,7 +31,9 @@ MAGIC = 0x484D4A53  # "HMJS"
 C_EXPERIMENTS = {"com-step": 0, "hand-load": 1}
 
 
-def write_scenario(prefix: Path, robot, lib, experiment: str, hierarchy: str, duration: float | None = None) -> dict:
+def write_scenario(
+    prefix: Path, robot, lib, experiment: str, hierarchy: str, duration: float | None = None
+) -> dict:
     """Write ``<prefix>.mjb`` and ``<prefix>.bin`` for one C run; returns the Python run's summary."""
     from .mujoco_plant import MujocoPlant  # mujoco: only for this
 
@@ -39,21 +41,42 @@ def write_scenario(prefix: Path, robot, lib, experiment: str, hierarchy: str, du
         raise SimulationError(f"the C loop runs {', '.join(C_EXPERIMENTS)}, not {experiment!r}")
     exp = get_experiment(experiment)
     duration = exp.duration if duration is None else float(duration)
-    py = run_simulation(robot, experiment, hierarchy, SimOptions(plant="mujoco", backend="embedded",
-                                                                 duration=duration), lib=lib)
+    py = run_simulation(
+        robot,
+        experiment,
+        hierarchy,
+        SimOptions(plant="mujoco", backend="embedded", duration=duration),
+        lib=lib,
+    )
     plant = MujocoPlant(robot)
     plant.save_model(Path(prefix).with_suffix(".mjb"))
     ctrl = Controller(robot, hierarchy, lib=lib)
     refs = ctrl.references_at(robot.q0)
     ref0 = ctrl.pack_references(refs).copy()
     qpos0, qvel0 = plant.map.to_mujoco(robot.q0, np.zeros(robot.nv))
-    ext = [plant.external_target(f) for f in robot.config.hands] if experiment == "hand-load" else []
+    ext = (
+        [plant.external_target(f) for f in robot.config.hands] if experiment == "hand-load" else []
+    )
     amp = robot.config.experiments["com_step" if experiment == "com-step" else "hand_load"]
     scale = duration / exp.duration
     m = py.metrics
     with open(Path(prefix).with_suffix(".bin"), "wb") as fh:
-        np.array([MAGIC, robot.nq, robot.nv, robot.n, ref0.size, ctrl.params.size, get_hierarchy(hierarchy).core_variant,
-                  C_EXPERIMENTS[experiment], int(round(duration / 1e-3)), 1, len(ext)], dtype=np.int64).tofile(fh)
+        np.array(
+            [
+                MAGIC,
+                robot.nq,
+                robot.nv,
+                robot.n,
+                ref0.size,
+                ctrl.params.size,
+                get_hierarchy(hierarchy).core_variant,
+                C_EXPERIMENTS[experiment],
+                int(round(duration / 1e-3)),
+                1,
+                len(ext),
+            ],
+            dtype=np.int64,
+        ).tofile(fh)
         np.array([1e-3, exp.t_start * scale, amp, 9.81], dtype=float).tofile(fh)
         np.asarray(plant.map.idx_q, dtype=np.int64).tofile(fh)
         np.asarray(plant.map.idx_v, dtype=np.int64).tofile(fh)
@@ -61,18 +84,37 @@ def write_scenario(prefix: Path, robot, lib, experiment: str, hierarchy: str, du
         np.array([p for _, p in ext], dtype=float).reshape(-1).tofile(fh)
         for a in (qpos0, qvel0, ref0, ctrl.params):
             np.asarray(a, dtype=float).tofile(fh)
-        np.array([m["hand_pos_err_max"], m["com_pos_err_max"], m["com_pos_err_steady"],
-                  py.wall_time_s / py.sim_time_s], dtype=float).tofile(fh)
+        np.array(
+            [
+                m["hand_pos_err_max"],
+                m["com_pos_err_max"],
+                m["com_pos_err_steady"],
+                py.wall_time_s / py.sim_time_s,
+            ],
+            dtype=float,
+        ).tofile(fh)
     return py.summary()
 
 
 def run_c_loop(exe: Path, prefix: Path, tol: float = 0.01) -> dict:
     """Run the C closed loop on a scenario; its JSON: metrics, the Python run's, real-time factor."""
-    proc = subprocess.run([str(exe), str(Path(prefix).with_suffix(".mjb")), str(Path(prefix).with_suffix(".bin")),
-                           str(tol)], capture_output=True, text=True, check=False, cwd=str(Path(prefix).parent))
+    proc = subprocess.run(
+        [
+            str(exe),
+            str(Path(prefix).with_suffix(".mjb")),
+            str(Path(prefix).with_suffix(".bin")),
+            str(tol),
+        ],
+        capture_output=True,
+        text=True,
+        check=False,
+        cwd=str(Path(prefix).parent),
+    )
     try:
         out = json.loads(proc.stdout)
     except json.JSONDecodeError:
-        raise SimulationError(f"the C loop {exe} failed: {proc.stderr.strip()[-300:] or proc.stdout[-300:]}") from None
+        raise SimulationError(
+            f"the C loop {exe} failed: {proc.stderr.strip()[-300:] or proc.stdout[-300:]}"
+        ) from None
     out["returncode"] = proc.returncode
     return out

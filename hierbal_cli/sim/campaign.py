@@ -22,12 +22,24 @@ class Campaign:
 
     def runs(self, plant: str, experiment: str) -> list[SimResult]:
         """The runs of one experiment on one plant, in the hierarchies' order."""
-        return [self.results[plant][(experiment, h)] for h in HIERARCHIES
-                if (experiment, h) in self.results[plant]]
+        return [
+            self.results[plant][(experiment, h)]
+            for h in HIERARCHIES
+            if (experiment, h) in self.results[plant]
+        ]
 
 
-def run_campaign(robot, lib, names: list[str], plants: list[str], options: SimOptions, duration_scale: float = 1.0,
-                 progress_for=None, on_experiment=None, live_for=None) -> Campaign:
+def run_campaign(
+    robot,
+    lib,
+    names: list[str],
+    plants: list[str],
+    options: SimOptions,
+    duration_scale: float = 1.0,
+    progress_for=None,
+    on_experiment=None,
+    live_for=None,
+) -> Campaign:
     """Run ``names`` × the three hierarchies on each plant. ``options`` gives the plant and
     backend options (its plant and duration are set per run); ``progress_for(label)`` returns a
     context manager yielding a ``progress(k, N)`` callback (or None); ``on_experiment(plant, name,
@@ -44,11 +56,17 @@ def run_campaign(robot, lib, names: list[str], plants: list[str], options: SimOp
             exp = EXPERIMENTS[name]
             for h in HIERARCHIES:
                 opts = replace(options, plant=pl, duration=exp.duration * duration_scale)
-                ctx = progress_for(f"{pl:6s} {name:13s} {h:13s}") if progress_for else contextlib.nullcontext()
+                ctx = (
+                    progress_for(f"{pl:6s} {name:13s} {h:13s}")
+                    if progress_for
+                    else contextlib.nullcontext()
+                )
                 live = live_for(name, h, opts) if live_for else contextlib.nullcontext()
                 with ctx as progress, live as monitor:
                     try:
-                        res = run_simulation(robot, name, h, opts, lib=lib, progress=progress, monitor=monitor)
+                        res = run_simulation(
+                            robot, name, h, opts, lib=lib, progress=progress, monitor=monitor
+                        )
                     except HierbalError as exc:  # reported; the other runs go on
                         camp.failures.append(f"{pl}/{name}/{h}: {exc}")
                         continue
@@ -56,8 +74,10 @@ def run_campaign(robot, lib, names: list[str], plants: list[str], options: SimOp
                         monitor.finish(res)
                 camp.results[pl][(name, h)] = res
                 if res.fell:
-                    camp.failures.append(f"{pl}/{name}/{h}: the robot fell at t = {res.time_of_fall:.3f} s "
-                                         f"({res.fall_reason})")
+                    camp.failures.append(
+                        f"{pl}/{name}/{h}: the robot fell at t = {res.time_of_fall:.3f} s "
+                        f"({res.fall_reason})"
+                    )
             if on_experiment is not None:
                 runs = camp.runs(pl, name)
                 if runs:

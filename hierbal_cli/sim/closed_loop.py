@@ -82,16 +82,22 @@ class SimOptions:
         choice(self.plant, PLANTS, "plant", SimulationError)
         choice(self.backend, BACKENDS, "backend", SimulationError)
         if self.duration is not None:
-            number(self.duration, "duration", SimulationError, 0.0, MAX_DURATION, " s", open_lo=True)
+            number(
+                self.duration, "duration", SimulationError, 0.0, MAX_DURATION, " s", open_lo=True
+            )
         number(self.dt, "dt", SimulationError, 1e-5, 1e-2, " s")
         integer(self.substeps, "substeps", SimulationError, 1, 100)
         if self.inject_nan_at is not None:
             number(self.inject_nan_at, "inject_nan_at", SimulationError, 0.0, MAX_DURATION, " s")
-        if not isinstance(self.pushes, (tuple, list)) or any(not isinstance(p, Push) for p in self.pushes):
+        if not isinstance(self.pushes, (tuple, list)) or any(
+            not isinstance(p, Push) for p in self.pushes
+        ):
             raise SimulationError("SimOptions.pushes must be Push objects (see parse_push)")
         off = array(self.com_offset, (3,), "com_offset [m]", SimulationError)
         if np.abs(off).max() > MAX_COM_OFFSET:
-            raise SimulationError(f"com_offset {shown(self.com_offset)} m: give each axis within ±{MAX_COM_OFFSET:g} m")
+            raise SimulationError(
+                f"com_offset {shown(self.com_offset)} m: give each axis within ±{MAX_COM_OFFSET:g} m"
+            )
         if not isinstance(self.mass_scale, dict):
             number(self.mass_scale, "mass_scale", SimulationError, *MASS_SCALE_RANGE)
         if self.contact_mu is not None:
@@ -99,7 +105,9 @@ class SimOptions:
         for key in ("gain_scale_hands", "gain_scale_com", "gain_scale_posture"):
             number(getattr(self, key), key, SimulationError, 0.0, 100.0, open_lo=True)
         if not isinstance(self.violation_is_fall, bool):
-            raise SimulationError(f"violation_is_fall must be True or False, got {shown(self.violation_is_fall)}")
+            raise SimulationError(
+                f"violation_is_fall must be True or False, got {shown(self.violation_is_fall)}"
+            )
 
 
 @dataclass
@@ -133,20 +141,33 @@ class SimResult:
 
     def summary(self) -> dict:
         return {
-            "experiment": self.experiment, "hierarchy": self.hierarchy, "model": self.model,
-            "description": self.description, "options": self.options,
-            "metrics": self.metrics, **self.counts,
-            "sim_time_s": self.sim_time_s, "wall_time_s": self.wall_time_s,
+            "experiment": self.experiment,
+            "hierarchy": self.hierarchy,
+            "model": self.model,
+            "description": self.description,
+            "options": self.options,
+            "metrics": self.metrics,
+            **self.counts,
+            "sim_time_s": self.sim_time_s,
+            "wall_time_s": self.wall_time_s,
             "realtime_factor": self.sim_time_s / self.wall_time_s if self.wall_time_s > 0 else None,
-            "fell": self.fell, "time_of_fall": self.time_of_fall, "fall_reason": self.fall_reason,
+            "fell": self.fell,
+            "time_of_fall": self.time_of_fall,
+            "fall_reason": self.fall_reason,
             "pushes": list(self.options.get("pushes", [])),
         }
 
 
 def make_plant(robot, opts: SimOptions):
-    kw = dict(dt=opts.dt, substeps=opts.substeps, viscous_friction=opts.viscous_friction,
-              coulomb_friction=opts.coulomb_friction, mass_scale=opts.mass_scale,
-              com_offset=opts.com_offset, friction=opts.contact_mu)
+    kw = dict(
+        dt=opts.dt,
+        substeps=opts.substeps,
+        viscous_friction=opts.viscous_friction,
+        coulomb_friction=opts.coulomb_friction,
+        mass_scale=opts.mass_scale,
+        com_offset=opts.com_offset,
+        friction=opts.contact_mu,
+    )
     if opts.plant == "rigid":
         return RigidContactPlant(robot, **kw)
     if opts.plant == "mujoco":
@@ -160,20 +181,67 @@ class _Recorder:
     """The time series and counters of one run, filled step by step (row k = control step k);
     logs the changes of the controller's status and of the plant's contact state (``-v``)."""
 
-    KEYS = ("t", "q", "v", "tau", "F_bal", "F_sole", "cop_world", "s", "status", "e_int", "e_c", "hand_pos",
-            "hand_pos_d", "hand_quat_d", "hip_quat_d", "com", "com_d", "V", "violated", "core_us", "qp_us",
-            "push_force", "push_point")
+    KEYS = (
+        "t",
+        "q",
+        "v",
+        "tau",
+        "F_bal",
+        "F_sole",
+        "cop_world",
+        "s",
+        "status",
+        "e_int",
+        "e_c",
+        "hand_pos",
+        "hand_pos_d",
+        "hand_quat_d",
+        "hip_quat_d",
+        "com",
+        "com_d",
+        "V",
+        "violated",
+        "core_us",
+        "qp_us",
+        "push_force",
+        "push_point",
+    )
 
     def __init__(self, robot, N: int):
         nq, nv, n = robot.nq, robot.nv, robot.n
-        shapes = {"q": (nq,), "v": (nv,), "tau": (n,), "F_bal": (12,), "F_sole": (2, 6), "cop_world": (2, 3),
-                  "s": (3,), "e_int": (12,), "e_c": (6,), "hand_pos": (2, 3), "hand_pos_d": (2, 3),
-                  "hand_quat_d": (2, 4), "hip_quat_d": (4,), "com": (3,), "com_d": (3,), "V": (3,),
-                  "push_force": (3,), "push_point": (3,)}
+        shapes = {
+            "q": (nq,),
+            "v": (nv,),
+            "tau": (n,),
+            "F_bal": (12,),
+            "F_sole": (2, 6),
+            "cop_world": (2, 3),
+            "s": (3,),
+            "e_int": (12,),
+            "e_c": (6,),
+            "hand_pos": (2, 3),
+            "hand_pos_d": (2, 3),
+            "hand_quat_d": (2, 4),
+            "hip_quat_d": (4,),
+            "com": (3,),
+            "com_d": (3,),
+            "V": (3,),
+            "push_force": (3,),
+            "push_point": (3,),
+        }
         dtypes = {"status": np.int8, "violated": bool}
-        self.S = {k: np.zeros((N, *shapes.get(k, ())), dtype=dtypes.get(k, float)) for k in self.KEYS}
-        self.counts = {"contact_violations": 0, "qp_relaxed_steps": 0, "qp_failures": 0, "nan_steps": 0,
-                       "singular_steps": 0, "torque_saturated_steps": 0, "recovered_steps": 0}
+        self.S = {
+            k: np.zeros((N, *shapes.get(k, ())), dtype=dtypes.get(k, float)) for k in self.KEYS
+        }
+        self.counts = {
+            "contact_violations": 0,
+            "qp_relaxed_steps": 0,
+            "qp_failures": 0,
+            "nan_steps": 0,
+            "singular_steps": 0,
+            "torque_saturated_steps": 0,
+            "recovered_steps": 0,
+        }
         self._last_status, self._last_violated = "ok", False
 
     def record(self, k: int, t: float, q, v, res, ps, refs) -> None:
@@ -182,23 +250,40 @@ class _Recorder:
         S["F_sole"][k], S["cop_world"][k], S["s"][k] = ps.F_sole, ps.cop_world, res.s
         S["status"][k], S["e_int"][k], S["e_c"][k] = STATUS_CODES[res.status], res.e_int, res.e_c
         S["hand_pos"][k], S["hand_pos_d"][k] = res.p_frames[:, 2:4].T, refs.hand_pos
-        S["hand_quat_d"][k], S["hip_quat_d"][k], S["com"][k], S["com_d"][k] = refs.hand_quat, refs.hip_quat, res.x_com, refs.com_pos
-        S["V"][k], S["violated"][k], S["core_us"][k], S["qp_us"][k] = res.V, ps.violated, res.core_us, res.qp_us
+        S["hand_quat_d"][k], S["hip_quat_d"][k], S["com"][k], S["com_d"][k] = (
+            refs.hand_quat,
+            refs.hip_quat,
+            res.x_com,
+            refs.com_pos,
+        )
+        S["V"][k], S["violated"][k], S["core_us"][k], S["qp_us"][k] = (
+            res.V,
+            ps.violated,
+            res.core_us,
+            res.qp_us,
+        )
         c, st = self.counts, res.status
         c["contact_violations"] += int(ps.violated)
-        c["qp_relaxed_steps"] += int(st in ("relaxed", "recovered", "saturated") or bool(res.relaxed))
+        c["qp_relaxed_steps"] += int(
+            st in ("relaxed", "recovered", "saturated") or bool(res.relaxed)
+        )
         c["qp_failures"] += int(st == "qp_fallback")
         c["nan_steps"] += int(st == "bad_input")
         c["singular_steps"] += int(st == "singular")
         c["torque_saturated_steps"] += int(res.saturated)
         c["recovered_steps"] += int(st == "recovered")
         if st != self._last_status:
-            log.info("t = %.3f s: controller %s%s", t, st, f" ({res.message})" if res.message else "")
+            log.info(
+                "t = %.3f s: controller %s%s", t, st, f" ({res.message})" if res.message else ""
+            )
             self._last_status = st
         if bool(ps.violated) != self._last_violated:
             self._last_violated = bool(ps.violated)
-            log.info("t = %.3f s: the contact wrench %s the contact model", t,
-                     "leaves" if ps.violated else "is back inside")
+            log.info(
+                "t = %.3f s: the contact wrench %s the contact model",
+                t,
+                "leaves" if ps.violated else "is back inside",
+            )
 
     def trimmed(self, k_end: int) -> dict:
         return {key: val[:k_end] for key, val in self.S.items()}
@@ -214,8 +299,12 @@ def scaled_gains(robot, opts: SimOptions) -> dict:
         return replace(g, K=g.K * s, L=g.L * s, D=g.D * r, B=g.B * r)
 
     sh, sc, sp = opts.gain_scale_hands, opts.gain_scale_com, opts.gain_scale_posture
-    return {"hand_gains": cart(cfg.hand_gains, sh), "com_gains": cart(cfg.com_gains, sc),
-            "K_pose": cfg.K_pose * sp, "D_pose": cfg.D_pose * math.sqrt(sp)}
+    return {
+        "hand_gains": cart(cfg.hand_gains, sh),
+        "com_gains": cart(cfg.com_gains, sc),
+        "K_pose": cfg.K_pose * sp,
+        "D_pose": cfg.D_pose * math.sqrt(sp),
+    }
 
 
 @dataclass
@@ -251,8 +340,15 @@ def _fall(plant, ps, opts: SimOptions, t: float) -> tuple[bool, float | None, st
     return False, None, ""
 
 
-def run_simulation(robot, experiment: str, hierarchy: str, opts: SimOptions | None = None, lib=None,
-                   progress=None, monitor=None) -> SimResult:
+def run_simulation(
+    robot,
+    experiment: str,
+    hierarchy: str,
+    opts: SimOptions | None = None,
+    lib=None,
+    progress=None,
+    monitor=None,
+) -> SimResult:
     """Run one experiment with one hierarchy. ``progress(k, N)`` is called every 100 steps, and
     ``monitor(series, n)`` too, with the series being filled and ``n`` the rows filled so far (a
     live view of the run; once more at the end).
@@ -303,10 +399,21 @@ def run_simulation(robot, experiment: str, hierarchy: str, opts: SimOptions | No
         monitor(rec.S, k_end)
     wall = time.perf_counter() - wall0
     S = rec.trimmed(k_end)
-    out = SimResult(experiment=exp.name, hierarchy=hier.name, model=robot.name, options=opts.as_dict(),
-                    series=S, counts=rec.counts, sim_time_s=k_end * opts.dt, wall_time_s=wall,
-                    fell=fell, time_of_fall=t_fall, fall_reason=fall_reason, description=profile.description(),
-                    joint_names=list(robot.joint_names))
+    out = SimResult(
+        experiment=exp.name,
+        hierarchy=hier.name,
+        model=robot.name,
+        options=opts.as_dict(),
+        series=S,
+        counts=rec.counts,
+        sim_time_s=k_end * opts.dt,
+        wall_time_s=wall,
+        fell=fell,
+        time_of_fall=t_fall,
+        fall_reason=fall_reason,
+        description=profile.description(),
+        joint_names=list(robot.joint_names),
+    )
     out.metrics = metrics(S, exp.t_start * profile.scale, opts.dt)
     if progress is not None:
         progress(N, N)

@@ -44,31 +44,66 @@ def _claims(name: str) -> tuple[Claim, ...]:
     I, C, H = "int-over-com", "com-over-int", "hro"
     if name == "com-step":
         return (
-            Claim("Int-over-CoM clearly smallest right-hand error", "hand_pos_err_max",
-                  "Int < 0.5 min(CoM, HRO)", lambda m: m[I] < 0.5 * min(m[C], m[H])),
-            Claim("CoM-over-Int worse than HRO but comparable", "hand_pos_err_max",
-                  "HRO < CoM < 3 HRO", lambda m: m[H] < m[C] < 3.0 * m[H]),
+            Claim(
+                "Int-over-CoM clearly smallest right-hand error",
+                "hand_pos_err_max",
+                "Int < 0.5 min(CoM, HRO)",
+                lambda m: m[I] < 0.5 * min(m[C], m[H]),
+            ),
+            Claim(
+                "CoM-over-Int worse than HRO but comparable",
+                "hand_pos_err_max",
+                "HRO < CoM < 3 HRO",
+                lambda m: m[H] < m[C] < 3.0 * m[H],
+            ),
         )
     if name == "com-rotation":
         return (
-            Claim("Int-over-CoM better than CoM-over-Int", "hand_pos_err_max", "Int < CoM",
-                  lambda m: m[I] < m[C]),
-            Claim("HRO better than CoM-over-Int", "hand_pos_err_max", "HRO < CoM", lambda m: m[H] < m[C]),
+            Claim(
+                "Int-over-CoM better than CoM-over-Int",
+                "hand_pos_err_max",
+                "Int < CoM",
+                lambda m: m[I] < m[C],
+            ),
+            Claim(
+                "HRO better than CoM-over-Int",
+                "hand_pos_err_max",
+                "HRO < CoM",
+                lambda m: m[H] < m[C],
+            ),
         )
     if name == "hand-step":
-        return (Claim("CoM-over-Int clearly smallest CoM position error", "com_pos_err_max",
-                      "CoM < 0.5 min(Int, HRO)", lambda m: m[C] < 0.5 * min(m[I], m[H])),)
+        return (
+            Claim(
+                "CoM-over-Int clearly smallest CoM position error",
+                "com_pos_err_max",
+                "CoM < 0.5 min(Int, HRO)",
+                lambda m: m[C] < 0.5 * min(m[I], m[H]),
+            ),
+        )
     if name == "hand-sine":
         return (
-            Claim("CoM-over-Int best in CoM-frame position", "com_pos_err_max", "CoM < min(Int, HRO)",
-                  lambda m: m[C] < min(m[I], m[H])),
-            Claim("CoM-frame orientation about equal", "com_rot_err_max", "max < 2 min",
-                  lambda m: max(m.values()) < 2.0 * min(m.values())),
+            Claim(
+                "CoM-over-Int best in CoM-frame position",
+                "com_pos_err_max",
+                "CoM < min(Int, HRO)",
+                lambda m: m[C] < min(m[I], m[H]),
+            ),
+            Claim(
+                "CoM-frame orientation about equal",
+                "com_rot_err_max",
+                "max < 2 min",
+                lambda m: max(m.values()) < 2.0 * min(m.values()),
+            ),
         )
     if name == "hand-load":
         return (
-            Claim("HRO and Int-over-CoM negligible steady-state CoM-frame deviation, CoM-over-Int large",
-                  "com_pos_err_steady", "max(Int, HRO) < 0.2 CoM", lambda m: max(m[I], m[H]) < 0.2 * m[C]),
+            Claim(
+                "HRO and Int-over-CoM negligible steady-state CoM-frame deviation, CoM-over-Int large",
+                "com_pos_err_steady",
+                "max(Int, HRO) < 0.2 CoM",
+                lambda m: max(m[I], m[H]) < 0.2 * m[C],
+            ),
         )
     if name == "stand":
         return ()
@@ -109,34 +144,79 @@ class Experiment:
 EXPERIMENTS: dict[str, Experiment] = {
     e.name: e
     for e in (
-        Experiment("com-step", "Fig. 3", "desired CoM +{com_step} m vertical step", 3.0, 0.5,
-                   "hand_pos_err_max", ("hand_rot_err_max",),
-                   "Int-over-CoM clearly smallest right-hand error; CoM-over-Int worse than HRO but comparable",
-                   "simulation"),
-        Experiment("com-rotation", "Fig. 4",
-                   "CoM-frame rotation about the vertical axis, 0.5 Hz sine, amplitude ramped to "
-                   "{com_rotation_deg} deg in 5 s, held 5 s, ramped down 5 s", 16.0, 0.5,
-                   "hand_pos_err_max", ("hand_rot_err_max",),
-                   "Int-over-CoM and HRO smaller right-hand error than CoM-over-Int", "experiment"),
-        Experiment("hand-step", "Fig. 5", "both desired hand positions +{hand_step} m vertical step", 3.0, 0.5,
-                   "com_pos_err_max", ("com_rot_err_max",),
-                   "CoM-over-Int clearly smallest CoM position error", "simulation"),
-        Experiment("hand-sine", "Fig. 6",
-                   "hands up/down in antiphase, 0.6 Hz, {hand_sine} m, ramp/hold/ramp 5 s each", 16.0, 0.5,
-                   "com_pos_err_max", ("com_rot_err_max",),
-                   "CoM-over-Int best in CoM-frame position; orientation about equal", "experiment"),
-        Experiment("hand-load", "Fig. 7", "{hand_load} kg attached to each hand (unmodelled external force)",
-                   5.0, 0.5, "com_pos_err_steady", ("com_rot_err_steady",),
-                   "HRO and Int-over-CoM negligible steady-state CoM-frame deviation; CoM-over-Int large",
-                   "experiment"),
+        Experiment(
+            "com-step",
+            "Fig. 3",
+            "desired CoM +{com_step} m vertical step",
+            3.0,
+            0.5,
+            "hand_pos_err_max",
+            ("hand_rot_err_max",),
+            "Int-over-CoM clearly smallest right-hand error; CoM-over-Int worse than HRO but comparable",
+            "simulation",
+        ),
+        Experiment(
+            "com-rotation",
+            "Fig. 4",
+            "CoM-frame rotation about the vertical axis, 0.5 Hz sine, amplitude ramped to "
+            "{com_rotation_deg} deg in 5 s, held 5 s, ramped down 5 s",
+            16.0,
+            0.5,
+            "hand_pos_err_max",
+            ("hand_rot_err_max",),
+            "Int-over-CoM and HRO smaller right-hand error than CoM-over-Int",
+            "experiment",
+        ),
+        Experiment(
+            "hand-step",
+            "Fig. 5",
+            "both desired hand positions +{hand_step} m vertical step",
+            3.0,
+            0.5,
+            "com_pos_err_max",
+            ("com_rot_err_max",),
+            "CoM-over-Int clearly smallest CoM position error",
+            "simulation",
+        ),
+        Experiment(
+            "hand-sine",
+            "Fig. 6",
+            "hands up/down in antiphase, 0.6 Hz, {hand_sine} m, ramp/hold/ramp 5 s each",
+            16.0,
+            0.5,
+            "com_pos_err_max",
+            ("com_rot_err_max",),
+            "CoM-over-Int best in CoM-frame position; orientation about equal",
+            "experiment",
+        ),
+        Experiment(
+            "hand-load",
+            "Fig. 7",
+            "{hand_load} kg attached to each hand (unmodelled external force)",
+            5.0,
+            0.5,
+            "com_pos_err_steady",
+            ("com_rot_err_steady",),
+            "HRO and Int-over-CoM negligible steady-state CoM-frame deviation; CoM-over-Int large",
+            "experiment",
+        ),
     )
 }
 
 
 #: Standing still at the stance, no command: the baseline of push and model-error studies (not a
 #: figure of the paper, so not part of :data:`EXPERIMENTS`, which ``hierbal experiments`` runs).
-STAND = Experiment("stand", "Standing", "stand at the stance, no command", 3.0, 0.0, "com_pos_err_max",
-                   ("com_rot_err_max",), "", "simulation")
+STAND = Experiment(
+    "stand",
+    "Standing",
+    "stand at the stance, no command",
+    3.0,
+    0.0,
+    "com_pos_err_max",
+    ("com_rot_err_max",),
+    "",
+    "simulation",
+)
 
 #: Every experiment a run can use: the paper's five and ``stand``.
 ALL_EXPERIMENTS: dict[str, Experiment] = {**EXPERIMENTS, STAND.name: STAND}
@@ -144,7 +224,9 @@ ALL_EXPERIMENTS: dict[str, Experiment] = {**EXPERIMENTS, STAND.name: STAND}
 
 def get_experiment(name: str) -> Experiment:
     if not isinstance(name, str) or name not in ALL_EXPERIMENTS:
-        raise ExperimentError(f"unknown experiment {shown(name)}: use one of {', '.join(ALL_EXPERIMENTS)}")
+        raise ExperimentError(
+            f"unknown experiment {shown(name)}: use one of {', '.join(ALL_EXPERIMENTS)}"
+        )
     return ALL_EXPERIMENTS[name]
 
 
@@ -178,7 +260,8 @@ class Profile:
             w = 2 * np.pi * f
             ang = A * np.sin(w * (t - ts))
             dA = (np.deg2rad(a["com_rotation_deg"]) / T) * (
-                1.0 if ts < t < ts + T else (-1.0 if ts + 2 * T < t < ts + 3 * T else 0.0))
+                1.0 if ts < t < ts + T else (-1.0 if ts + 2 * T < t < ts + 3 * T else 0.0)
+            )
             omega = A * w * np.cos(w * (t - ts)) + dA * np.sin(w * (t - ts))
             R = axis_angle_to_rot([0, 0, 1], ang) @ self._R_hip0
             refs.hip_quat[:] = rot_to_quat(R)
@@ -191,7 +274,9 @@ class Profile:
             w = 2 * np.pi * 0.6
             A = a["hand_sine"] * ramp_hold_ramp(t, ts, T)
             z = A * np.sin(w * (t - ts))
-            dA = (a["hand_sine"] / T) * (1.0 if ts < t < ts + T else (-1.0 if ts + 2 * T < t < ts + 3 * T else 0.0))
+            dA = (a["hand_sine"] / T) * (
+                1.0 if ts < t < ts + T else (-1.0 if ts + 2 * T < t < ts + 3 * T else 0.0)
+            )
             zd = A * w * np.cos(w * (t - ts)) + dA * np.sin(w * (t - ts))
             refs.hand_pos[0] = r0.hand_pos[0] + np.array([0.0, 0.0, z])
             refs.hand_pos[1] = r0.hand_pos[1] - np.array([0.0, 0.0, z])

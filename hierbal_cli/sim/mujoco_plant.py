@@ -111,7 +111,12 @@ mujoco.set_mju_user_warning(_mujoco_warning)
 
 
 __all__ = [
-    "CONTACT_MARGIN", "FALL_REASONS", "JointMap", "MujocoPlant", "SOLE_THICKNESS", "build_spec",
+    "CONTACT_MARGIN",
+    "FALL_REASONS",
+    "JointMap",
+    "MujocoPlant",
+    "SOLE_THICKNESS",
+    "build_spec",
 ]
 
 #: m, thickness of the sole collision boxes (only their bottom face matters).
@@ -159,20 +164,25 @@ def _urdf_text(robot, keep_meshes: bool) -> str:
         raise ModelError(f"URDF {cfg.urdf_path} cannot be read for MuJoCo ({exc})") from None
     for old in root.findall("mujoco"):  # our compiler options replace any MuJoCo extension
         root.remove(old)
-    ET.SubElement(root, "mujoco").append(ET.Element("compiler", {
-        "discardvisual": "true",  # visual meshes are never loaded
-        "fusestatic": "false",  # keep every link a body (e.g. the 0.01 kg sole links)
-        "inertiafromgeom": "false",  # URDF inertias only
-        "balanceinertia": "false",  # ... exactly as given
-        "strippath": "false",  # mesh paths are absolute below
-        "angle": "radian",
-        "autolimits": "true",
-    }))
+    ET.SubElement(root, "mujoco").append(
+        ET.Element(
+            "compiler",
+            {
+                "discardvisual": "true",  # visual meshes are never loaded
+                "fusestatic": "false",  # keep every link a body (e.g. the 0.01 kg sole links)
+                "inertiafromgeom": "false",  # URDF inertias only
+                "balanceinertia": "false",  # ... exactly as given
+                "strippath": "false",  # mesh paths are absolute below
+                "angle": "radian",
+                "autolimits": "true",
+            },
+        )
+    )
     dirs = [Path(p) for p in cfg.package_dirs]
     urdf_dir = Path(cfg.urdf_path).parent
     for mesh in root.iter("mesh"):
         uri = mesh.get("filename", "")
-        rel = uri[len("package://"):] if uri.startswith("package://") else None
+        rel = uri[len("package://") :] if uri.startswith("package://") else None
         cands = [d / rel for d in dirs] if rel is not None else [urdf_dir / uri]
         path = next((c for c in cands if c.is_file()), None)
         if path is None and keep_meshes:
@@ -279,7 +289,7 @@ def build_spec(
     (x0, x1), (y0, y1) = c.px, c.py
     half = np.array([(x1 - x0) / 2, (y1 - y0) / 2, SOLE_THICKNESS / 2])
     centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2, SOLE_THICKNESS / 2])  # bottom face at z = 0
-    solimp = (list(solimp) + [0.95, 0.001, 0.5, 2.0][len(solimp) - 1:])[:5]  # MuJoCo's defaults
+    solimp = (list(solimp) + [0.95, 0.001, 0.5, 2.0][len(solimp) - 1 :])[:5]  # MuJoCo's defaults
     geoms, sites = [], []
     for fname in cfg.soles:
         frame = model.frames[model.getFrameId(fname)]
@@ -288,8 +298,11 @@ def build_spec(
         q_f = _quat_wxyz(jMf.rotation)
         site = body.add_site(name=f"{fname}_site", pos=jMf.translation.copy(), quat=q_f)
         geom = body.add_geom(
-            name=f"{fname}_box", type=mujoco.mjtGeom.mjGEOM_BOX, size=half,
-            pos=jMf.translation + jMf.rotation @ centre, quat=q_f,
+            name=f"{fname}_box",
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=half,
+            pos=jMf.translation + jMf.rotation @ centre,
+            quat=q_f,
         )
         geom.contype, geom.conaffinity, geom.condim = 2, 1, 3
         geom.margin = CONTACT_MARGIN
@@ -313,10 +326,15 @@ def build_spec(
         sen = spec.add_sensor(name=f"{gname}_contact", type=mujoco.mjtSensor.mjSENS_CONTACT)
         sen.objtype, sen.objname = mujoco.mjtObj.mjOBJ_GEOM, "floor"
         sen.reftype, sen.refname = mujoco.mjtObj.mjOBJ_GEOM, gname
-        bits = sum(1 << int(f) for f in (
-            mujoco.mjtConDataField.mjCONDATA_FOUND, mujoco.mjtConDataField.mjCONDATA_FORCE,
-            mujoco.mjtConDataField.mjCONDATA_TORQUE, mujoco.mjtConDataField.mjCONDATA_POS,
-        ))
+        bits = sum(
+            1 << int(f)
+            for f in (
+                mujoco.mjtConDataField.mjCONDATA_FOUND,
+                mujoco.mjtConDataField.mjCONDATA_FORCE,
+                mujoco.mjtConDataField.mjCONDATA_TORQUE,
+                mujoco.mjtConDataField.mjCONDATA_POS,
+            )
+        )
         sen.intprm = [bits, _REDUCE_NETFORCE, 1]  # data fields, reduce = netforce, num = 1
         for kind in (mujoco.mjtSensor.mjSENS_FRAMELINVEL, mujoco.mjtSensor.mjSENS_FRAMEANGVEL):
             sen = spec.add_sensor(type=kind)
@@ -514,17 +532,26 @@ class MujocoPlant(PlantBase):
         self.friction = self.mu if friction is None else _positive(friction, "friction")
         if solref is None:
             solref = (max(0.005, 2.0 * self.h), 1.0)
-        self.solref = tuple(float(x) for x in array(solref, (2,), "solref (timeconst, dampratio)", PlantError))
+        self.solref = tuple(
+            float(x) for x in array(solref, (2,), "solref (timeconst, dampratio)", PlantError)
+        )
         if not (self.solref[0] > 0 and self.solref[1] > 0):
             raise PlantError(f"solref must be (timeconst > 0 s, dampratio > 0), got {self.solref}")
         try:
             imp = float_array(solimp).reshape(-1)
         except NotNumbers as why:
-            raise PlantError(f"solimp must be (d0, dwidth, width[, mid, power]), got {why}") from None
-        if not 3 <= imp.size <= 5 or not np.isfinite(imp).all() or not (0 < imp[0] < 1 and 0 < imp[1] < 1
-                                                                       and imp[2] > 0):
-            raise PlantError(f"solimp must be (d0, dwidth, width[, mid, power]) with d0, dwidth in (0, 1) and "
-                             f"width > 0 m, got {shown(solimp)}")
+            raise PlantError(
+                f"solimp must be (d0, dwidth, width[, mid, power]), got {why}"
+            ) from None
+        if (
+            not 3 <= imp.size <= 5
+            or not np.isfinite(imp).all()
+            or not (0 < imp[0] < 1 and 0 < imp[1] < 1 and imp[2] > 0)
+        ):
+            raise PlantError(
+                f"solimp must be (d0, dwidth, width[, mid, power]) with d0, dwidth in (0, 1) and "
+                f"width > 0 m, got {shown(solimp)}"
+            )
         self.solimp = tuple(float(x) for x in imp)
 
         # Pinocchio's reduced model with the same mass mismatch: the reference for the checks.
@@ -535,17 +562,24 @@ class MujocoPlant(PlantBase):
         self.mass = float(sum(Y.mass for Y in self.model.inertias))  # kg
 
         spec, root, geoms, sites = build_spec(
-            robot, timestep=self.h, friction=self.friction, solref=self.solref,
-            solimp=self.solimp, viscous_friction=self.viscous_friction,
-            coulomb_friction=self.coulomb_friction, joint_limits=joint_limits,
+            robot,
+            timestep=self.h,
+            friction=self.friction,
+            solref=self.solref,
+            solimp=self.solimp,
+            viscous_friction=self.viscous_friction,
+            coulomb_friction=self.coulomb_friction,
+            joint_limits=joint_limits,
             keep_meshes=keep_meshes,
         )
         try:
             self.mj_model = spec.compile()
         except ValueError as exc:
             detail = "; ".join(ln.strip() for ln in str(exc).splitlines() if ln.strip())  # one line
-            raise ModelError(f"MuJoCo cannot compile the model of {robot.name!r} ({detail}): fix the URDF (e.g. a "
-                             f"link's <inertia> that no body can have) or use --plant rigid") from None
+            raise ModelError(
+                f"MuJoCo cannot compile the model of {robot.name!r} ({detail}): fix the URDF (e.g. a "
+                f"link's <inertia> that no body can have) or use --plant rigid"
+            ) from None
         m = self.mj_model
         opt = m.opt
         opt.integrator = mujoco.mjtIntegrator.mjINT_EULER  # the rigid plant's scheme
@@ -721,8 +755,10 @@ class MujocoPlant(PlantBase):
 
     def _external(self, external) -> list:
         """``{frame: (6,) wrench}`` → list of (MuJoCo body, frame origin in the body, f, m)."""
-        return [(b, p, w[:3], w[3:])
-                for (b, p), w in external_wrenches(external, self._ext_cache, self._frame_target)]
+        return [
+            (b, p, w[:3], w[3:])
+            for (b, p), w in external_wrenches(external, self._ext_cache, self._frame_target)
+        ]
 
     def save_model(self, path) -> None:
         """Save the compiled MuJoCo model (options, contacts, actuators and any mass mismatch
@@ -739,9 +775,7 @@ class MujocoPlant(PlantBase):
         """(MuJoCo body of the frame's parent joint, frame origin in that body's frame)."""
         frame = self.model.frames[frame_id(self.model, name, "external", self.robot.name)]
         if frame.parentJoint == 0:
-            raise PlantError(
-                f"external: frame {name!r} is fixed to the world: pick a robot frame"
-            )
+            raise PlantError(f"external: frame {name!r} is fixed to the world: pick a robot frame")
         return self._joint_body[frame.parentJoint], frame.placement.translation.copy()
 
     def _apply_external(self, ext: list) -> None:
@@ -773,8 +807,13 @@ class MujocoPlant(PlantBase):
         if self._frozen:  # a fallen robot that diverged: time runs, the state stays
             self._t += self.dt
             return self._report(self._last, np.zeros(self.model.nv), flags)
-        saved = (d.qpos.copy(), d.qvel.copy(), d.qacc_warmstart.copy(), d.time,
-                 self._airborne.copy())
+        saved = (
+            d.qpos.copy(),
+            d.qvel.copy(),
+            d.qacc_warmstart.copy(),
+            d.time,
+            self._airborne.copy(),
+        )
         d.ctrl[:] = tau
         last = self.substeps - 1
         for s in range(self.substeps):
@@ -830,9 +869,12 @@ class MujocoPlant(PlantBase):
                 mx, my, mz = tx + ry * fz - rz * fy, ty + rz * fx - rx * fz, tz + rx * fy - ry * fx
                 F_w = [fx, fy, fz, mx, my, mz]
                 F_s = [  # Rᵀ f, Rᵀ m with R row-major
-                    R[0] * fx + R[3] * fy + R[6] * fz, R[1] * fx + R[4] * fy + R[7] * fz,
-                    R[2] * fx + R[5] * fy + R[8] * fz, R[0] * mx + R[3] * my + R[6] * mz,
-                    R[1] * mx + R[4] * my + R[7] * mz, R[2] * mx + R[5] * my + R[8] * mz,
+                    R[0] * fx + R[3] * fy + R[6] * fz,
+                    R[1] * fx + R[4] * fy + R[7] * fz,
+                    R[2] * fx + R[5] * fy + R[8] * fz,
+                    R[0] * mx + R[3] * my + R[6] * mz,
+                    R[1] * mx + R[4] * my + R[7] * mz,
+                    R[2] * mx + R[5] * my + R[8] * mz,
                 ]
                 self._airborne[i] = 0.0
             else:
@@ -893,13 +935,18 @@ class MujocoPlant(PlantBase):
         if nf:
             ne = d.ne
             tau_mj = np.zeros(self.model.nv)
-            np.add.at(tau_mj, d.efc_id[ne:ne + nf], d.efc_force[ne:ne + nf])
+            np.add.at(tau_mj, d.efc_id[ne : ne + nf], d.efc_force[ne : ne + nf])
             tau_f += tau_mj[self.map.idx_v]
         f = np.array(flags, dtype=bool).reshape(k, 4)
         return PlantStep(
-            t=self._t, F_sole=np.array([c[3] for c in contacts]),
-            F_world=np.array([c[2] for c in contacts]), cop_sole=np.array(cop_s),
+            t=self._t,
+            F_sole=np.array([c[3] for c in contacts]),
+            F_world=np.array([c[2] for c in contacts]),
+            cop_sole=np.array(cop_s),
             cop_world=np.array(cop_w),
             violations={key: f[:, j].copy() for j, key in enumerate(VIOLATION_KEYS)},
-            violated=bool(f[:, :3].any()), ddq=ddq, drift=np.array(drift), tau_friction=tau_f,
+            violated=bool(f[:, :3].any()),
+            ddq=ddq,
+            drift=np.array(drift),
+            tau_friction=tau_f,
         )

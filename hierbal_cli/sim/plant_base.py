@@ -29,9 +29,20 @@ from ..arguments import NotNumbers, float_array, integer, number, shown
 from ..errors import PlantError
 
 __all__ = [
-    "PlantBase", "base_state", "com_shift", "contact_model", "external_wrenches", "frame_id",
-    "joint_torques", "joint_vector", "mass_factors", "offset_com", "placement_errors",
-    "scale_inertias", "state_vector", "substep_count",
+    "PlantBase",
+    "base_state",
+    "com_shift",
+    "contact_model",
+    "external_wrenches",
+    "frame_id",
+    "joint_torques",
+    "joint_vector",
+    "mass_factors",
+    "offset_com",
+    "placement_errors",
+    "scale_inertias",
+    "state_vector",
+    "substep_count",
 ]
 
 
@@ -64,9 +75,7 @@ def joint_vector(value, n: int, what: str) -> np.ndarray:
     if arr.ndim == 0:
         arr = np.full(n, float(arr))
     if arr.shape != (n,) or not np.isfinite(arr).all() or (arr < 0).any():
-        raise PlantError(
-            f"{what} must be a finite scalar or ({n},) array >= 0, got {shown(value)}"
-        )
+        raise PlantError(f"{what} must be a finite scalar or ({n},) array >= 0, got {shown(value)}")
     return arr
 
 
@@ -88,7 +97,11 @@ MAX_COM_OFFSET = 0.5
 def frame_id(model, name, where: str, robot_name: str) -> int:
     """Pinocchio frame id of ``name`` (a frame name, or an id < nframes); ``where`` prefixes the
     error, which suggests close frame names."""
-    if isinstance(name, (int, np.integer)) and not isinstance(name, (bool, np.bool_)) and 0 <= int(name) < model.nframes:
+    if (
+        isinstance(name, (int, np.integer))
+        and not isinstance(name, (bool, np.bool_))
+        and 0 <= int(name) < model.nframes
+    ):
         return int(name)
     if not isinstance(name, str) or not model.existFrame(name):
         close = difflib.get_close_matches(str(name), [f.name for f in model.frames], n=3)
@@ -171,8 +184,10 @@ def com_shift(model, com_offset, q0) -> tuple[int, np.ndarray]:
     except (NotNumbers, ValueError):
         delta = np.full(1, math.nan)
     if delta.shape != (3,) or not np.isfinite(delta).all() or np.abs(delta).max() > MAX_COM_OFFSET:
-        raise PlantError(f"com_offset must be 3 finite numbers [m, world axes] within ±{MAX_COM_OFFSET:g} m, got "
-                         f"{shown(com_offset)}")
+        raise PlantError(
+            f"com_offset must be 3 finite numbers [m, world axes] within ±{MAX_COM_OFFSET:g} m, got "
+            f"{shown(com_offset)}"
+        )
     if not delta.any():
         return 0, np.zeros(3)
     masses = [model.inertias[j].mass for j in range(1, model.njoints)]
@@ -219,8 +234,10 @@ def base_state(q, v, nq: int, nv: int) -> tuple[np.ndarray, np.ndarray]:
     q = state_vector(q, nq, "q")
     lim_p, lim_a = CONSTANTS["max_position"], CONSTANTS["max_angle"]
     if np.abs(q[:3]).max() > lim_p or (nq > 7 and np.abs(q[7:]).max() > lim_a):
-        raise PlantError(f"q is out of range: give base positions within ±{lim_p:g} m and joint angles within "
-                         f"±{lim_a:g} rad (the controller's own limits)")
+        raise PlantError(
+            f"q is out of range: give base positions within ±{lim_p:g} m and joint angles within "
+            f"±{lim_a:g} rad (the controller's own limits)"
+        )
     quat_norm = float(np.linalg.norm(q[3:7]))
     if abs(quat_norm - 1.0) > 1e-3:
         raise PlantError(
@@ -230,7 +247,9 @@ def base_state(q, v, nq: int, nv: int) -> tuple[np.ndarray, np.ndarray]:
     q[3:7] /= quat_norm
     v = np.zeros(nv) if v is None else state_vector(v, nv, "v")
     if np.abs(v).max(initial=0.0) > CONSTANTS["max_velocity"]:
-        raise PlantError(f"v is out of range: give velocities within ±{CONSTANTS['max_velocity']:g} m/s or rad/s")
+        raise PlantError(
+            f"v is out of range: give velocities within ±{CONSTANTS['max_velocity']:g} m/s or rad/s"
+        )
     return q, v
 
 
@@ -274,9 +293,7 @@ def joint_torques(tau, n: int, joint_names) -> np.ndarray:
     # One dot product is finite iff every entry is (or it overflowed: then look closer).
     if not math.isfinite(tau @ tau) and not np.isfinite(tau).all():
         bad = joint_names[int(np.flatnonzero(~np.isfinite(tau))[0])]
-        raise PlantError(
-            f"tau contains NaN/Inf (joint {bad!r}): the plant state is unchanged"
-        )
+        raise PlantError(f"tau contains NaN/Inf (joint {bad!r}): the plant state is unchanged")
     return tau
 
 
@@ -291,8 +308,7 @@ def external_wrenches(external, cache: dict, resolve: Callable) -> list:
         return []
     if not isinstance(external, Mapping):
         raise PlantError(
-            f"external must be a mapping frame name -> (6,) wrench, got "
-            f"{type(external).__name__}"
+            f"external must be a mapping frame name -> (6,) wrench, got {type(external).__name__}"
         )
     out = []
     for name, w in external.items():
@@ -304,8 +320,10 @@ def external_wrenches(external, cache: dict, resolve: Callable) -> list:
         try:
             w = float_array(w, copy=True)
         except NotNumbers as why:
-            raise PlantError(f"external[{shown(name)}] must be a finite (6,) wrench (force, moment) in world "
-                             f"axes, got {why}") from None
+            raise PlantError(
+                f"external[{shown(name)}] must be a finite (6,) wrench (force, moment) in world "
+                f"axes, got {why}"
+            ) from None
         if w.shape != (6,) or not np.isfinite(w).all():
             raise PlantError(
                 f"external[{shown(name)}] must be a finite (6,) wrench (force, moment) in world "

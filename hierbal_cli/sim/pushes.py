@@ -77,8 +77,13 @@ class Push:
         return self.t0 - TIME_TOL <= t < self.t0 + self.duration - TIME_TOL
 
     def as_dict(self) -> dict:
-        return {"frame": self.frame, "force": list(self.force), "t0": self.t0,
-                "duration": self.duration, "impulse": self.impulse}
+        return {
+            "frame": self.frame,
+            "force": list(self.force),
+            "t0": self.t0,
+            "duration": self.duration,
+            "impulse": self.impulse,
+        }
 
 
 def parse_push(text: str) -> Push:
@@ -104,8 +109,10 @@ def check_pushes(model, pushes, robot_name: str) -> None:
         if not isinstance(p, Push):
             raise SimulationError(f"pushes must be Push objects, got {type(p).__name__}")
         if p.frame == "universe":
-            raise SimulationError(f"push frame 'universe' is the world, which a push cannot move: push a frame of "
-                                  f"the robot, e.g. {model.frames[min(2, len(model.frames) - 1)].name}")
+            raise SimulationError(
+                f"push frame 'universe' is the world, which a push cannot move: push a frame of "
+                f"the robot, e.g. {model.frames[min(2, len(model.frames) - 1)].name}"
+            )
         if not model.existFrame(p.frame):
             close = difflib.get_close_matches(p.frame, [f.name for f in model.frames], n=3)
             hint = f" (did you mean {', '.join(close)}?)" if close else ""

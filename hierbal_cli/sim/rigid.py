@@ -98,13 +98,37 @@ class PlantStep:
     limit (all False, zero torque).
     """
 
-    __slots__ = ("t", "F_sole", "F_world", "cop_world", "violated", "ddq",
-                 "_cop_sole", "_violations", "_drift", "_tau_friction", "_at_limit", "_tau_limit",
-                 "_raw")
+    __slots__ = (
+        "t",
+        "F_sole",
+        "F_world",
+        "cop_world",
+        "violated",
+        "ddq",
+        "_cop_sole",
+        "_violations",
+        "_drift",
+        "_tau_friction",
+        "_at_limit",
+        "_tau_limit",
+        "_raw",
+    )
 
-    def __init__(self, t: float, F_sole: np.ndarray, F_world: np.ndarray, cop_sole: np.ndarray,
-                 cop_world: np.ndarray, violations: dict, violated: bool, ddq: np.ndarray,
-                 drift: np.ndarray, tau_friction: np.ndarray, at_limit=None, tau_limit=None):
+    def __init__(
+        self,
+        t: float,
+        F_sole: np.ndarray,
+        F_world: np.ndarray,
+        cop_sole: np.ndarray,
+        cop_world: np.ndarray,
+        violations: dict,
+        violated: bool,
+        ddq: np.ndarray,
+        drift: np.ndarray,
+        tau_friction: np.ndarray,
+        at_limit=None,
+        tau_limit=None,
+    ):
         self.t, self.F_sole, self.F_world, self.cop_world = t, F_sole, F_world, cop_world
         self.violated, self.ddq = violated, ddq
         self._cop_sole, self._violations, self._drift = cop_sole, violations, drift
@@ -236,11 +260,13 @@ class PlantStep:
         return np.linalg.norm(self.drift[:, 3:], axis=1)
 
     def __repr__(self) -> str:
-        return (f"PlantStep(t={self.t!r}, F_sole={self.F_sole!r}, F_world={self.F_world!r}, "
-                f"cop_sole={self.cop_sole!r}, cop_world={self.cop_world!r}, "
-                f"violations={self.violations!r}, violated={self.violated!r}, ddq={self.ddq!r}, "
-                f"drift={self.drift!r}, tau_friction={self.tau_friction!r}, "
-                f"at_limit={self.at_limit!r}, tau_limit={self.tau_limit!r})")
+        return (
+            f"PlantStep(t={self.t!r}, F_sole={self.F_sole!r}, F_world={self.F_world!r}, "
+            f"cop_sole={self.cop_sole!r}, cop_world={self.cop_world!r}, "
+            f"violations={self.violations!r}, violated={self.violated!r}, ddq={self.ddq!r}, "
+            f"drift={self.drift!r}, tau_friction={self.tau_friction!r}, "
+            f"at_limit={self.at_limit!r}, tau_limit={self.tau_limit!r})"
+        )
 
 
 class RigidContactPlant(PlantBase):
@@ -336,15 +362,22 @@ class RigidContactPlant(PlantBase):
 
         if contact_frames is None:
             contact_frames = robot.config.soles
-        if isinstance(contact_frames, str) or not isinstance(contact_frames, (list, tuple)) \
-                or not all(isinstance(f, str) for f in contact_frames):
-            raise PlantError(f"contact_frames must be a list of frame names, got {shown(contact_frames)}")
+        if (
+            isinstance(contact_frames, str)
+            or not isinstance(contact_frames, (list, tuple))
+            or not all(isinstance(f, str) for f in contact_frames)
+        ):
+            raise PlantError(
+                f"contact_frames must be a list of frame names, got {shown(contact_frames)}"
+            )
         self.contact_frames = tuple(contact_frames)
         self.k = len(self.contact_frames)
         if self.k == 0:
             raise PlantError("contact_frames is empty: give at least one (default: soles)")
         if len(set(self.contact_frames)) != self.k or "universe" in self.contact_frames:
-            raise PlantError(f"contact_frames must name distinct frames of the robot, got {shown(contact_frames)}")
+            raise PlantError(
+                f"contact_frames must name distinct frames of the robot, got {shown(contact_frames)}"
+            )
         self._contact_fids = [self._frame_id(f, "contact_frames") for f in self.contact_frames]
         self._cms = pin.StdVec_RigidConstraintModel()
         for fid in self._contact_fids:
@@ -352,8 +385,13 @@ class RigidContactPlant(PlantBase):
             # joint 1: the sole on its parent joint; joint 2: the universe, at the fixed placement
             # set by reset(). Forces come out in the LOCAL sole frame.
             cm = pin.RigidConstraintModel(
-                pin.ContactType.CONTACT_6D, self.model, frame.parentJoint, frame.placement,
-                0, pin.SE3.Identity(), LOCAL,
+                pin.ContactType.CONTACT_6D,
+                self.model,
+                frame.parentJoint,
+                frame.placement,
+                0,
+                pin.SE3.Identity(),
+                LOCAL,
             )
             cm.setBaumgarteCorrectorParameters(pin.BaumgarteCorrectorParameters(kp, kd))
             cm.name = frame.name
@@ -393,32 +431,32 @@ class RigidContactPlant(PlantBase):
     def _limit_gains(self, q0) -> None:
         """The limited joints and the stiffness ``k`` and damping ``d`` of their stops.
 
-        Revolute/prismatic joints (nq = nv = 1) with finite limits ``lo < hi`` are limited
-        (units below for revolute joints; N/m, N s/m, kg for prismatic ones).
-        Public (n,) arrays: :attr:`lower_limit`, :attr:`upper_limit` (±inf where unlimited),
-        :attr:`limit_stiffness` [Nm/rad], :attr:`limit_damping` [Nms/rad] (0 where unlimited).
+            Revolute/prismatic joints (nq = nv = 1) with finite limits ``lo < hi`` are limited
+            (units below for revolute joints; N/m, N s/m, kg for prismatic ones).
+            Public (n,) arrays: :attr:`lower_limit`, :attr:`upper_limit` (±inf where unlimited),
+            :attr:`limit_stiffness` [Nm/rad], :attr:`limit_damping` [Nms/rad] (0 where unlimited).
 
-        Gains, per joint j, at the sub-step h (M at q0 incl. armature):
+            Gains, per joint j, at the sub-step h (M at q0 incl. armature):
 
-        - ``k = I_min ω²`` with ``ω h = 0.2`` (:attr:`limit_omega_h`) and ``I_min = 1 / (M⁻¹)_jj``
-          the smallest inertia the joint can see at q0 (every other joint and the base free;
-          contacts only add inertia). The stop is then at most 0.2 / h = 200 rad/s at 1 kHz (a
-          period of 31 sub-steps); the explicit spring is stable up to ``ω h ≈ 2``, a factor 100 in
-          inertia of margin. Away from q0, ``M ≥ diag(armature)`` bounds the inertia below: on
-          Talos (0.1 kg m²) ``ω h ≤ 0.2 √(I_min / 0.1) ≤ 0.64`` at any configuration.
-          Talos at 1 kHz: k ≈ 4.2e3 (wrists) … 4.1e4 Nm/rad (hip), 1.1e4 at the elbow, where the
-          17.9 Nm effort limit holds the joint 1.6 mrad beyond its limit.
-        - ``d = 2 √(k M_jj)``: critically damped at the diagonal inertia ``M_jj`` (the joint alone
-          moving), overdamped at any smaller one. Linearly implicit (``h d`` on the armature), so
-          any ``d`` is stable. A joint held by its neighbours sees more inertia: on the Talos
-          elbow the rebound is 0.3–0.4 of the impact speed (measured).
+            - ``k = I_min ω²`` with ``ω h = 0.2`` (:attr:`limit_omega_h`) and ``I_min = 1 / (M⁻¹)_jj``
+              the smallest inertia the joint can see at q0 (every other joint and the base free;
+              contacts only add inertia). The stop is then at most 0.2 / h = 200 rad/s at 1 kHz (a
+              period of 31 sub-steps); the explicit spring is stable up to ``ω h ≈ 2``, a factor 100 in
+              inertia of margin. Away from q0, ``M ≥ diag(armature)`` bounds the inertia below: on
+              Talos (0.1 kg m²) ``ω h ≤ 0.2 √(I_min / 0.1) ≤ 0.64`` at any configuration.
+              Talos at 1 kHz: k ≈ 4.2e3 (wrists) … 4.1e4 Nm/rad (hip), 1.1e4 at the elbow, where the
+              17.9 Nm effort limit holds the joint 1.6 mrad beyond its limit.
+            - ``d = 2 √(k M_jj)``: critically damped at the diagonal inertia ``M_jj`` (the joint alone
+              moving), overdamped at any smaller one. Linearly implicit (``h d`` on the armature), so
+              any ``d`` is stable. A joint held by its neighbours sees more inertia: on the Talos
+              elbow the rebound is 0.3–0.4 of the impact speed (measured).
 
-        Penetration of an impact at θ̇: the entry (``≤ θ̇ h``) plus ``≈ θ̇ / (e ω)``; measured on
-        the Talos arms 1.5–2.5 θ̇ h: 5 mrad at 3 rad/s, 21 mrad at 10 rad/s (1 kHz); it scales
-        with h (substeps). The entry step adds at most ``½ k (θ̇ h)²`` of stop energy that the
-        joint did no work for (≤ 4 % of its kinetic energy at ``I_min``); the damper dissipates
-        far more during the same impact. One function on purpose: the gains, the entry-energy bound
-    and their clamps are one derivation, read top to bottom.
+            Penetration of an impact at θ̇: the entry (``≤ θ̇ h``) plus ``≈ θ̇ / (e ω)``; measured on
+            the Talos arms 1.5–2.5 θ̇ h: 5 mrad at 3 rad/s, 21 mrad at 10 rad/s (1 kHz); it scales
+            with h (substeps). The entry step adds at most ``½ k (θ̇ h)²`` of stop energy that the
+            joint did no work for (≤ 4 % of its kinetic energy at ``I_min``); the damper dissipates
+            far more during the same impact. One function on purpose: the gains, the entry-energy bound
+        and their clamps are one derivation, read top to bottom.
         """
         m, n = self.model, self._n
         iq, iv = [], []
@@ -671,8 +709,7 @@ class RigidContactPlant(PlantBase):
             cops.append((px, py))
         return cops
 
-    def _report(self, lam: list, cops: list, flags: list, ddq: np.ndarray, tau_f,
-                lim) -> PlantStep:
+    def _report(self, lam: list, cops: list, flags: list, ddq: np.ndarray, tau_f, lim) -> PlantStep:
         k = self.k
         H = np.array([cd.oMc1.homogeneous for cd in self._cd_list])  # (k, 4, 4) oMc, sub-step start
         Z = self._Z  # (k, 3, 4) rows f̃, m̃, (p_x, p_y, 0, 1) in the sole frame, homogeneous
@@ -683,8 +720,13 @@ class RigidContactPlant(PlantBase):
             Z[i, 2, 1] = py
         Y = np.matmul(Z, H[:, :3].transpose(0, 2, 1))  # (k, 3, 3): f, m in world axes, CoP in world
         return PlantStep._deferred(
-            self._t, F_sole, Y[:, :2].reshape(k, 6), Y[:, 2],
-            True in flags[: 3 * k], ddq, (cops, flags, H, self._oMc_ref, tau_f, self._n, lim),
+            self._t,
+            F_sole,
+            Y[:, :2].reshape(k, 6),
+            Y[:, 2],
+            True in flags[: 3 * k],
+            ddq,
+            (cops, flags, H, self._oMc_ref, tau_f, self._n, lim),
         )
 
     def constraint_residual(self) -> float:

@@ -71,7 +71,9 @@ class StandingBound:
         """N, the largest push of ``duration`` [s] survived without a step:
         ``m g d / (z (1 − e^{−ωT}) cos φ)``."""
         d = self.distance(azimuth_deg)
-        horizontal = self.mass * GRAVITY * d / (self.height * (1.0 - math.exp(-self.omega * duration)))
+        horizontal = (
+            self.mass * GRAVITY * d / (self.height * (1.0 - math.exp(-self.omega * duration)))
+        )
         return horizontal / max(math.cos(math.radians(elevation_deg)), 1e-12)
 
     def impulse(self, azimuth_deg: float, duration: float, elevation_deg: float = 0.0) -> float:
@@ -96,5 +98,6 @@ def standing_bound(robot) -> StandingBound:
         ground.append(oMs.translation[2])
     pts = np.array(corners)
     hull = ConvexHull(pts)
-    return StandingBound(mass=robot.mass, com=com, height=float(com[2] - np.mean(ground)),
-                         polygon=pts[hull.vertices])
+    return StandingBound(
+        mass=robot.mass, com=com, height=float(com[2] - np.mean(ground)), polygon=pts[hull.vertices]
+    )

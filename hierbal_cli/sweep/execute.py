@@ -41,14 +41,22 @@ from .tasks import BisectState, Plan
 log = logging.getLogger(__name__)
 
 #: Environment of the local worker processes: one thread per BLAS/OpenMP library.
-THREAD_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
-              "VECLIB_MAXIMUM_THREADS": "1", "NUMEXPR_NUM_THREADS": "1"}
+THREAD_ENV = {
+    "OMP_NUM_THREADS": "1",
+    "OPENBLAS_NUM_THREADS": "1",
+    "MKL_NUM_THREADS": "1",
+    "VECLIB_MAXIMUM_THREADS": "1",
+    "NUMEXPR_NUM_THREADS": "1",
+}
 #: Dask settings of the local cluster. The worker's statistical profiler samples the running
 #: task's stack every 10 ms: ~8 % more CPU per run of the closed loop (measured with
 #: ``hierbal bench --sweep``), for a dashboard page a sweep does not need; the event-loop tick
 #: every 20 ms another ~2 %. Give a ``dask worker`` the same with the environment variables
 #: ``DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False DASK_DISTRIBUTED__ADMIN__TICK__INTERVAL=1s``.
-WORKER_CONFIG = {"distributed.worker.profile.enabled": False, "distributed.admin.tick.interval": "1s"}
+WORKER_CONFIG = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+}
 
 
 class RunnerPlugin(WorkerPlugin):
@@ -108,18 +116,31 @@ def open_client(scheduler: str | None = None, workers: int | None = None, dashbo
         try:
             client = Client(scheduler, timeout="10s")
         except ValueError as exc:
-            raise SweepError(f"--scheduler {shown(scheduler)} is not a Dask address ({exc}): give one like "
-                             "tcp://host:8786") from None
+            raise SweepError(
+                f"--scheduler {shown(scheduler)} is not a Dask address ({exc}): give one like "
+                "tcp://host:8786"
+            ) from None
         except (OSError, TimeoutError) as exc:
-            raise SweepError(f"cannot connect to the Dask scheduler at {scheduler} ({exc}): start it with "
-                             "`dask scheduler` or check the address") from None
+            raise SweepError(
+                f"cannot connect to the Dask scheduler at {scheduler} ({exc}): start it with "
+                "`dask scheduler` or check the address"
+            ) from None
         with client:
             yield client
         return
     n = workers or os.cpu_count() or 1
-    with dask.config.set(WORKER_CONFIG), LocalCluster(
-            n_workers=n, threads_per_worker=1, processes=True, dashboard_address=dashboard, env=THREAD_ENV,
-            silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
+    with (
+        dask.config.set(WORKER_CONFIG),
+        LocalCluster(
+            n_workers=n,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=dashboard,
+            env=THREAD_ENV,
+            silence_logs=logging.ERROR,
+        ) as cluster,
+        Client(cluster) as client,
+    ):
         yield client
 
 
@@ -130,31 +151,43 @@ def prepare_output(out_dir: Path, plan: Plan, model_hash: str, resume: bool) -> 
     out_dir = Path(out_dir)
     if out_dir.exists() and not out_dir.is_dir():
         raise SweepError(f"--out {out_dir} is a file: give a folder")
-    parent = out_dir if out_dir.is_dir() else next((p for p in out_dir.parents if p.is_dir()), Path("."))
+    parent = (
+        out_dir if out_dir.is_dir() else next((p for p in out_dir.parents if p.is_dir()), Path("."))
+    )
     if not os.access(parent, os.W_OK):
         raise SweepError(f"cannot write into {parent}: choose another --out")
     stored = read_results(out_dir) if out_dir.is_dir() else None
     if stored is not None and stored.num_rows and not resume:
-        raise SweepError(f"{out_dir} already holds {stored.num_rows} results: pass --resume to continue "
-                         "them or choose another --out")
+        raise SweepError(
+            f"{out_dir} already holds {stored.num_rows} results: pass --resume to continue "
+            "them or choose another --out"
+        )
     old = out_dir / "study.json"
     if stored is not None and stored.num_rows and not old.is_file():
-        raise SweepError(f"{out_dir} holds {stored.num_rows} results but no study.json, so their study cannot be "
-                         "told: choose another --out")
+        raise SweepError(
+            f"{out_dir} holds {stored.num_rows} results but no study.json, so their study cannot be "
+            "told: choose another --out"
+        )
     if resume and old.is_file():
         try:
             prev = read_json_file(old, MAX_MANIFEST_BYTES)
         except JsonFileError as why:
-            raise SweepError(f"{old} is corrupt ({why}): choose another --out, or remove it to start "
-                             "the study anew") from None
+            raise SweepError(
+                f"{old} is corrupt ({why}): choose another --out, or remove it to start "
+                "the study anew"
+            ) from None
         if not isinstance(prev, dict):
             raise SweepError(f"{old} is corrupt (not a JSON object): choose another --out")
         if prev.get("study_hash") != plan.study.hash:
-            raise SweepError(f"{out_dir} holds the results of another study: resume with the same study file "
-                             "or choose another --out")
+            raise SweepError(
+                f"{out_dir} holds the results of another study: resume with the same study file "
+                "or choose another --out"
+            )
         if prev.get("model_hash") != model_hash:
-            raise SweepError(f"{out_dir} was run with another version of model {plan.study.model!r}: "
-                             "choose another --out")
+            raise SweepError(
+                f"{out_dir} was run with another version of model {plan.study.model!r}: "
+                "choose another --out"
+            )
     if stored is None or not stored.num_rows:
         return {}
     return dict(zip(stored.column("key").to_pylist(), stored.column("fell").to_pylist()))
@@ -166,11 +199,20 @@ def _start_output(out_dir: Path, plan: Plan, model_hash: str) -> None:
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise SweepError(f"cannot create {out_dir} ({exc.strerror}): choose another --out") from None
+        raise SweepError(
+            f"cannot create {out_dir} ({exc.strerror}): choose another --out"
+        ) from None
     clear_partial(out_dir)
-    write_json(out_dir / "study.json", {"study": plan.study.as_dict(), "study_hash": plan.study.hash,
-                                        "model_hash": model_hash, "hierbal_version": __version__,
-                                        "runs": plan.total})
+    write_json(
+        out_dir / "study.json",
+        {
+            "study": plan.study.as_dict(),
+            "study_hash": plan.study.hash,
+            "model_hash": model_hash,
+            "hierbal_version": __version__,
+            "runs": plan.total,
+        },
+    )
     if plan.study.source and Path(plan.study.source).is_file():
         shutil.copyfile(plan.study.source, out_dir / "study.toml")
 
@@ -203,14 +245,23 @@ def _submit(client: Client, plugin: str, plan: Plan, stored: dict[str, bool]) ->
             skipped += 1
         previous = state
         for k in range(state.step, chain.steps):
-            previous = client.submit(run_bisect_step, plugin, chain, previous, key=f"bisect-{chain.id}-{k}",
-                                     pure=False)
+            previous = client.submit(
+                run_bisect_step, plugin, chain, previous, key=f"bisect-{chain.id}-{k}", pure=False
+            )
             futures.append(previous)
     return futures, skipped
 
 
-def run_plan(plan: Plan, out_dir: Path, client: Client, model_hash: str, stored: dict[str, bool],
-             build_dir=None, on_progress=None, on_row=None) -> SweepRun:
+def run_plan(
+    plan: Plan,
+    out_dir: Path,
+    client: Client,
+    model_hash: str,
+    stored: dict[str, bool],
+    build_dir=None,
+    on_progress=None,
+    on_row=None,
+) -> SweepRun:
     """Run the plan's runs that are not ``stored`` (:func:`prepare_output`) on ``client``'s
     cluster, writing each row into ``out_dir`` as it finishes.
 

@@ -46,10 +46,20 @@ def chain_limits(plan: Plan, cols: dict) -> list[dict]:
         while state.step < chain.steps and chain.task(state).key in fell:
             state = state.after(bool(fell[chain.task(state).key]))
             runs += 1
-        censored = "" if state.any_fell and state.any_survived else ("≥" if not state.any_fell else "≤")
-        out.append({**dict(chain.base.params), "limit": state.survives, "falls": state.falls, "runs": runs,
-                    "complete": runs == chain.steps, "censored": censored if runs else "",
-                    "resolution": chain.resolution()})
+        censored = (
+            "" if state.any_fell and state.any_survived else ("≥" if not state.any_fell else "≤")
+        )
+        out.append(
+            {
+                **dict(chain.base.params),
+                "limit": state.survives,
+                "falls": state.falls,
+                "runs": runs,
+                "complete": runs == chain.steps,
+                "censored": censored if runs else "",
+                "resolution": chain.resolution(),
+            }
+        )
     return out
 
 
@@ -59,7 +69,9 @@ def _limit_rows(plan: Plan, limits: list[dict], bound: StandingBound | None) -> 
     for lim in limits:
         r = dict(lim)
         if plan.study.bisect_axis == "push.magnitude" and bound is not None:
-            r["bound"] = bound.force(lim["push.azimuth"], lim["push.duration"], lim["push.elevation"])
+            r["bound"] = bound.force(
+                lim["push.azimuth"], lim["push.duration"], lim["push.elevation"]
+            )
             r["ratio"] = lim["limit"] / r["bound"]
             r["impulse"] = lim["limit"] * lim["push.duration"]
         rows.append(r)
@@ -68,7 +80,11 @@ def _limit_rows(plan: Plan, limits: list[dict], bound: StandingBound | None) -> 
 
 def _group_axes(plan: Plan) -> list[str]:
     s = plan.study
-    return [n for n in s.varied if n != "hierarchy" and n != s.bisect_axis and s.axes[n].mode != "random"]
+    return [
+        n
+        for n in s.varied
+        if n != "hierarchy" and n != s.bisect_axis and s.axes[n].mode != "random"
+    ]
 
 
 def _summary_rows(plan: Plan, cols: dict, hierarchy: str) -> list[dict]:
@@ -85,17 +101,27 @@ def _summary_rows(plan: Plan, cols: dict, hierarchy: str) -> list[dict]:
     def worst(name, idx, fn, scale=1e3):
         return scale * float(fn(cols[name][idx])) if len(idx) else math.nan
 
-    for combo, idx in sorted(groups.items(), key=lambda kv: tuple((isinstance(x, str), x) for x in kv[0])):
+    for combo, idx in sorted(
+        groups.items(), key=lambda kv: tuple((isinstance(x, str), x) for x in kv[0])
+    ):
         idx = np.array(idx)
         fell = cols["fell"][idx].astype(bool)
         up = idx[~fell]
-        out.append({**dict(zip(keys, combo)), "runs": len(idx), "survived %": 100.0 * (1 - fell.mean()),
-                    "t fall median s": float(np.median(cols["time_of_fall"][idx][fell])) if fell.any() else math.nan,
-                    "CoM err max mm": worst("com_pos_err_max", up, np.nanmax),
-                    "hand err max mm": worst("hand_pos_err_max", up, np.nanmax),
-                    "CoP margin min mm": worst("cop_margin_min", up, np.nanmin),
-                    "sole slide max mm": worst("foot_slide_max", up, np.nanmax),
-                    "relaxed steps mean": worst("qp_relaxed_steps", up, np.mean, 1.0)})
+        out.append(
+            {
+                **dict(zip(keys, combo)),
+                "runs": len(idx),
+                "survived %": 100.0 * (1 - fell.mean()),
+                "t fall median s": float(np.median(cols["time_of_fall"][idx][fell]))
+                if fell.any()
+                else math.nan,
+                "CoM err max mm": worst("com_pos_err_max", up, np.nanmax),
+                "hand err max mm": worst("hand_pos_err_max", up, np.nanmax),
+                "CoP margin min mm": worst("cop_margin_min", up, np.nanmin),
+                "sole slide max mm": worst("foot_slide_max", up, np.nanmax),
+                "relaxed steps mean": worst("qp_relaxed_steps", up, np.mean, 1.0),
+            }
+        )
     return out
 
 
@@ -111,7 +137,9 @@ def _sensitivity_rows(plan: Plan, cols: dict, hierarchy: str) -> list[dict]:
         for j, label in enumerate(("low", "middle", "high")):
             cell = (x >= edges[j]) & ((x < edges[j + 1]) if j < 2 else (x <= edges[j + 1]))
             row[f"{label} third"] = f"{edges[j]:.3g}..{edges[j + 1]:.3g}"
-            row[f"survived % ({label})"] = 100.0 * float(up[cell].mean()) if cell.any() else math.nan
+            row[f"survived % ({label})"] = (
+                100.0 * float(up[cell].mean()) if cell.any() else math.nan
+            )
         out.append(row)
     return out
 
@@ -136,37 +164,58 @@ def _limit_table(plan: Plan, rows: list[dict]) -> list[str]:
         r["limit"] = f"{r['censored']}{r['limit']:.4g}"
         shown.append(r)
     unit = AXES[axis].unit
-    head = [f"Largest {axis} survived [{unit}] (bisection from {plan.chains[0].survives:g} towards "
-            f"{plan.chains[0].falls:g}, {plan.chains[0].steps} runs per chain)"]
+    head = [
+        f"Largest {axis} survived [{unit}] (bisection from {plan.chains[0].survives:g} towards "
+        f"{plan.chains[0].falls:g}, {plan.chains[0].steps} runs per chain)"
+    ]
     if axis == "push.magnitude":
-        head.append("impulse = limit × push duration [Ns]; bound = the capture-point bound of standing "
-                    "balance without a step [N]; ratio = limit / bound.")
+        head.append(
+            "impulse = limit × push duration [Ns]; bound = the capture-point bound of standing "
+            "balance without a step [N]; ratio = limit / bound."
+        )
     return head + [""] + _table(shown, cols)
 
 
-def _markdown(plan: Plan, cols: dict, limit_rows: list[dict], bound, run_info: dict, figures: list[str]) -> str:
+def _markdown(
+    plan: Plan, cols: dict, limit_rows: list[dict], bound, run_info: dict, figures: list[str]
+) -> str:
     s = plan.study
-    lines = [f"# Sweep {s.name}", ""] + ([s.description, ""] if s.description else []) + [
-             f"Model {s.model} (hash {run_info['model_hash'][:12]}), hierbal {run_info['hierbal_version']}, "
-             f"{s.duration:g} s per run; {len(cols['key'])} of {plan.total} runs stored; varied: "
-             f"{', '.join(s.varied) or '(nothing)'}.", ""]
+    lines = (
+        [f"# Sweep {s.name}", ""]
+        + ([s.description, ""] if s.description else [])
+        + [
+            f"Model {s.model} (hash {run_info['model_hash'][:12]}), hierbal {run_info['hierbal_version']}, "
+            f"{s.duration:g} s per run; {len(cols['key'])} of {plan.total} runs stored; varied: "
+            f"{', '.join(s.varied) or '(nothing)'}.",
+            "",
+        ]
+    )
     if bound is not None:
-        lines += [f"Capture-point bound: CoM height {bound.height:.3f} m, ω = {bound.omega:.3f} 1/s, mass "
-                  f"{bound.mass:.2f} kg, support polygon (x, y) [m] "
-                  + ", ".join(f"({x:.3f}, {y:.3f})" for x, y in bound.polygon)
-                  + f", CoM ground projection ({bound.com[0]:.3f}, {bound.com[1]:.3f}).", ""]
+        lines += [
+            f"Capture-point bound: CoM height {bound.height:.3f} m, ω = {bound.omega:.3f} 1/s, mass "
+            f"{bound.mass:.2f} kg, support polygon (x, y) [m] "
+            + ", ".join(f"({x:.3f}, {y:.3f})" for x, y in bound.polygon)
+            + f", CoM ground projection ({bound.com[0]:.3f}, {bound.com[1]:.3f}).",
+            "",
+        ]
     for h in s.axes["hierarchy"].values:
         lines += [f"## {h}", ""]
         if plan.chains:
             lines += _limit_table(plan, [r for r in limit_rows if r["hierarchy"] == h]) + [""]
         rows = _summary_rows(plan, cols, h)
         if plan.chains:
-            lines += ["Every run of the chains (the bisection's steps); errors, margins and slides of the runs "
-                      "survived:", ""]
+            lines += [
+                "Every run of the chains (the bisection's steps); errors, margins and slides of the runs "
+                "survived:",
+                "",
+            ]
         lines += _table(rows, list(rows[0]) if rows else []) + [""]
         sens = _sensitivity_rows(plan, cols, h)
         if sens:
-            lines += ["Survival against each random axis (its samples in thirds, the other axes pooled):", ""]
+            lines += [
+                "Survival against each random axis (its samples in thirds, the other axes pooled):",
+                "",
+            ]
             lines += _table(sens, list(sens[0])) + [""]
     lines += [f"![{f}]({f})" for f in figures]
     return "\n".join(lines) + "\n"
@@ -202,12 +251,25 @@ def plot_polar(path: Path, plan: Plan, limit_rows: list[dict], bound: StandingBo
         az = np.array(sorted(by_az))
         lim = np.array([min(by_az[a]) for a in az])
         th = np.radians(np.append(az, az[0]))
-        ax.plot(th, np.append(lim, lim[0]), styles[plants.index(p) % 4], marker="o", ms=3,
-                color=_COLORS.get(h), label=f"{h} ({p})")
+        ax.plot(
+            th,
+            np.append(lim, lim[0]),
+            styles[plants.index(p) % 4],
+            marker="o",
+            ms=3,
+            color=_COLORS.get(h),
+            label=f"{h} ({p})",
+        )
     if bound is not None:
         T = min(r["push.duration"] for r in limit_rows)
         az = np.arange(0.0, 361.0, 2.0)
-        ax.plot(np.radians(az), [bound.force(a, T) for a in az], "k--", lw=1, label=f"capture-point bound ({T:g} s)")
+        ax.plot(
+            np.radians(az),
+            [bound.force(a, T) for a in az],
+            "k--",
+            lw=1,
+            label=f"capture-point bound ({T:g} s)",
+        )
     ax.set_title(f"{plan.study.name}: largest push survived [N] against direction", fontsize=10)
     ax.legend(loc="lower left", bbox_to_anchor=(-0.1, -0.18), fontsize=8, ncol=2)
     fig.tight_layout()
@@ -255,14 +317,22 @@ def plot_heatmaps(path: Path, plan: Plan, cols: dict, limit_rows: list[dict]) ->
                 cell = sel & (ia == i) & (ib == j)
                 if cell.any():
                     grid[j, i] = np.mean(values[cell])
-        im = ax.imshow(grid, origin="lower", aspect="auto", cmap="viridis" if use_limits else "RdYlGn",
-                       vmin=None if use_limits else 0.0, vmax=None if use_limits else 1.0)
+        im = ax.imshow(
+            grid,
+            origin="lower",
+            aspect="auto",
+            cmap="viridis" if use_limits else "RdYlGn",
+            vmin=None if use_limits else 0.0,
+            vmax=None if use_limits else 1.0,
+        )
         ax.set_xticks(range(len(la)), la, rotation=60, fontsize=7)
         ax.set_yticks(range(len(lb)), lb, fontsize=7)
         ax.set_xlabel(a)
         ax.set_ylabel(b)
         ax.set_title(h or "all", fontsize=9)
-        fig.colorbar(im, ax=ax, label=f"mean largest {plan.study.bisect_axis}" if use_limits else "survived")
+        fig.colorbar(
+            im, ax=ax, label=f"mean largest {plan.study.bisect_axis}" if use_limits else "survived"
+        )
     fig.tight_layout()
     _savefig(fig, path)
     return True
@@ -287,39 +357,73 @@ def worst_row(plan: Plan, cols: dict) -> int | None:
 
 def task_of_row(cols: dict, i: int) -> Task:
     """The task that row ``i`` ran (its parameters back from the columns; the key is checked)."""
-    params = tuple((n, (str(cols[n][i]) if AXES[n].kind != "float" else float(cols[n][i]))) for n in AXES)
-    task = Task(params, str(cols["model"][i]), float(cols["duration"][i]), float(cols["max_foot_slide"][i]),
-                str(cols["chain"][i]), int(cols["step"][i]))
+    params = tuple(
+        (n, (str(cols[n][i]) if AXES[n].kind != "float" else float(cols[n][i]))) for n in AXES
+    )
+    task = Task(
+        params,
+        str(cols["model"][i]),
+        float(cols["duration"][i]),
+        float(cols["max_foot_slide"][i]),
+        str(cols["chain"][i]),
+        int(cols["step"][i]),
+    )
     if task.key != cols["key"][i]:
-        raise SweepError(f"row {cols['key'][i]} does not match its parameters: the results folder was edited")
+        raise SweepError(
+            f"row {cols['key'][i]} does not match its parameters: the results folder was edited"
+        )
     return task
 
 
-def write_report(out_dir: Path, plan: Plan, table, run_info: dict, bound: StandingBound | None = None,
-                 runner=None) -> Path:
+def write_report(
+    out_dir: Path,
+    plan: Plan,
+    table,
+    run_info: dict,
+    bound: StandingBound | None = None,
+    runner=None,
+) -> Path:
     """Write ``report.md``, ``report.json``, ``polar.png``, ``heatmap.png`` and (with a
     ``runner``) ``worst.rrd`` into ``out_dir`` from the stored rows ``table``."""
     out_dir = Path(out_dir)
     cols = as_columns(table)
     limits = _limit_rows(plan, chain_limits(plan, cols), bound) if plan.chains else []
-    figures = [f for f, made in (("polar.png", plot_polar(out_dir / "polar.png", plan, limits, bound)),
-                                 ("heatmap.png", plot_heatmaps(out_dir / "heatmap.png", plan, cols, limits)))
-               if made]
+    figures = [
+        f
+        for f, made in (
+            ("polar.png", plot_polar(out_dir / "polar.png", plan, limits, bound)),
+            ("heatmap.png", plot_heatmaps(out_dir / "heatmap.png", plan, cols, limits)),
+        )
+        if made
+    ]
     worst = worst_row(plan, cols)
     info = dict(run_info)
     if worst is not None:
         task = task_of_row(cols, worst)
-        info["worst"] = {"key": task.key, "params": dict(task.params), "fell": bool(cols["fell"][worst]),
-                         "time_of_fall": cols["time_of_fall"][worst], "fall_reason": cols["fall_reason"][worst]}
+        info["worst"] = {
+            "key": task.key,
+            "params": dict(task.params),
+            "fell": bool(cols["fell"][worst]),
+            "time_of_fall": cols["time_of_fall"][worst],
+            "fall_reason": cols["fall_reason"][worst],
+        }
         if runner is not None:
-            info["worst"]["rrd"] = _write_worst_rrd(out_dir / "worst.rrd", runner, task) or "worst.rrd"
+            info["worst"]["rrd"] = (
+                _write_worst_rrd(out_dir / "worst.rrd", runner, task) or "worst.rrd"
+            )
     text = _markdown(plan, cols, limits, bound, info, figures)
     if worst is not None:
         w = info["worst"]
-        text += (f"\nWorst case (`worst.rrd`{'' if runner else ', not re-simulated'}): run {w['key']}, "
-                 + ", ".join(f"{n} = {_fmt(w['params'][n])}" for n in plan.study.varied)
-                 + (f"; fell at {w['time_of_fall']:.3f} s ({w['fall_reason']})" if w["fell"] else "; survived")
-                 + ".\n")
+        text += (
+            f"\nWorst case (`worst.rrd`{'' if runner else ', not re-simulated'}): run {w['key']}, "
+            + ", ".join(f"{n} = {_fmt(w['params'][n])}" for n in plan.study.varied)
+            + (
+                f"; fell at {w['time_of_fall']:.3f} s ({w['fall_reason']})"
+                if w["fell"]
+                else "; survived"
+            )
+            + ".\n"
+        )
     write_json(out_dir / "report.json", {"study": plan.study.as_dict(), **info, "limits": limits})
     atomic_write_bytes(out_dir / "report.md", text.encode())
     return out_dir / "report.md"

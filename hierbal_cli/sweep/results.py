@@ -44,16 +44,39 @@ RESULTS = "results"
 
 def _schema() -> pa.Schema:
     f64, i64, s, b = pa.float64(), pa.int64(), pa.string(), pa.bool_()
-    fields = [("key", s), ("chain", s), ("step", i64), ("bisect_axis", s), ("bisect_survives", f64),
-              ("bisect_falls", f64), ("model", s), ("model_hash", s), ("hierbal_version", s), ("duration", f64),
-              ("max_foot_slide", f64)]
+    fields = [
+        ("key", s),
+        ("chain", s),
+        ("step", i64),
+        ("bisect_axis", s),
+        ("bisect_survives", f64),
+        ("bisect_falls", f64),
+        ("model", s),
+        ("model_hash", s),
+        ("hierbal_version", s),
+        ("duration", f64),
+        ("max_foot_slide", f64),
+    ]
     fields += [(n, s if a.kind in ("choice", "frame") else f64) for n, a in AXES.items()]
-    fields += [("fell", b), ("time_of_fall", f64), ("fall_reason", s), ("error", s), ("sim_time_s", f64),
-               ("run_wall_time_s", f64), ("wall_time_s", f64)]
+    fields += [
+        ("fell", b),
+        ("time_of_fall", f64),
+        ("fall_reason", s),
+        ("error", s),
+        ("sim_time_s", f64),
+        ("run_wall_time_s", f64),
+        ("wall_time_s", f64),
+    ]
     fields += [(k, f64) for k in ERROR_METRICS] + [(k, i64) for k in COUNT_METRICS]
     fields += [(f"steps_{st}", i64) for st in STATUS_CODES]
-    fields += [("cop_margin_min", f64), ("friction_margin_min", f64), ("normal_force_min", f64), ("foot_slide_max", f64),
-               ("worker", s), ("finished_at", pa.timestamp("ms", tz="UTC"))]
+    fields += [
+        ("cop_margin_min", f64),
+        ("friction_margin_min", f64),
+        ("normal_force_min", f64),
+        ("foot_slide_max", f64),
+        ("worker", s),
+        ("finished_at", pa.timestamp("ms", tz="UTC")),
+    ]
     return pa.schema(fields)
 
 
@@ -69,7 +92,9 @@ class ResultsWriter:
     is written when this many rows are buffered or this many seconds passed since the last one.
     """
 
-    def __init__(self, out_dir: Path, done: set[str] = frozenset(), batch: int = 64, interval: float = 2.0):
+    def __init__(
+        self, out_dir: Path, done: set[str] = frozenset(), batch: int = 64, interval: float = 2.0
+    ):
         self.dir = Path(out_dir) / RESULTS
         self.dir.mkdir(parents=True, exist_ok=True)
         self.keys = set(done)
@@ -113,7 +138,9 @@ def read_results(out_dir: Path) -> pa.Table:
     try:
         return pads.dataset(str(d), format="parquet", schema=SCHEMA).to_table()
     except (pa.ArrowInvalid, OSError) as exc:
-        raise SweepError(f"cannot read the results in {d} ({exc}): remove the damaged part file") from None
+        raise SweepError(
+            f"cannot read the results in {d} ({exc}): remove the damaged part file"
+        ) from None
 
 
 def stored_keys(out_dir: Path) -> set[str]:

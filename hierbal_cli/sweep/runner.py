@@ -31,15 +31,27 @@ from ..sim.closed_loop import scaled_gains
 from .tasks import BisectState, Chain, Task
 
 #: Error maxima of a run kept in its row (from :func:`hierbal_cli.sim.metrics`).
-ERROR_METRICS = ("hand_pos_err_max", "hand_rot_err_max", "com_pos_err_max", "com_rot_err_max",
-                 "com_pos_err_steady")
+ERROR_METRICS = (
+    "hand_pos_err_max",
+    "hand_rot_err_max",
+    "com_pos_err_max",
+    "com_rot_err_max",
+    "com_pos_err_steady",
+)
 #: N, a sole carrying less has no CoP and friction margin (MuJoCo's lift-off force).
 LOADED = 1.0
 #: Every n-th step of a run at which the soles' slide is evaluated (10 ms at 1 kHz).
 SLIDE_DECIMATION = 10
 #: Step counters of a run kept in its row (:class:`~hierbal_cli.sim.SimResult.counts`).
-COUNT_METRICS = ("contact_violations", "qp_relaxed_steps", "qp_failures", "nan_steps", "singular_steps",
-                 "torque_saturated_steps", "recovered_steps")
+COUNT_METRICS = (
+    "contact_violations",
+    "qp_relaxed_steps",
+    "qp_failures",
+    "nan_steps",
+    "singular_steps",
+    "torque_saturated_steps",
+    "recovered_steps",
+)
 
 
 def contact_margins(F_sole: np.ndarray, px, py, mu: float) -> dict[str, float]:
@@ -54,16 +66,22 @@ def contact_margins(F_sole: np.ndarray, px, py, mu: float) -> dict[str, float]:
     NaN for an empty run.
     """
     if F_sole.size == 0:
-        return {"cop_margin_min": math.nan, "friction_margin_min": math.nan, "normal_force_min": math.nan}
+        return {
+            "cop_margin_min": math.nan,
+            "friction_margin_min": math.nan,
+            "normal_force_min": math.nan,
+        }
     fz = F_sole[..., 2]
     loaded = fz > LOADED
     with np.errstate(divide="ignore", invalid="ignore"):
         cx, cy = -F_sole[..., 4] / fz, F_sole[..., 3] / fz  # CoP p = (−m_y, m_x) / f_z
         cop = np.minimum.reduce([cx - px[0], px[1] - cx, cy - py[0], py[1] - cy])
         fric = mu - np.hypot(F_sole[..., 0], F_sole[..., 1]) / fz
-    return {"cop_margin_min": float(cop[loaded].min()) if loaded.any() else math.nan,
-            "friction_margin_min": float(fric[loaded].min()) if loaded.any() else math.nan,
-            "normal_force_min": float(fz.min())}
+    return {
+        "cop_margin_min": float(cop[loaded].min()) if loaded.any() else math.nan,
+        "friction_margin_min": float(fric[loaded].min()) if loaded.any() else math.nan,
+        "normal_force_min": float(fz.min()),
+    }
 
 
 def foot_slide(robot, t: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -71,7 +89,11 @@ def foot_slide(robot, t: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndar
     ``q[0]``, every :data:`SLIDE_DECIMATION`-th step of the series ``t`` (N,), ``q`` (N, nq)."""
     model, data = robot.model, robot.model.createData()
     fids = [robot.frame_ids["sole_l"], robot.frame_ids["sole_r"]]
-    idx = np.unique(np.append(np.arange(0, len(t), SLIDE_DECIMATION), len(t) - 1)) if len(t) else np.arange(0)
+    idx = (
+        np.unique(np.append(np.arange(0, len(t), SLIDE_DECIMATION), len(t) - 1))
+        if len(t)
+        else np.arange(0)
+    )
     p = np.empty((len(idx), 2, 2))
     for j, k in enumerate(idx):
         pin.framesForwardKinematics(model, data, q[k])
@@ -103,8 +125,11 @@ class TaskRunner:
         """Refuse, before any run starts, gain scales that put a gain outside the model schema's
         ranges (a run would fail on them, not fall). Stiffness grows with its scale and damping
         with its root, so the smallest and the largest scale of each axis are the ones to check."""
-        names = {"gain_scale.hands": "gain_scale_hands", "gain_scale.com": "gain_scale_com",
-                 "gain_scale.posture": "gain_scale_posture"}
+        names = {
+            "gain_scale.hands": "gain_scale_hands",
+            "gain_scale.com": "gain_scale_com",
+            "gain_scale.posture": "gain_scale_posture",
+        }
         values: dict[str, set[float]] = {n: set() for n in names}
         for task in [*plan.tasks, *(c.base for c in plan.chains)]:
             for n in names:
@@ -121,11 +146,15 @@ class TaskRunner:
                 Controller(self.robot, lib=self.lib, **scaled_gains(self.robot, opts))
             except HierbalError as exc:
                 shown_scales = ", ".join(f"{n} = {s:g}" for n, s in scales.items())
-                raise SweepError(f"study: at {shown_scales}: {exc}; narrow the gain_scale axes") from None
+                raise SweepError(
+                    f"study: at {shown_scales}: {exc}; narrow the gain_scale axes"
+                ) from None
 
     def simulate(self, task: Task):
         """The :class:`~hierbal_cli.sim.SimResult` of ``task`` (raises the run's HierbalError)."""
-        return run_simulation(self.robot, task["experiment"], task["hierarchy"], task.sim_options(), lib=self.lib)
+        return run_simulation(
+            self.robot, task["experiment"], task["hierarchy"], task.sim_options(), lib=self.lib
+        )
 
     def run(self, task: Task) -> dict:
         """The row of ``task``: parameters, metrics and provenance. A run that the plant cannot
@@ -142,10 +171,19 @@ class TaskRunner:
         return row
 
     def row(self, task: Task, res, error: str = "") -> dict:
-        row = {"key": task.key, "chain": task.chain, "step": task.step, "bisect_axis": "",
-               "bisect_survives": math.nan, "bisect_falls": math.nan, "model": task.model,
-               "model_hash": self.model_hash, "hierbal_version": __version__, "duration": task.duration,
-               "max_foot_slide": task.max_foot_slide}
+        row = {
+            "key": task.key,
+            "chain": task.chain,
+            "step": task.step,
+            "bisect_axis": "",
+            "bisect_survives": math.nan,
+            "bisect_falls": math.nan,
+            "model": task.model,
+            "model_hash": self.model_hash,
+            "hierbal_version": __version__,
+            "duration": task.duration,
+            "max_foot_slide": task.max_foot_slide,
+        }
         row.update(dict(task.params))
         row.update(self._outcome(task, res, error))
         row["worker"] = self.where
@@ -155,16 +193,33 @@ class TaskRunner:
     def _outcome(self, task: Task, res, error: str) -> dict:
         nan = math.nan
         if res is None:
-            return {"fell": True, "time_of_fall": nan, "fall_reason": "error", "error": error, "sim_time_s": nan,
-                    "run_wall_time_s": nan, **{k: nan for k in ERROR_METRICS}, **{k: -1 for k in COUNT_METRICS},
-                    **{f"steps_{s}": -1 for s in STATUS_CODES},
-                    **{"cop_margin_min": nan, "friction_margin_min": nan, "normal_force_min": nan,
-                       "foot_slide_max": nan}}
+            return {
+                "fell": True,
+                "time_of_fall": nan,
+                "fall_reason": "error",
+                "error": error,
+                "sim_time_s": nan,
+                "run_wall_time_s": nan,
+                **{k: nan for k in ERROR_METRICS},
+                **{k: -1 for k in COUNT_METRICS},
+                **{f"steps_{s}": -1 for s in STATUS_CODES},
+                **{
+                    "cop_margin_min": nan,
+                    "friction_margin_min": nan,
+                    "normal_force_min": nan,
+                    "foot_slide_max": nan,
+                },
+            }
         c = self.robot.config.contact
         status = np.bincount(res.series["status"].astype(np.int64), minlength=len(STATUS_CODES))
-        out = {"fell": bool(res.fell), "time_of_fall": nan if res.time_of_fall is None else float(res.time_of_fall),
-               "fall_reason": res.fall_reason, "error": error, "sim_time_s": res.sim_time_s,
-               "run_wall_time_s": res.wall_time_s}
+        out = {
+            "fell": bool(res.fell),
+            "time_of_fall": nan if res.time_of_fall is None else float(res.time_of_fall),
+            "fall_reason": res.fall_reason,
+            "error": error,
+            "sim_time_s": res.sim_time_s,
+            "run_wall_time_s": res.wall_time_s,
+        }
         out.update({k: float(res.metrics[k]) for k in ERROR_METRICS})
         out.update({k: int(res.counts[k]) for k in COUNT_METRICS})
         out.update({f"steps_{s}": int(status[i]) for s, i in STATUS_CODES.items()})
@@ -175,13 +230,22 @@ class TaskRunner:
         if limit > 0 and out["foot_slide_max"] > limit:
             t_slide = float(t_k[np.argmax(slide > limit)])
             if not out["fell"] or t_slide < out["time_of_fall"]:
-                out.update(fell=True, time_of_fall=t_slide,
-                           fall_reason=f"a sole slid more than {1e3 * limit:g} mm")
+                out.update(
+                    fell=True,
+                    time_of_fall=t_slide,
+                    fall_reason=f"a sole slid more than {1e3 * limit:g} mm",
+                )
         return out
 
     def bisect_step(self, chain: Chain, state: BisectState) -> tuple[dict, BisectState]:
         """Run step ``state.step`` of ``chain``: its row (with the bracket it tried) and the
         bracket after it."""
         row = self.run(chain.task(state))
-        row.update({"bisect_axis": chain.axis, "bisect_survives": state.survives, "bisect_falls": state.falls})
+        row.update(
+            {
+                "bisect_axis": chain.axis,
+                "bisect_survives": state.survives,
+                "bisect_falls": state.falls,
+            }
+        )
         return row, state.after(bool(row["fell"]))

@@ -47,11 +47,19 @@ class Task:
     def key(self) -> str:
         """16 hex digits of SHA-256 over the parameters, model, duration and slide limit: the
         resume key."""
-        return _hash({"params": list(self.params), "model": self.model, "duration": self.duration,
-                      "max_foot_slide": self.max_foot_slide})
+        return _hash(
+            {
+                "params": list(self.params),
+                "model": self.model,
+                "duration": self.duration,
+                "max_foot_slide": self.max_foot_slide,
+            }
+        )
 
     def with_value(self, name: str, value, **kw) -> "Task":
-        return replace(self, params=tuple((n, value if n == name else v) for n, v in self.params), **kw)
+        return replace(
+            self, params=tuple((n, value if n == name else v) for n, v in self.params), **kw
+        )
 
     def push(self) -> Push | None:
         """The push of the task (None for a zero magnitude): world force from azimuth/elevation."""
@@ -60,7 +68,9 @@ class Task:
         if f == 0.0:
             return None
         az, el = math.radians(p["push.azimuth"]), math.radians(p["push.elevation"])
-        force = f * np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
+        force = f * np.array(
+            [math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)]
+        )
         return Push(p["push.frame"], tuple(force.tolist()), p["push.onset"], p["push.duration"])
 
     def sim_options(self) -> SimOptions:
@@ -68,12 +78,18 @@ class Task:
         p = dict(self.params)
         push = self.push()
         return SimOptions(
-            plant=p["plant"], backend=p["backend"], duration=self.duration,
-            viscous_friction=p["viscous_friction"], coulomb_friction=p["coulomb_friction"],
-            mass_scale=p["mass_scale"], pushes=(push,) if push else (),
+            plant=p["plant"],
+            backend=p["backend"],
+            duration=self.duration,
+            viscous_friction=p["viscous_friction"],
+            coulomb_friction=p["coulomb_friction"],
+            mass_scale=p["mass_scale"],
+            pushes=(push,) if push else (),
             com_offset=(p["com_offset.x"], p["com_offset.y"], p["com_offset.z"]),
-            contact_mu=p["contact_mu"], gain_scale_hands=p["gain_scale.hands"],
-            gain_scale_com=p["gain_scale.com"], gain_scale_posture=p["gain_scale.posture"],
+            contact_mu=p["contact_mu"],
+            gain_scale_hands=p["gain_scale.hands"],
+            gain_scale_com=p["gain_scale.com"],
+            gain_scale_posture=p["gain_scale.posture"],
             violation_is_fall=p["plant"] == "rigid",
         )
 
@@ -114,8 +130,14 @@ class Chain:
 
     @property
     def id(self) -> str:
-        return _hash({"base": self.base.key, "axis": self.axis, "bracket": [self.survives, self.falls],
-                      "steps": self.steps})
+        return _hash(
+            {
+                "base": self.base.key,
+                "axis": self.axis,
+                "bracket": [self.survives, self.falls],
+                "steps": self.steps,
+            }
+        )
 
     def start(self) -> BisectState:
         return BisectState(self.survives, self.falls)
@@ -125,7 +147,7 @@ class Chain:
         return self.base.with_value(self.axis, state.value, chain=self.id, step=state.step)
 
     def resolution(self) -> float:
-        return abs(self.falls - self.survives) / 2 ** self.steps
+        return abs(self.falls - self.survives) / 2**self.steps
 
 
 @dataclass(frozen=True)
@@ -166,8 +188,10 @@ def _check_point(point: dict, study: Study, robot, checked: set) -> None:
     frame = point["push.frame"]
     if frame not in checked:
         if not robot.model.existFrame(frame):
-            raise SweepError(f"study axis push.frame = {frame!r} is not a frame of the model {robot.name!r}: "
-                             "use a frame name of the URDF")
+            raise SweepError(
+                f"study axis push.frame = {frame!r} is not a frame of the model {robot.name!r}: "
+                "use a frame name of the URDF"
+            )
         checked.add(frame)
     b = study.axes[study.bisect_axis] if study.bisect_axis else None
     if point["push.magnitude"] == 0.0 and (b is None or b.name != "push.magnitude"):
@@ -177,8 +201,10 @@ def _check_point(point: dict, study: Study, robot, checked: set) -> None:
         ends.append([b.survives, b.falls] if b is not None and b.name == key else [point[key]])
     end = max(ends[0]) + max(ends[1])
     if end > study.duration + 1e-9:
-        raise SweepError(f"study: a push from {max(ends[0]):g} s for {max(ends[1]):g} s ends after the run "
-                         f"({study.duration:g} s): make [study] duration longer or the push earlier")
+        raise SweepError(
+            f"study: a push from {max(ends[0]):g} s for {max(ends[1]):g} s ends after the run "
+            f"({study.duration:g} s): make [study] duration longer or the push earlier"
+        )
 
 
 def build_plan(study: Study, robot) -> Plan:
@@ -189,12 +215,16 @@ def build_plan(study: Study, robot) -> Plan:
     bisect = study.bisect_axis
     for point in _points(study, robot):
         _check_point(point, study, robot, checked)
-        base = Task(tuple(point.items()), robot.name, float(study.duration), float(study.max_foot_slide))
+        base = Task(
+            tuple(point.items()), robot.name, float(study.duration), float(study.max_foot_slide)
+        )
         if bisect is None:
             tasks.append(base)
         else:
             a = study.axes[bisect]
             chains.append(Chain(base, bisect, a.survives, a.falls, a.steps))
     if len({t.key for t in tasks}) != len(tasks) or len({c.id for c in chains}) != len(chains):
-        raise SweepError("study: some runs are the same run twice (a grid repeats a value): give distinct values")
+        raise SweepError(
+            "study: some runs are the same run twice (a grid repeats a value): give distinct values"
+        )
     return Plan(study, tuple(tasks), tuple(chains))

@@ -22,10 +22,24 @@ def test_all_checks_pass(robot, lib, hierarchy):
     failed = [c.name for c in rep.checks if not c.passed]
     assert not failed, failed
     names = " ".join(c.name for c in rep.checks)
-    for word in ("idempotent", "dynamically consistent", "N_1 = I", "control law", "SVD basis", "Z_r spans",
-                 "full row rank", "Jbar invertible", "Lambda block diagonal", "CoM-frame", "upper triangular",
-                 "Lambda*", "energy balance residual halves", "passivity", "local stability",
-                 "decoupling in motion"):
+    for word in (
+        "idempotent",
+        "dynamically consistent",
+        "N_1 = I",
+        "control law",
+        "SVD basis",
+        "Z_r spans",
+        "full row rank",
+        "Jbar invertible",
+        "Lambda block diagonal",
+        "CoM-frame",
+        "upper triangular",
+        "Lambda*",
+        "energy balance residual halves",
+        "passivity",
+        "local stability",
+        "decoupling in motion",
+    ):
         assert word in names
     C = rep.coupling
     assert C[0, 1] < 2e-2 and C[0, 2] < 2e-2 and C[1, 2] < 2e-2
@@ -62,16 +76,22 @@ def test_wrong_projector_is_caught(robot, lib):
     checks, _, _ = structural_checks(WrongProjector(lib), robot, "int-over-com", qs)
     by = {c.name: c for c in checks}
     assert not by["N_i dynamically consistent (J_j M^-1 N_i = 0, j < i)"].passed
-    assert not by["control law: the core's columns equal N_i J_i^T F_i"].passed, "the core uses the right N_3"
+    assert not by["control law: the core's columns equal N_i J_i^T F_i"].passed, (
+        "the core uses the right N_3"
+    )
 
 
 def test_cli_table_json_and_exit_codes(lib, tmp_path, monkeypatch):
     js = tmp_path / "a.json"
-    r = run("analyze", "-H", "int-over-com", "--samples", "3", "--no-closed-loop", "--json", str(js))
+    r = run(
+        "analyze", "-H", "int-over-com", "--samples", "3", "--no-closed-loop", "--json", str(js)
+    )
     assert r.exit_code == 0, r.output
     assert "Lambda block diagonal" in r.output and "all checks passed" in r.output
     d = json.loads(js.read_text())
-    assert {"model", "hierarchy", "samples", "seed", "passed", "checks", "singular_samples"} <= set(d)
+    assert {"model", "hierarchy", "samples", "seed", "passed", "checks", "singular_samples"} <= set(
+        d
+    )
     assert all({"check", "worst", "tol", "passed"} <= set(c) for c in d["checks"])
     assert d["nominal"]["force_mapping_blocks"][1][0] < 1e-9  # lower-left block of eq. (8)
 

@@ -44,7 +44,9 @@ import numpy as np
 MAGIC_REPLAY = 0x48425250  # "HBRP"
 
 
-def _closed_loop(robot, lib, hierarchy: str, experiment: str, duration: float, load: float | None = None):
+def _closed_loop(
+    robot, lib, hierarchy: str, experiment: str, duration: float, load: float | None = None
+):
     """States and Python-DAQP answers of a closed loop on the rigid plant."""
     from hierbal_cli.control import Controller
     from hierbal_cli.sim import Profile, RigidContactPlant, get_experiment
@@ -97,15 +99,20 @@ def _bad_inputs(robot, ctrl):
         r = ref0.copy()
         off, size = lay[field]
         if scale is not None:
-            r[off:off + size] *= scale
+            r[off : off + size] *= scale
         else:
             r[off + i] = x
         return r
 
     bad = [
-        (q_with(7, np.nan), v0, ref0), (q0, np.full(robot.nv, np.inf), ref0), (q0, v0, ref_with("com_pos", 2, np.nan)),
-        (q_with(0, 1e160), v0, ref0), (q_with(3, 1e160), v0, ref0), (q0, np.full(robot.nv, 1e308), ref0),
-        (q_with(10, 500.0), v0, ref0), (q0, v0, ref_with("ff_c", 0, 1e9)),
+        (q_with(7, np.nan), v0, ref0),
+        (q0, np.full(robot.nv, np.inf), ref0),
+        (q0, v0, ref_with("com_pos", 2, np.nan)),
+        (q_with(0, 1e160), v0, ref0),
+        (q_with(3, 1e160), v0, ref0),
+        (q0, np.full(robot.nv, 1e308), ref0),
+        (q_with(10, 500.0), v0, ref0),
+        (q0, v0, ref_with("ff_c", 0, 1e9)),
         (q_with(None, 0, scale_quat=0.0), v0, ref0),  # zero base quaternion
         (q_with(None, 0, scale_quat=1.1), v0, ref0),  # |quat| = 1.1: refused
         (q_with(None, 0, scale_quat=1 + 5e-4), v0, ref0),  # within the tolerance: normalised
@@ -125,7 +132,9 @@ def _hostile(robot, n: int, seed: int):
     rng = np.random.default_rng(seed)
     out = []
     for _ in range(n):
-        q = pin.integrate(robot.model, robot.q0, rng.normal(scale=[0.05] * 3 + [0.3] * 3 + [0.4] * robot.n))
+        q = pin.integrate(
+            robot.model, robot.q0, rng.normal(scale=[0.05] * 3 + [0.3] * 3 + [0.4] * robot.n)
+        )
         v = rng.normal(scale=0.5, size=robot.nv)
         out.append((q, v, rng))
     return out
@@ -137,29 +146,65 @@ def replay_segments(robot, lib):
     from hierbal_cli.qp import QPParams
 
     for h in ("int-over-com", "com-over-int", "hro"):
-        for exp, dur in (("com-step", 0.6), ("hand-step", 1.0), ("hand-sine", 1.0), ("hand-load", 0.8)):
+        for exp, dur in (
+            ("com-step", 0.6),
+            ("hand-step", 1.0),
+            ("hand-sine", 1.0),
+            ("hand-load", 0.8),
+        ):
             ctrl, rows = _closed_loop(robot, lib, h, exp, dur)
             yield f"{exp}/{h}", ctrl.hierarchy.core_variant, ctrl.params.copy(), (1e-9, 1e-8), rows
     ctrl, rows = _closed_loop(robot, lib, "int-over-com", "hand-load", 1.0, load=5.0)
     yield "hand-load 5 kg/int-over-com", 0, ctrl.params.copy(), (1e-9, 1e-8), rows
 
     ctrl = Controller(robot, "com-over-int", backend="daqp", lib=lib)
-    yield "refused inputs/com-over-int", 1, ctrl.params.copy(), (1e-9, 1e-8), _replay_steps(ctrl, _bad_inputs(robot, ctrl))
+    yield (
+        "refused inputs/com-over-int",
+        1,
+        ctrl.params.copy(),
+        (1e-9, 1e-8),
+        _replay_steps(ctrl, _bad_inputs(robot, ctrl)),
+    )
     ctrl = Controller(robot, "int-over-com", backend="daqp", lib=lib, cond_min=1e-3)
     ref0 = ctrl.pack_references(ctrl.references_at(robot.q0)).copy()
-    yield ("singular (cond_min 1e-3)/int-over-com", 0, ctrl.params.copy(), (1e-9, 1e-8),
-           _replay_steps(ctrl, [(robot.q0, np.zeros(robot.nv), ref0)] * 20))
+    yield (
+        "singular (cond_min 1e-3)/int-over-com",
+        0,
+        ctrl.params.copy(),
+        (1e-9, 1e-8),
+        _replay_steps(ctrl, [(robot.q0, np.zeros(robot.nv), ref0)] * 20),
+    )
     p = QPParams.from_robot(robot)
     # CoP rectangles ahead of the CoM (x 0.018 m at the stance): eq. (15) cannot hold it. (An f_min
     # above m g / 2 would do as well, but the parameter checks refuse it.)
-    ctrl = Controller(robot, "int-over-com", backend="daqp", lib=lib,
-                      qp_params=replace(p, contact=replace(p.contact, px=(0.06, 0.10))))
-    yield ("infeasible contact model (recovered)/int-over-com", 0, ctrl.params.copy(), (1e-9, 1e-8),
-           _replay_steps(ctrl, [(robot.q0, np.zeros(robot.nv), ref0)] * 20))
-    ctrl = Controller(robot, "int-over-com", backend="daqp", lib=lib,
-                      qp_params=replace(p, tau_max=np.ones(robot.n)))
-    yield ("torque limits below gravity (qp_fallback)/int-over-com", 0, ctrl.params.copy(), (1e-9, 1e-8),
-           _replay_steps(ctrl, [(robot.q0, np.zeros(robot.nv), ref0)] * 20))
+    ctrl = Controller(
+        robot,
+        "int-over-com",
+        backend="daqp",
+        lib=lib,
+        qp_params=replace(p, contact=replace(p.contact, px=(0.06, 0.10))),
+    )
+    yield (
+        "infeasible contact model (recovered)/int-over-com",
+        0,
+        ctrl.params.copy(),
+        (1e-9, 1e-8),
+        _replay_steps(ctrl, [(robot.q0, np.zeros(robot.nv), ref0)] * 20),
+    )
+    ctrl = Controller(
+        robot,
+        "int-over-com",
+        backend="daqp",
+        lib=lib,
+        qp_params=replace(p, tau_max=np.ones(robot.n)),
+    )
+    yield (
+        "torque limits below gravity (qp_fallback)/int-over-com",
+        0,
+        ctrl.params.copy(),
+        (1e-9, 1e-8),
+        _replay_steps(ctrl, [(robot.q0, np.zeros(robot.nv), ref0)] * 20),
+    )
 
     for h, seed in (("int-over-com", 3), ("com-over-int", 4), ("hro", 5)):
         ctrl = Controller(robot, h, backend="daqp", lib=lib)
@@ -169,7 +214,13 @@ def replay_segments(robot, lib):
             refs.com_pos += rng.normal(scale=0.1, size=3)
             refs.hand_pos += rng.normal(scale=0.2, size=(2, 3))
             states.append((q, v, ctrl.pack_references(refs).copy()))
-        yield f"hostile/{h}", ctrl.hierarchy.core_variant, ctrl.params.copy(), (1e-6, 1e-4), _replay_steps(ctrl, states)
+        yield (
+            f"hostile/{h}",
+            ctrl.hierarchy.core_variant,
+            ctrl.params.copy(),
+            (1e-6, 1e-4),
+            _replay_steps(ctrl, states),
+        )
 
 
 def write_replay(path: Path, robot, lib) -> dict:
@@ -177,8 +228,17 @@ def write_replay(path: Path, robot, lib) -> dict:
     counts: dict[str, int] = {}
     segs = list(replay_segments(robot, lib))
     with open(path, "wb") as fh:
-        np.array([MAGIC_REPLAY, robot.nq, robot.nv, lib.layouts["ref"]["size"], lib.layouts["params"]["size"],
-                  len(segs)], dtype=np.int64).tofile(fh)
+        np.array(
+            [
+                MAGIC_REPLAY,
+                robot.nq,
+                robot.nv,
+                lib.layouts["ref"]["size"],
+                lib.layouts["params"]["size"],
+                len(segs),
+            ],
+            dtype=np.int64,
+        ).tofile(fh)
         for name, variant, params, tol, rows in segs:
             label = name.encode()[:63].ljust(64, b"\0")
             fh.write(label)
@@ -224,8 +284,10 @@ def main(argv=None) -> int:
         from hierbal_cli.sim.c_loop import write_scenario
 
         summary = write_scenario(args.out, robot, lib, args.experiment, args.hierarchy)
-        print(f"scenario {args.out}: python run {summary['realtime_factor']:.2f}x real time, metrics "
-              f"{ {k: v for k, v in summary['metrics'].items() if k.endswith(('_max', '_steady'))} }")
+        print(
+            f"scenario {args.out}: python run {summary['realtime_factor']:.2f}x real time, metrics "
+            f"{ {k: v for k, v in summary['metrics'].items() if k.endswith(('_max', '_steady'))} }"
+        )
     return 0
 
 

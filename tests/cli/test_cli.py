@@ -58,16 +58,20 @@ def test_unknown_frame(tmp_path):
 
 
 def test_missing_urdf(tmp_path):
-    bad = TALOS.replace('package = "example-robot-data"\npath = "robots/talos_data/robots/talos_reduced.urdf"',
-                        'file = "no_such_robot.urdf"')
+    bad = TALOS.replace(
+        'package = "example-robot-data"\npath = "robots/talos_data/robots/talos_reduced.urdf"',
+        'file = "no_such_robot.urdf"',
+    )
     assert bad != TALOS
     one_line_error(run("codegen", "--model", _toml(tmp_path, bad)), "no_such_robot.urdf")
 
 
 def test_urdf_that_does_not_load(tmp_path):
     (tmp_path / "broken.urdf").write_text("<robot name='x'><link name='a'></robot>")
-    bad = TALOS.replace('package = "example-robot-data"\npath = "robots/talos_data/robots/talos_reduced.urdf"',
-                        'file = "broken.urdf"')
+    bad = TALOS.replace(
+        'package = "example-robot-data"\npath = "robots/talos_data/robots/talos_reduced.urdf"',
+        'file = "broken.urdf"',
+    )
     one_line_error(run("codegen", "--model", _toml(tmp_path, bad)), "does not load")
 
 
@@ -87,4 +91,6 @@ def test_non_positive_gain(tmp_path, gain):
 
 
 def test_unwritable_json_path(tmp_path):
-    one_line_error(run("codegen", "--json", str(tmp_path / "no" / "dir" / "x.json")), "does not exist")
+    one_line_error(
+        run("codegen", "--json", str(tmp_path / "no" / "dir" / "x.json")), "does not exist"
+    )

@@ -40,7 +40,13 @@ BASE = {
     "sweep": ["{study}", "--out", "{tmp}/sweep"],
 }
 #: output options and the suffixes they take
-OUTPUTS = {"--json": ".json", "--timeseries": ".csv", "--rrd": ".rrd", "--plot": ".png", "--out": ""}
+OUTPUTS = {
+    "--json": ".json",
+    "--timeseries": ".csv",
+    "--rrd": ".rrd",
+    "--plot": ".png",
+    "--out": "",
+}
 SEEN: list[tuple[str, str, str]] = []
 
 
@@ -72,45 +78,126 @@ def _bad_values(param: click.Option, opt: str):
     junk = st.sampled_from(["", " ", "abc", "1,5", "0x1p3x", "--", "nan%", "1e", "ä", "1_0x"])
     if isinstance(t, FiniteFloat):
         outside = st.floats(allow_nan=False).filter(lambda x: not t.lo <= x <= t.hi)
-        return st.one_of(outside.map(_number_text), st.sampled_from(["nan", "inf", "-inf", "1e999", "NaN", "\u0663", " 1", "1_0",
-                                                                           "\uff11", "1 "]), junk)
+        return st.one_of(
+            outside.map(_number_text),
+            st.sampled_from(
+                ["nan", "inf", "-inf", "1e999", "NaN", "\u0663", " 1", "1_0", "\uff11", "1 "]
+            ),
+            junk,
+        )
     if isinstance(t, click.IntRange):
-        lo = -2**70 if t.min is None else t.min
+        lo = -(2**70) if t.min is None else t.min
         hi = 2**70 if t.max is None else t.max
-        outside = st.one_of(st.integers(max_value=lo - 1), st.integers(min_value=hi + 1)) if t.max is not None \
+        outside = (
+            st.one_of(st.integers(max_value=lo - 1), st.integers(min_value=hi + 1))
+            if t.max is not None
             else st.integers(max_value=lo - 1)
-        return st.one_of(outside.map(str), st.sampled_from(["1.5", "1e20", "nan", "inf", "0x10", "\u0663", "1_0",
-                                                                    "\uff14", " 4"]), junk)
+        )
+        return st.one_of(
+            outside.map(str),
+            st.sampled_from(["1.5", "1e20", "nan", "inf", "0x10", "\u0663", "1_0", "\uff14", " 4"]),
+            junk,
+        )
     if isinstance(t, click.Choice):
         return st.one_of(st.text(max_size=12).filter(lambda s: s not in t.choices), junk)
     if opt == "--model":
-        return st.one_of(st.text(max_size=20).filter(lambda s: s not in known_models() and not s.endswith(".toml")
-                                                     and s.strip() not in ("", "-")),
-                         st.sampled_from(["../talos", "talos ", "TALOS", "{tmp}/nothing.toml", "{tmp}",
-                                          "{tmp}/dir.toml", "/proc/self/status.toml", "x" * 300]))
+        return st.one_of(
+            st.text(max_size=20).filter(
+                lambda s: (
+                    s not in known_models()
+                    and not s.endswith(".toml")
+                    and s.strip() not in ("", "-")
+                )
+            ),
+            st.sampled_from(
+                [
+                    "../talos",
+                    "talos ",
+                    "TALOS",
+                    "{tmp}/nothing.toml",
+                    "{tmp}",
+                    "{tmp}/dir.toml",
+                    "/proc/self/status.toml",
+                    "x" * 300,
+                ]
+            ),
+        )
     if opt == "--connect":
-        return st.one_of(st.sampled_from(["http://127.0.0.1:9876/proxy", "rerun+http://127.0.0.1/nope",
-                                          "rerun+http:///proxy", "rerun+http://127.0.0.1:{port}/proxy", "abc",
-                                          "http://[::1", "rerun+http://127.0.0.1:99999/proxy",
-                                          "rerun+http://127.0.0.1:abc/proxy", "rerun+http://" + "a" * 70 + ".com:1/proxy"]),
-                         st.text(max_size=12).filter(lambda s: "://" not in s))
+        return st.one_of(
+            st.sampled_from(
+                [
+                    "http://127.0.0.1:9876/proxy",
+                    "rerun+http://127.0.0.1/nope",
+                    "rerun+http:///proxy",
+                    "rerun+http://127.0.0.1:{port}/proxy",
+                    "abc",
+                    "http://[::1",
+                    "rerun+http://127.0.0.1:99999/proxy",
+                    "rerun+http://127.0.0.1:abc/proxy",
+                    "rerun+http://" + "a" * 70 + ".com:1/proxy",
+                ]
+            ),
+            st.text(max_size=12).filter(lambda s: "://" not in s),
+        )
     if opt == "--push":
-        return st.sampled_from(["abc", "", "base_link,1,2", "base_link,nan,0,0,1,0.1", "base_link,inf,0,0,1,0.1",
-                                "no_such_frame,100,0,0,1,0.1", "base_link,1e12,0,0,1,0.1", "base_link,1,0,0,-1,0.1",
-                                "base_link,1,0,0,1,0", "base_link,1,0,0,1,1e9", "base_link,1,0,0,1,0.1,7",
-                                "universe,100,0,0,1,0.1", "base_link,１,0,0,1,0.1", "base_link, 1 ,0,0,1,0.1x"])
+        return st.sampled_from(
+            [
+                "abc",
+                "",
+                "base_link,1,2",
+                "base_link,nan,0,0,1,0.1",
+                "base_link,inf,0,0,1,0.1",
+                "no_such_frame,100,0,0,1,0.1",
+                "base_link,1e12,0,0,1,0.1",
+                "base_link,1,0,0,-1,0.1",
+                "base_link,1,0,0,1,0",
+                "base_link,1,0,0,1,1e9",
+                "base_link,1,0,0,1,0.1,7",
+                "universe,100,0,0,1,0.1",
+                "base_link,１,0,0,1,0.1",
+                "base_link, 1 ,0,0,1,0.1x",
+            ]
+        )
     if opt == "--scheduler":
-        return st.sampled_from(["abc", "tcp://127.0.0.1:{port}", "tcp://", "inproc://x", "tcp://256.0.0.1:1"])
+        return st.sampled_from(
+            ["abc", "tcp://127.0.0.1:{port}", "tcp://", "inproc://x", "tcp://256.0.0.1:1"]
+        )
     if opt == "--build-dir":
-        return st.sampled_from(["{tmp}/afile", "/proc/hierbal-build", "/sys/hierbal-build", "", "~nouser-x/b",
-                                "{tmp}/loop/b", "{gen}/b", "{tmp}/" + "n" * 300])
+        return st.sampled_from(
+            [
+                "{tmp}/afile",
+                "/proc/hierbal-build",
+                "/sys/hierbal-build",
+                "",
+                "~nouser-x/b",
+                "{tmp}/loop/b",
+                "{gen}/b",
+                "{tmp}/" + "n" * 300,
+            ]
+        )
     if opt in OUTPUTS:
         sfx = OUTPUTS[opt]
-        kinds = ["{tmp}/d.dir" + sfx, "{tmp}/fifo" + sfx, "{tmp}/missing/x" + sfx, "/proc/hierbal" + sfx,
-                 "/sys/hierbal" + sfx, "{gen}/x" + sfx, "", "{tmp}/loop" + sfx,
-                 "{tmp}/" + "n" * 200 + sfx]
+        kinds = [
+            "{tmp}/d.dir" + sfx,
+            "{tmp}/fifo" + sfx,
+            "{tmp}/missing/x" + sfx,
+            "/proc/hierbal" + sfx,
+            "/sys/hierbal" + sfx,
+            "{gen}/x" + sfx,
+            "",
+            "{tmp}/loop" + sfx,
+            "{tmp}/" + "n" * 200 + sfx,
+        ]
         if opt == "--out":
-            kinds = ["{tmp}/afile", "/proc/hierbal", "/sys/hierbal", "{gen}/out", "{tmp}/afile/out", "", "{tmp}/loop"]
+            kinds = [
+                "{tmp}/afile",
+                "/proc/hierbal",
+                "/sys/hierbal",
+                "{gen}/out",
+                "{tmp}/afile/out",
+                "",
+                "{tmp}/loop",
+            ]
         else:
             kinds += ["{tmp}/x.txt", "{tmp}/x" + sfx + ".txt", "{tmp}/noext", "{tmp}/x" + sfx + "/"]
             if opt == "--json":
@@ -162,20 +249,37 @@ def work(tmp_path, monkeypatch):
 
 def test_every_bad_option_value_gives_one_error_line_and_writes_nothing(work, tmp_path):
     before = _project_state()
-    env = {"HIERBAL_CACHE": str(tmp_path / "cache"), "HIERBAL_BUILD_DIR": None, "MPLCONFIGDIR": str(tmp_path / "mpl")}
+    env = {
+        "HIERBAL_CACHE": str(tmp_path / "cache"),
+        "HIERBAL_BUILD_DIR": None,
+        "MPLCONFIGDIR": str(tmp_path / "mpl"),
+    }
     gen = project_root() / "generated" / "talos"
     port = _closed_port()
     made = _tree(work)
 
-    @settings(max_examples=EXAMPLES, deadline=None, derandomize=True, database=None,
-              suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+    @settings(
+        max_examples=EXAMPLES,
+        deadline=None,
+        derandomize=True,
+        database=None,
+        suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
+    )
     @given(_cases())
     def run(case):
         name, opt, value = case
-        value = (value.replace("{tmp}", str(work)).replace("{gen}", str(gen)).replace("{port}", str(port))
-                 .replace("{toml_as_json}", str(work / "talos_toml.json")))
-        base = [a.replace("{tmp}", str(work)).replace("{study}", str(project_root() / "studies" / "push_recovery.toml"))
-                for a in BASE[name]]
+        value = (
+            value.replace("{tmp}", str(work))
+            .replace("{gen}", str(gen))
+            .replace("{port}", str(port))
+            .replace("{toml_as_json}", str(work / "talos_toml.json"))
+        )
+        base = [
+            a.replace("{tmp}", str(work)).replace(
+                "{study}", str(project_root() / "studies" / "push_recovery.toml")
+            )
+            for a in BASE[name]
+        ]
         args = [name, *base, opt, value]
         res = CliRunner().invoke(cli, args, env=env)
         label = " ".join(args)

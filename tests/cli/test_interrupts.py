@@ -21,8 +21,14 @@ STAGED = ".hierbal-"
 
 def _start(args, cwd: Path) -> subprocess.Popen:
     env = dict(os.environ, MPLCONFIGDIR=str(cwd / ".mpl"), PYTHONUNBUFFERED="1")
-    return subprocess.Popen([sys.executable, "-m", "hierbal_cli.cli.entry", *args], cwd=cwd, env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(
+        [sys.executable, "-m", "hierbal_cli.cli.entry", *args],
+        cwd=cwd,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
 
 
 def _wait_for(proc: subprocess.Popen, stream: str, words: str, timeout: float = 120.0) -> None:
@@ -44,8 +50,19 @@ def _outputs(folder: Path) -> list[str]:
     return sorted(n for n in os.listdir(folder) if not n.startswith(".mpl"))
 
 
-SIMULATE = ["simulate", "-e", "com-step", "--json", "run.json", "--timeseries", "run.csv", "--plot", "run.png",
-            "--rrd", "run.rrd"]
+SIMULATE = [
+    "simulate",
+    "-e",
+    "com-step",
+    "--json",
+    "run.json",
+    "--timeseries",
+    "run.csv",
+    "--plot",
+    "run.png",
+    "--rrd",
+    "run.rrd",
+]
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
@@ -57,7 +74,9 @@ def test_a_signal_during_the_run_writes_nothing(tmp_path, sig):
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 128 + sig, err
     lines = [ln for ln in err.splitlines() if ln.strip() and "com-step / int-over-com" not in ln]
-    assert lines == [f"Error: interrupted by {signal.Signals(sig).name}: no output was written"], err
+    assert lines == [f"Error: interrupted by {signal.Signals(sig).name}: no output was written"], (
+        err
+    )
     assert _outputs(tmp_path) == []
 
 
@@ -69,7 +88,10 @@ def test_a_signal_during_the_write_phase_writes_nothing(tmp_path, sig):
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 128 + sig, err
-    assert err.strip().splitlines()[-1] == f"Error: interrupted by {signal.Signals(sig).name}: no output was written"
+    assert (
+        err.strip().splitlines()[-1]
+        == f"Error: interrupted by {signal.Signals(sig).name}: no output was written"
+    )
     assert _outputs(tmp_path) == []  # no staged (hidden) file either
 
 
@@ -86,7 +108,9 @@ def test_sigkill_leaves_no_output_and_its_staged_files_go_with_the_next_run(tmp_
     proc.wait(timeout=30)
     left = _outputs(tmp_path)
     assert all(n.startswith(".") and STAGED in n for n in left), left  # only hidden staged files
-    done = _start(["-q", "simulate", "-e", "com-step", "--duration", "0.05", "--json", "run.json"], tmp_path)
+    done = _start(
+        ["-q", "simulate", "-e", "com-step", "--duration", "0.05", "--json", "run.json"], tmp_path
+    )
     _, err = done.communicate(timeout=120)
     assert done.returncode == 0, err
     assert _outputs(tmp_path) == ["run.json"]  # the killed run's staged files are gone
@@ -94,10 +118,36 @@ def test_sigkill_leaves_no_output_and_its_staged_files_go_with_the_next_run(tmp_
 
 def test_two_runs_on_the_same_files_leave_one_run_whole(tmp_path):
     """Different lengths: the JSON's simulated time must match the time series' rows."""
-    a = _start(["-q", "simulate", "-e", "com-step", "--duration", "1.0", "--json", "run.json",
-                "--timeseries", "run.csv"], tmp_path)
-    b = _start(["-q", "simulate", "-e", "com-step", "--duration", "1.5", "--json", "run.json",
-                "--timeseries", "run.csv"], tmp_path)
+    a = _start(
+        [
+            "-q",
+            "simulate",
+            "-e",
+            "com-step",
+            "--duration",
+            "1.0",
+            "--json",
+            "run.json",
+            "--timeseries",
+            "run.csv",
+        ],
+        tmp_path,
+    )
+    b = _start(
+        [
+            "-q",
+            "simulate",
+            "-e",
+            "com-step",
+            "--duration",
+            "1.5",
+            "--json",
+            "run.json",
+            "--timeseries",
+            "run.csv",
+        ],
+        tmp_path,
+    )
     for p in (a, b):
         _, err = p.communicate(timeout=240)
         assert p.returncode == 0, err
@@ -108,8 +158,20 @@ def test_two_runs_on_the_same_files_leave_one_run_whole(tmp_path):
 
 
 def test_experiments_killed_during_the_runs_leave_no_report(tmp_path):
-    proc = _start(["experiments", "--out", "out", "-e", "com-step", "-e", "hand-step", "--duration-scale", "0.3"],
-                  tmp_path)
+    proc = _start(
+        [
+            "experiments",
+            "--out",
+            "out",
+            "-e",
+            "com-step",
+            "-e",
+            "hand-step",
+            "--duration-scale",
+            "0.3",
+        ],
+        tmp_path,
+    )
     _wait_for(proc, "stderr", "hand-step")  # the first experiment's plot is staged by now
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=60)

@@ -99,8 +99,10 @@ def test_failed_configure_is_one_line_with_cmakes_message(project):
     with pytest.raises(BuildError) as info:
         build(project, NEW_HASH)
     msg = one_line(info.value)
-    assert msg.startswith("CMake configure failed for model 'fake': CMake Error at CMakeLists.txt:5: "
-                          "fail_configure is present: remove it: full log in "), msg
+    assert msg.startswith(
+        "CMake configure failed for model 'fake': CMake Error at CMakeLists.txt:5: "
+        "fail_configure is present: remove it: full log in "
+    ), msg
     text = (bdir / B.BUILD_LOG).read_text()
     assert text.count("-S") == 2 and "once more" in text
     assert read_stamp(bdir)["hash"] == HASH
@@ -139,12 +141,20 @@ def _corrupt(cache: Path, how: str, tmp: Path) -> None:
         other = tmp / "other"
         other.mkdir()
         (other / "CMakeLists.txt").write_text(CMAKELISTS)
-        lines = [f"CMAKE_HOME_DIRECTORY:INTERNAL={other}" if ln.startswith("CMAKE_HOME_DIRECTORY:") else ln
-                 for ln in text.splitlines()]
+        lines = [
+            f"CMAKE_HOME_DIRECTORY:INTERNAL={other}"
+            if ln.startswith("CMAKE_HOME_DIRECTORY:")
+            else ln
+            for ln in text.splitlines()
+        ]
         cache.write_text("\n".join(lines) + "\n")
     elif how == "other-generator":  # passes the source check, refused by CMake itself
-        lines = ["CMAKE_GENERATOR:INTERNAL=Ninja Multi-Config" if ln.startswith("CMAKE_GENERATOR:") else ln
-                 for ln in text.splitlines()]
+        lines = [
+            "CMAKE_GENERATOR:INTERNAL=Ninja Multi-Config"
+            if ln.startswith("CMAKE_GENERATOR:")
+            else ln
+            for ln in text.splitlines()
+        ]
         cache.write_text("\n".join(lines) + "\n")
 
 
@@ -213,11 +223,34 @@ def test_two_codegens_at_once_serialize(tmp_path):
     library loads."""
     toml = tmp_path / "mine.toml"
     toml.write_text((project_root() / "models" / "talos.toml").read_text())
-    env = {**os.environ, "HIERBAL_CACHE": str(tmp_path / "cache"), "HIERBAL_BUILD_DIR": str(tmp_path / "ws"),
-           "PYTHONPATH": str(project_root())}
-    procs = [subprocess.Popen([sys.executable, "-m", "hierbal_cli.cli.entry", "codegen", "-m", str(toml), "-j", "2",
-                               "--json", str(tmp_path / f"r{i}.json")], env=env, cwd=str(tmp_path),
-                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for i in range(2)]
+    env = {
+        **os.environ,
+        "HIERBAL_CACHE": str(tmp_path / "cache"),
+        "HIERBAL_BUILD_DIR": str(tmp_path / "ws"),
+        "PYTHONPATH": str(project_root()),
+    }
+    procs = [
+        subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "hierbal_cli.cli.entry",
+                "codegen",
+                "-m",
+                str(toml),
+                "-j",
+                "2",
+                "--json",
+                str(tmp_path / f"r{i}.json"),
+            ],
+            env=env,
+            cwd=str(tmp_path),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for i in range(2)
+    ]
     outs = [p.communicate(timeout=900) for p in procs]
     for p, (out, err) in zip(procs, outs):
         assert p.returncode == 0, err

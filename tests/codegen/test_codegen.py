@@ -19,10 +19,14 @@ def test_sources_reproduced_byte_for_byte(name, tmp_path):
     """The committed generated/<name>/ of every shipped model is exactly what codegen produces today."""
     robot = load_model(name)
     committed = project_root() / "generated" / name
-    assert committed.is_dir(), f"generated/{name}/ is missing: run `hierbal codegen --model {name}` and commit"
+    assert committed.is_dir(), (
+        f"generated/{name}/ is missing: run `hierbal codegen --model {name}` and commit"
+    )
     generate(robot, tmp_path)
     names = sorted(p.name for p in tmp_path.iterdir())
-    assert names == sorted(p.name for p in committed.iterdir() if p.is_file()), f"{name}: file set differs"
+    assert names == sorted(p.name for p in committed.iterdir() if p.is_file()), (
+        f"{name}: file set differs"
+    )
     for fname in names:
         assert (tmp_path / fname).read_bytes() == (committed / fname).read_bytes(), (
             f"{name}/{fname} differs from a fresh codegen: run `hierbal codegen --model {name}` and commit"
@@ -40,9 +44,16 @@ def test_manifest_carries_the_contract(robot, lib):
     for lay in contract.layouts(robot.nv):
         assert m["layouts"][lay.name] == lay.as_dict()
     names = {f["name"] for f in m["functions"]}
-    for fn in ("talos_mass_matrix", "talos_gravity", "talos_com", "talos_task_jacobians",
-               "talos_projectors_int_over_com", "talos_projectors_com_over_int",
-               "talos_lambda_int_over_com", "talos_lambda_com_over_int"):
+    for fn in (
+        "talos_mass_matrix",
+        "talos_gravity",
+        "talos_com",
+        "talos_task_jacobians",
+        "talos_projectors_int_over_com",
+        "talos_projectors_com_over_int",
+        "talos_lambda_int_over_com",
+        "talos_lambda_com_over_int",
+    ):
         assert fn in names
     tj = next(f for f in m["functions"] if f["name"] == "talos_task_jacobians")
     assert [o["shape"] for o in tj["outputs"]] == [[12, 34], [12, 34], [6, 34]]
@@ -55,8 +66,10 @@ def test_public_header_declares_the_contract(robot):
         assert f"TALOS_HB_STATUS_{name.upper()} = {i}," in text
     for lay in contract.layouts(robot.nv):
         assert f"#define TALOS_HB_{lay.name.upper()}_SIZE {lay.size} " in text
-    assert f'#define TALOS_HB_HASH "{formulation_hash(robot)}"' in (
-        project_root() / "generated" / "talos" / "talos_params.h").read_text()
+    assert (
+        f'#define TALOS_HB_HASH "{formulation_hash(robot)}"'
+        in (project_root() / "generated" / "talos" / "talos_params.h").read_text()
+    )
 
 
 # ----------------------------------------------------------------------------- codegen repairs
@@ -94,7 +107,9 @@ def test_codegen_repairs_a_corrupt_manifest_without_force(robot, lib, tmp_path):
     assert edited != good
     for raw in (b"[]", edited, b"\xff"):
         (root / "generated" / robot.name / "manifest.json").write_bytes(raw)
-        report = run_codegen(robot, root / "generated" / robot.name, root / "build" / robot.name, root)
+        report = run_codegen(
+            robot, root / "generated" / robot.name, root / "build" / robot.name, root
+        )
         assert report["generated"] and not report["built"], report
         assert (root / "generated" / robot.name / "manifest.json").read_bytes() == good
 

@@ -58,7 +58,7 @@ def test_frames_jacobians_com(robot, lib, random_states):
         for k, key in enumerate(FRAME_KEYS):
             oMf = d.oMf[robot.frame_ids[key]]
             assert rel(p[:, k], oMf.translation) < RTOL, f"position of {key}"
-            assert rel(R[:, 3 * k:3 * k + 3], oMf.rotation) < RTOL, f"rotation of {key}"
+            assert rel(R[:, 3 * k : 3 * k + 3], oMf.rotation) < RTOL, f"rotation of {key}"
             J[key] = pin.getFrameJacobian(m, d, robot.frame_ids[key], pin.LOCAL_WORLD_ALIGNED)
         assert rel(J_bal, np.vstack([J["sole_l"], J["sole_r"]])) < RTOL
         assert rel(J_int, np.vstack([J["hand_l"], J["hand_r"]])) < RTOL

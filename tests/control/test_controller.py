@@ -20,7 +20,11 @@ HIERARCHIES = ("int-over-com", "com-over-int", "hro")
 
 @pytest.fixture(scope="module")
 def controllers(robot, lib):
-    return {(h, b): Controller(robot, h, backend=b, lib=lib) for h in HIERARCHIES for b in ("clarabel", "daqp")}
+    return {
+        (h, b): Controller(robot, h, backend=b, lib=lib)
+        for h in HIERARCHIES
+        for b in ("clarabel", "daqp")
+    }
 
 
 def base_residual(res, ctrl, q, v):
@@ -60,7 +64,9 @@ def test_core_matches_reference(robot, controllers):
         for _ in range(5):
             q = pin.integrate(robot.model, robot.q0, 0.1 * rng.normal(size=robot.nv))
             v = 0.3 * rng.normal(size=robot.nv)
-            refs = ctrl.references_at(pin.integrate(robot.model, robot.q0, 0.05 * rng.normal(size=robot.nv)))
+            refs = ctrl.references_at(
+                pin.integrate(robot.model, robot.q0, 0.05 * rng.normal(size=robot.nv))
+            )
             st, out = ctrl.core(q, v, refs)
             assert st == 0
             c = ref.core(q, v, refs)
@@ -85,6 +91,7 @@ def accelerations(robot, ctrl, refs):
 def test_decoupling(robot, lib):
     """A CoM-frame task wrench alone moves no hand (Int-over-CoM); a hand wrench alone moves no
     CoM frame (CoM-over-Int); HRO couples both ways (Table I)."""
+
     def com_only(ctrl):
         refs = ctrl.references_at(robot.q0)
         refs.com_pos[0] += 0.01
@@ -97,7 +104,10 @@ def test_decoupling(robot, lib):
         refs.hand_pos[0, 0] += 0.02
         return refs
 
-    for h, make, moved, still in (("int-over-com", com_only, 1, 0), ("com-over-int", hands_only, 0, 1)):
+    for h, make, moved, still in (
+        ("int-over-com", com_only, 1, 0),
+        ("com-over-int", hands_only, 0, 1),
+    ):
         ctrl = Controller(robot, h, lib=lib)
         acc = accelerations(robot, ctrl, make(ctrl))
         assert np.linalg.norm(acc[moved]) > 1e-2, "the commanded task does not move"
@@ -131,18 +141,24 @@ def test_cut_torque_limits_relax_in_order(robot, lib):
     tau_max = robot.tau_max.copy()
     j = robot.joint_names.index("arm_left_4_joint")
     tau_max[j] = 12.0  # gravity needs ~9.8 Nm at the stance
-    ctrl = Controller(robot, "int-over-com", lib=lib, qp_params=QPParams.from_robot(robot, tau_max=tau_max))
+    ctrl = Controller(
+        robot, "int-over-com", lib=lib, qp_params=QPParams.from_robot(robot, tau_max=tau_max)
+    )
     refs = ctrl.references_at(robot.q0)
     refs.hand_pos[0, 2] += 0.1  # 60 N up at the left hand: ~18 Nm more at the elbow
     res = ctrl.step(robot.q0, np.zeros(robot.nv), refs)
     assert res.status == "relaxed", res.message
     # interior-point noise on the untouched tasks stays below 1e-3
-    assert res.relaxed["interaction"] > 0.5 and all(d < 1e-3 for k, d in res.relaxed.items() if k != "interaction")
+    assert res.relaxed["interaction"] > 0.5 and all(
+        d < 1e-3 for k, d in res.relaxed.items() if k != "interaction"
+    )
     assert 0.0 < res.s[0] < 1.0 and res.s[1] == pytest.approx(1.0, abs=1e-3)
     assert abs(res.tau[j]) <= 12.0 * (1 + 1e-6)
 
     tau_max[j] = 5.0  # below what gravity alone needs: infeasible even with every task given up
-    ctrl = Controller(robot, "int-over-com", lib=lib, qp_params=QPParams.from_robot(robot, tau_max=tau_max))
+    ctrl = Controller(
+        robot, "int-over-com", lib=lib, qp_params=QPParams.from_robot(robot, tau_max=tau_max)
+    )
     res = ctrl.step(robot.q0, np.zeros(robot.nv), ctrl.references_at(robot.q0))
     # The elbow is a joint F_bal cannot reach: its limit is released, the balance kept, the elbow
     # torque saturated at the actuator (the arm gives way).
@@ -159,7 +175,9 @@ def test_infeasible_balance_is_recovered(robot, lib):
     ctrl = Controller(robot, "int-over-com", lib=lib)
     q = robot.q0.copy()
     for side in ("left", "right"):
-        q[7 + robot.joint_names.index(f"leg_{side}_3_joint")] -= 0.9  # hips flexed: soles tilted 0.9 rad
+        q[7 + robot.joint_names.index(f"leg_{side}_3_joint")] -= (
+            0.9  # hips flexed: soles tilted 0.9 rad
+        )
     res = ctrl.step(q, np.zeros(robot.nv), ctrl.references_at(q))
     assert res.status == "recovered" and "missed by" in res.message, res.message
     assert np.isfinite(res.tau).all() and np.all(np.abs(res.tau) <= robot.tau_max * (1 + 1e-9))
@@ -196,8 +214,12 @@ def test_bad_inputs(robot, lib, backend):
     ctrl = Controller(robot, "hro", lib=lib, backend=backend)
     refs = ctrl.references_at(robot.q0)
     good = ctrl.step(robot.q0, np.zeros(robot.nv), refs)
-    for q, v, r in ((robot.q0[:-1], np.zeros(robot.nv), refs), ("q", np.zeros(robot.nv), refs),
-                    (robot.q0, None, refs), (robot.q0, np.zeros(robot.nv), {"com_pos": 0})):
+    for q, v, r in (
+        (robot.q0[:-1], np.zeros(robot.nv), refs),
+        ("q", np.zeros(robot.nv), refs),
+        (robot.q0, None, refs),
+        (robot.q0, np.zeros(robot.nv), {"com_pos": 0}),
+    ):
         res = ctrl.step(q, v, r)  # never raises: refused, the last torque held
         assert res.status == "bad_input" and "holding the last torque" in res.message
         assert np.array_equal(res.tau, good.tau) and np.all(np.isfinite(res.tau))
@@ -233,7 +255,9 @@ def test_references_copy_and_controllers_do_not_share_outputs(robot, lib):
     res = a.step(robot.q0, np.zeros(robot.nv), r2)
     assert res.e_c[2] == pytest.approx(-0.05), "a deep copy must drive the core with its own buffer"
     r3 = pickle.loads(pickle.dumps(r2))
-    assert all(np.array_equal(getattr(r3, k), getattr(r2, k)) for k in ("hand_pos", "com_pos", "theta_d"))
+    assert all(
+        np.array_equal(getattr(r3, k), getattr(r2, k)) for k in ("hand_pos", "com_pos", "theta_d")
+    )
     assert r3.F_bal_d is None
     q = robot.q0.copy()
     q[3] = np.nan
@@ -264,17 +288,28 @@ def test_task_wrenches_are_gradients_of_their_potentials(robot, lib):
     from hierbal_cli.control.rotations import axis_angle_to_rot, quat_to_rot, rot_to_quat
 
     ctrl = Controller(robot, "int-over-com", lib=lib)
-    hg = NS(K=np.array([600.0, 300.0, 100.0]), D=np.ones(3), L=np.array([10.0, 4.0, 1.0]), B=np.ones(3))
-    cg = NS(K=np.array([1000.0, 500.0, 200.0]), D=np.ones(3), L=np.array([300.0, 100.0, 30.0]), B=np.ones(3))
+    hg = NS(
+        K=np.array([600.0, 300.0, 100.0]), D=np.ones(3), L=np.array([10.0, 4.0, 1.0]), B=np.ones(3)
+    )
+    cg = NS(
+        K=np.array([1000.0, 500.0, 200.0]),
+        D=np.ones(3),
+        L=np.array([300.0, 100.0, 30.0]),
+        B=np.ones(3),
+    )
     ctrl.set_gains(hg, cg, 10.0, 1.0)
-    with pytest.raises(ControllerError, match="K_pose"):  # text is not a number, though NumPy would read it
+    with pytest.raises(
+        ControllerError, match="K_pose"
+    ):  # text is not a number, though NumPy would read it
         ctrl.set_gains(hg, cg, "10", 1.0)
     rng = np.random.default_rng(0)
     q = pin.integrate(robot.model, robot.q0, 0.2 * rng.normal(size=robot.nv))
     refs = ctrl.references_at(robot.q0)
     axis = np.array([0.3, 0.5, 0.8]) / np.linalg.norm([0.3, 0.5, 0.8])
     refs.hip_quat = rot_to_quat(axis_angle_to_rot(axis, 2.2) @ quat_to_rot(refs.hip_quat))
-    refs.hand_quat[1] = rot_to_quat(axis_angle_to_rot([1, 0, 0], 2.0) @ quat_to_rot(refs.hand_quat[1]))
+    refs.hand_quat[1] = rot_to_quat(
+        axis_angle_to_rot([1, 0, 0], 2.0) @ quat_to_rot(refs.hand_quat[1])
+    )
     ref = ctrl.pack_references(refs).copy()
     sl = ctrl._sl
     zero_v = np.zeros(robot.nv)
@@ -286,14 +321,22 @@ def test_task_wrenches_are_gradients_of_their_potentials(robot, lib):
 
     o = core(q)
     J_bal, J_int, J_c = (np.array(x) for x in lib.task_jacobians(q))
-    grad = np.column_stack([J_int.T @ o[sl["F_int"]], J_c.T @ o[sl["F_c"]],
-                            np.concatenate([np.zeros(6), o[sl["tau_pose"]]])])
+    grad = np.column_stack(
+        [
+            J_int.T @ o[sl["F_int"]],
+            J_c.T @ o[sl["F_c"]],
+            np.concatenate([np.zeros(6), o[sl["tau_pose"]]]),
+        ]
+    )
     eps = 1e-6
     fd = np.zeros_like(grad)
     for j in range(robot.nv):
         e = np.zeros(robot.nv)
         e[j] = eps
-        fd[j] = (core(pin.integrate(robot.model, q, e))[sl["V"]] - core(pin.integrate(robot.model, q, -e))[sl["V"]]) / (2 * eps)
+        fd[j] = (
+            core(pin.integrate(robot.model, q, e))[sl["V"]]
+            - core(pin.integrate(robot.model, q, -e))[sl["V"]]
+        ) / (2 * eps)
     for k, name in enumerate(("interaction", "com", "posture")):
         err = np.abs(fd[:, k] - grad[:, k]).max() / np.abs(grad[:, k]).max()
         assert err < 1e-6, f"{name}: dV/dq differs from J^T F^K by {err:.2e}"

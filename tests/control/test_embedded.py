@@ -44,7 +44,7 @@ def test_embedded_step_equals_the_python_daqp_path(robot, lib, segments):
         h = HIERARCHIES[variant]
         emb = Controller(robot, h, backend="embedded", lib=lib)
         emb._ctx.set_params(params)
-        tau_max = params[emb._param_off["tau_max"][0]:][:robot.n]
+        tau_max = params[emb._param_off["tau_max"][0] :][: robot.n]
         refs = emb.references_at(robot.q0)
         refs.F_bal_d_default = False
         for k, (q, v, ref, py) in enumerate(rows):
@@ -52,11 +52,21 @@ def test_embedded_step_equals_the_python_daqp_path(robot, lib, segments):
             r = emb.step(q, v, refs)
             seen.add(r.status)
             t = tol_active if py.status in ("relaxed", "saturated", "recovered") else tol
-            assert r.status == py.status, f"{name} step {k}: {r.status} vs {py.status} ({py.message})"
+            assert r.status == py.status, (
+                f"{name} step {k}: {r.status} vs {py.status} ({py.message})"
+            )
             assert (np.abs(r.tau - py.tau) / tau_max).max() <= t, f"{name} step {k}: tau"
             assert np.abs(r.F_bal - py.F_bal).max() / mg <= t, f"{name} step {k}: F_bal"
             assert np.abs(r.s - py.s).max() <= t, f"{name} step {k}: s"
-    assert seen == {"ok", "relaxed", "saturated", "recovered", "qp_fallback", "bad_input", "singular"}, seen
+    assert seen == {
+        "ok",
+        "relaxed",
+        "saturated",
+        "recovered",
+        "qp_fallback",
+        "bad_input",
+        "singular",
+    }, seen
 
 
 @pytest.mark.parametrize("backend", ("embedded", "daqp", "clarabel"))
@@ -84,7 +94,11 @@ def test_refused_inputs(robot, lib, backend):
         "velocity v is out of range": (q0, np.full(robot.nv, 1e308), None),
         "base quaternion q[3:7] is zero": (q_with(quat=0.0), v0, None),
         "reference quaternion (hand_quat or hip_quat) is zero": (q0, v0, ("hip_quat", np.zeros(4))),
-        "reference quaternion (hand_quat or hip_quat) is not unit": (q0, v0, ("hip_quat", 1.1 * refs.hip_quat)),
+        "reference quaternion (hand_quat or hip_quat) is not unit": (
+            q0,
+            v0,
+            ("hip_quat", 1.1 * refs.hip_quat),
+        ),
         "NaN/Inf in the references": (q0, v0, ("com_pos", np.array([0.0, np.nan, 0.0]))),
         "a reference is out of range": (q0, v0, ("ff_c", np.full(6, 1e9))),
     }
@@ -96,8 +110,11 @@ def test_refused_inputs(robot, lib, backend):
         assert res.status == "bad_input" and words in res.message, (words, res.status, res.message)
         assert np.array_equal(res.tau, good.tau) and np.isfinite(res.tau).all()
         assert res.qp is None
-    for words, (q, v, r) in {"shape": (q0[:-1], v0, refs), "numbers": (["a"] * robot.nq, v0, refs),
-                             "References": (q0, v0, refs.buffer)}.items():
+    for words, (q, v, r) in {
+        "shape": (q0[:-1], v0, refs),
+        "numbers": (["a"] * robot.nq, v0, refs),
+        "References": (q0, v0, refs.buffer),
+    }.items():
         res = ctrl.step(q, v, r)  # wrong types and shapes too: refused, never raised
         assert res.status == "bad_input" and words in res.message, (words, res.message)
         assert np.array_equal(res.tau, good.tau) and res.qp is None
@@ -123,8 +140,13 @@ def test_contexts_are_independent_across_threads(robot, lib):
     alone: no state is shared between contexts (the ctypes call releases the GIL)."""
     pin.seed(7)
     rng = np.random.default_rng(7)
-    states = [(pin.integrate(robot.model, robot.q0, 0.05 * rng.normal(size=robot.nv)), 0.2 * rng.normal(size=robot.nv))
-              for _ in range(300)]
+    states = [
+        (
+            pin.integrate(robot.model, robot.q0, 0.05 * rng.normal(size=robot.nv)),
+            0.2 * rng.normal(size=robot.nv),
+        )
+        for _ in range(300)
+    ]
 
     def run(h):
         c = Controller(robot, h, lib=lib)
@@ -146,11 +168,15 @@ def test_library_refuses_invalid_parameters(robot, lib):
     ctrl = Controller(robot, "int-over-com", lib=lib)
     p = ctrl.params.copy()
     p[ctrl._param_off["px"][0]] = 1.0  # px min > max
-    with pytest.raises(ControllerError, match=r"parameter px = \[1, 0.1\] .* is not \(min, max\) with min < max"):
+    with pytest.raises(
+        ControllerError, match=r"parameter px = \[1, 0.1\] .* is not \(min, max\) with min < max"
+    ):
         ctrl._ctx.set_params(p)
     p = ctrl.params.copy()
     p[ctrl._param_off["mu"][0]] = np.nan
-    with pytest.raises(ControllerError, match=r"parameter mu\[0\] .* is nan: give a finite value in \(0, 10\]"):
+    with pytest.raises(
+        ControllerError, match=r"parameter mu\[0\] .* is nan: give a finite value in \(0, 10\]"
+    ):
         ctrl._ctx.set_params(p)
 
 

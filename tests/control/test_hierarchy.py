@@ -21,7 +21,10 @@ def levels(robot, q, variant):
     m, d = robot.model, robot.model.createData()
     pin.computeJointJacobians(m, d, q)
     pin.framesForwardKinematics(m, d, q)
-    J = {k: pin.getFrameJacobian(m, d, robot.frame_ids[k], pin.LOCAL_WORLD_ALIGNED) for k in robot.frame_ids}
+    J = {
+        k: pin.getFrameJacobian(m, d, robot.frame_ids[k], pin.LOCAL_WORLD_ALIGNED)
+        for k in robot.frame_ids
+    }
     J_bal = np.vstack([J["sole_l"], J["sole_r"]])
     J_int = np.vstack([J["hand_l"], J["hand_r"]])
     J_c = np.vstack([pin.jacobianCenterOfMass(m, d, q), J["hip"][3:6]])
@@ -74,7 +77,7 @@ def test_bases_jbar_lambda(robot, lib, variant):
             A = np.vstack(Ls[:i])
             Y = sla.null_space(A).T
             Zi_paper = Ls[i] @ Y.T @ np.linalg.solve(Y @ M @ Y.T, Y)
-            Zi = Z[starts[i]:starts[i + 1]]
+            Zi = Z[starts[i] : starts[i + 1]]
             scale = max(1.0, np.abs(Zi_paper).max())
             assert np.abs(Zi - Zi_paper).max() / scale < TOL, f"Z_{i + 1} != J M^-1 N ({variant})"
         # Z_r spans null(J_aug) with full row rank
@@ -96,8 +99,10 @@ def test_bases_jbar_lambda(robot, lib, variant):
         cstarts = np.cumsum([0] + col_sizes)
         for bi in range(4):
             for bj in range(bi):
-                blk = T[starts[bi]:starts[bi + 1], cstarts[bj]:cstarts[bj + 1]]
-                assert np.abs(blk).max() / np.abs(T).max() < TOL, f"block ({bi + 1},{bj + 1}) of eq. (8)"
+                blk = T[starts[bi] : starts[bi + 1], cstarts[bj] : cstarts[bj + 1]]
+                assert np.abs(blk).max() / np.abs(T).max() < TOL, (
+                    f"block ({bi + 1},{bj + 1}) of eq. (8)"
+                )
 
 
 def test_hro_has_no_projectors(lib, robot):

@@ -87,11 +87,20 @@ def read_recording(path) -> Recording:
             rec.blueprint.setdefault(c.entity_path, {}).update(comps)
     for ent, comps in rec.blueprint.items():
         if "ViewBlueprint:class_identifier" in comps:
-            rec.views.append({"entity": ent, "class": comps["ViewBlueprint:class_identifier"][0],
-                              "name": (comps.get("ViewBlueprint:display_name") or [""])[0],
-                              "origin": comps["ViewBlueprint:space_origin"][0],
-                              "props": {k: v for e, v in rec.blueprint.items() if e.startswith(ent + "/")
-                                        for k in [e[len(ent) + 1:]]}})
+            rec.views.append(
+                {
+                    "entity": ent,
+                    "class": comps["ViewBlueprint:class_identifier"][0],
+                    "name": (comps.get("ViewBlueprint:display_name") or [""])[0],
+                    "origin": comps["ViewBlueprint:space_origin"][0],
+                    "props": {
+                        k: v
+                        for e, v in rec.blueprint.items()
+                        if e.startswith(ent + "/")
+                        for k in [e[len(ent) + 1 :]]
+                    },
+                }
+            )
     return rec
 
 

@@ -22,7 +22,9 @@ SCALE = 0.05  # every experiment shortened 20 times (profiles compressed)
 
 @pytest.fixture(scope="module")
 def campaign(robot, lib):
-    return run_campaign(robot, lib, list(EXPERIMENTS), ["rigid"], SimOptions(backend="embedded"), SCALE)
+    return run_campaign(
+        robot, lib, list(EXPERIMENTS), ["rigid"], SimOptions(backend="embedded"), SCALE
+    )
 
 
 def _boxes(fig):
@@ -60,7 +62,9 @@ def test_every_figure_reads_right(robot, campaign, name):
         assert xs == [pytest.approx(t0)], f"{name}: command start not marked at {t0} s"
     keys = plots.plot_keys(exp)
     assert fig.axes[-1].get_xlabel() == "time [s]"
-    assert any(k.split("_")[0] in fig.axes[1].get_ylabel().lower().replace("-", "") for k in keys[:1])
+    assert any(
+        k.split("_")[0] in fig.axes[1].get_ylabel().lower().replace("-", "") for k in keys[:1]
+    )
     if name != "hand-load":
         cmd = fig.axes[0].get_lines()[0].get_ydata()
         assert np.ptp(cmd) > 0, f"{name}: the command panel shows the reference change"
@@ -95,7 +99,9 @@ def test_pushes_are_shaded(robot, campaign):
     N = len(res.series["t"])
     f = np.zeros((N, 3))
     f[20:60, 0] = 100.0
-    pushed = dataclasses.replace(res, series={**res.series, "push_force": f, "push_point": np.zeros((N, 3))})
+    pushed = dataclasses.replace(
+        res, series={**res.series, "push_force": f, "push_point": np.zeros((N, 3))}
+    )
     fig = plots.make_figure(robot, [pushed], "push")
     labels = [t.get_text() for t in fig.legends[0].get_texts()]
     assert "push" in labels
@@ -104,8 +110,11 @@ def test_pushes_are_shaded(robot, campaign):
 
 def test_experiments_report_embeds_every_figure_and_the_toml_values(tmp_path, robot):
     out = tmp_path / "e"
-    r = CliRunner().invoke(cli, ["-q", "experiments", "--out", str(out), "--duration-scale", str(SCALE),
-                                 "--format", "svg"], catch_exceptions=False)
+    r = CliRunner().invoke(
+        cli,
+        ["-q", "experiments", "--out", str(out), "--duration-scale", str(SCALE), "--format", "svg"],
+        catch_exceptions=False,
+    )
     assert r.exit_code == 0, r.output
     text = (out / "report.md").read_text()
     for name, exp in EXPERIMENTS.items():
@@ -124,8 +133,22 @@ def test_experiments_report_embeds_every_figure_and_the_toml_values(tmp_path, ro
 
 def test_pdf_figures_are_linked(tmp_path):
     out = tmp_path / "p"
-    r = CliRunner().invoke(cli, ["-q", "experiments", "--out", str(out), "-e", "com-step", "--duration-scale",
-                                 str(SCALE), "--format", "pdf"], catch_exceptions=False)
+    r = CliRunner().invoke(
+        cli,
+        [
+            "-q",
+            "experiments",
+            "--out",
+            str(out),
+            "-e",
+            "com-step",
+            "--duration-scale",
+            str(SCALE),
+            "--format",
+            "pdf",
+        ],
+        catch_exceptions=False,
+    )
     assert r.exit_code == 0, r.output
     assert "[com-step (Fig. 3)](com-step.pdf)" in (out / "report.md").read_text()
     assert (out / "com-step.pdf").read_bytes()[:4] == b"%PDF"

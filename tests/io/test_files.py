@@ -51,8 +51,15 @@ def test_inputs_and_protected_folders_are_refused(tmp_path):
     assert toml.read_text() == "x" and _names(gen) == []
 
 
-@pytest.mark.parametrize("name,suffixes", [("plot.txt", (".png",)), ("rec.txt", (".rrd",)), ("a.csv.gz", (".csv",)),
-                                           ("noext", (".json",))])
+@pytest.mark.parametrize(
+    "name,suffixes",
+    [
+        ("plot.txt", (".png",)),
+        ("rec.txt", (".rrd",)),
+        ("a.csv.gz", (".csv",)),
+        ("noext", (".json",)),
+    ],
+)
 def test_other_suffixes_are_refused_at_once(tmp_path, name, suffixes):
     with pytest.raises(OutputError, match="use a file name ending in"):
         OutputPlan().add(tmp_path / name, "--out", suffixes)
@@ -61,9 +68,13 @@ def test_other_suffixes_are_refused_at_once(tmp_path, name, suffixes):
 def test_not_regular_files_and_missing_or_unwritable_folders_are_refused(tmp_path):
     (tmp_path / "d.json").mkdir()
     os.mkfifo(tmp_path / "f.json")
-    cases = [(tmp_path / "d.json", "is a folder"), (tmp_path / "f.json", "not a regular file"),
-             (tmp_path / "missing" / "x.json", "does not exist"),
-             ("/proc/hierbal.json", "cannot write in /proc"), ("/sys/hierbal.json", "cannot write in /sys")]
+    cases = [
+        (tmp_path / "d.json", "is a folder"),
+        (tmp_path / "f.json", "not a regular file"),
+        (tmp_path / "missing" / "x.json", "does not exist"),
+        ("/proc/hierbal.json", "cannot write in /proc"),
+        ("/sys/hierbal.json", "cannot write in /sys"),
+    ]
     for path, words in cases:
         plan, _ = _plan((path, "--json", (".json",)))
         with pytest.raises(OutputError, match=words):
@@ -98,7 +109,9 @@ def test_commit_replaces_whole_files_keeps_symlinks_and_uses_the_umask(tmp_path)
 
 def test_an_error_inside_the_stage_writes_nothing(tmp_path):
     (tmp_path / "a.json").write_text("kept")
-    plan, (a, b) = _plan((tmp_path / "a.json", "--json", (".json",)), (tmp_path / "b.csv", "--ts", (".csv",)))
+    plan, (a, b) = _plan(
+        (tmp_path / "a.json", "--json", (".json",)), (tmp_path / "b.csv", "--ts", (".csv",))
+    )
     plan.check()
     with pytest.raises(RuntimeError), plan.staged() as stage:
         write_json(stage.path(a), {"x": 1})
@@ -169,7 +182,9 @@ def test_folder_outputs_create_the_folder_at_the_commit_only(tmp_path):
 
 
 def test_staged_files_of_killed_runs_are_removed_by_the_next_check(tmp_path):
-    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    dead = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True
+    )
     dead_pid = int(dead.stdout)
     stale = tmp_path / f".a.json.hierbal-{dead_pid}-abc123.tmp"
     live = tmp_path / f".a.json.hierbal-{os.getpid()}-def456.tmp"
@@ -181,12 +196,15 @@ def test_staged_files_of_killed_runs_are_removed_by_the_next_check(tmp_path):
     assert sorted(_names(tmp_path)) == sorted([live.name, other.name])
 
 
-@pytest.mark.parametrize("name, words", [
-    ("", "an empty path"),
-    ("out.json/", "ends in a folder"),
-    ("n" * 200 + ".json", "too long"),
-    ("d" * 256 + "/x.json", "too long"),
-])
+@pytest.mark.parametrize(
+    "name, words",
+    [
+        ("", "an empty path"),
+        ("out.json/", "ends in a folder"),
+        ("n" * 200 + ".json", "too long"),
+        ("d" * 256 + "/x.json", "too long"),
+    ],
+)
 def test_paths_that_cannot_work_are_refused_when_planned(tmp_path, monkeypatch, name, words):
     monkeypatch.chdir(tmp_path)
     with pytest.raises(OutputError, match=words):
@@ -213,9 +231,13 @@ def test_a_failing_standard_output_puts_no_file_in_place(tmp_path, monkeypatch):
             raise OSError(28, "No space left on device")
 
     monkeypatch.setattr(sys, "stdout", io.TextIOWrapper(Full()))
-    plan, (j, f) = _plan(("-", "--json", (".json",)), (tmp_path / "a.csv", "--timeseries", (".csv",)))
+    plan, (j, f) = _plan(
+        ("-", "--json", (".json",)), (tmp_path / "a.csv", "--timeseries", (".csv",))
+    )
     plan.check()
-    with pytest.raises(OutputError, match=r"cannot write to standard output \(No space left on device\)"):
+    with pytest.raises(
+        OutputError, match=r"cannot write to standard output \(No space left on device\)"
+    ):
         with plan.staged() as stage:
             write_json(stage.path(j), {"a": 1})
             write_bytes(stage.path(f), b"x\n")

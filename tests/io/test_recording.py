@@ -43,8 +43,13 @@ def test_quaternions_match_pinocchio():
 
     rng = np.random.default_rng(7)
     Rs = [pin.exp3(rng.normal(size=3) * s) for s in (0.1, 1.0, 3.0) for _ in range(30)]
-    Rs += [np.diag([1.0, -1.0, -1.0]), np.diag([-1.0, 1.0, -1.0]), np.diag([-1.0, -1.0, 1.0]),
-           np.eye(3), pin.exp3(np.array([0.0, 0.0, np.pi - 1e-9]))]
+    Rs += [
+        np.diag([1.0, -1.0, -1.0]),
+        np.diag([-1.0, 1.0, -1.0]),
+        np.diag([-1.0, -1.0, 1.0]),
+        np.eye(3),
+        pin.exp3(np.array([0.0, 0.0, np.pi - 1e-9])),
+    ]
     q = quat_xyzw_from_rot(np.stack(Rs))
     for R, qk in zip(Rs, q):
         ref = pin.Quaternion(R).normalized().coeffs()  # (x, y, z, w)
@@ -60,26 +65,41 @@ def test_visual_placements_match_pinocchio_geometry(robot, visual):
 
     cfg = robot.config
     full = pin.buildModelFromUrdf(str(cfg.urdf_path), pin.JointModelFreeFlyer())
-    geom = pin.buildGeomFromUrdf(full, str(cfg.urdf_path), pin.GeometryType.VISUAL,
-                                 package_dirs=[str(p) for p in cfg.package_dirs])
+    geom = pin.buildGeomFromUrdf(
+        full,
+        str(cfg.urdf_path),
+        pin.GeometryType.VISUAL,
+        package_dirs=[str(p) for p in cfg.package_dirs],
+    )
     q_ref = pin.neutral(full)
     for jn, val in cfg.stance.items():
         q_ref[full.joints[full.getJointId(jn)].idx_q] = val
-    model, (geom_r,) = pin.buildReducedModel(full, [geom], [full.getJointId(j) for j in cfg.locked], q_ref)
+    model, (geom_r,) = pin.buildReducedModel(
+        full, [geom], [full.getJointId(j) for j in cfg.locked], q_ref
+    )
     assert len(visual.geometries) == geom_r.ngeoms and not visual.skipped
     data, gdata = model.createData(), geom_r.createData()
     pin.seed(3)  # pin.randomConfiguration draws from Pinocchio's own generator
-    Q = np.stack([pin.randomConfiguration(model, -np.ones(model.nq), np.ones(model.nq)) for _ in range(4)])
+    Q = np.stack(
+        [pin.randomConfiguration(model, -np.ones(model.nq), np.ones(model.nq)) for _ in range(4)]
+    )
     R_wj, p_wj = joint_placements(robot.model, Q)
     gs = visual.geometries
-    R_wg, p_wg = compose(R_wj, p_wj, np.array([g.parent_joint for g in gs]), np.stack([g.R_jg for g in gs]),
-                         np.stack([g.p_jg for g in gs]))
+    R_wg, p_wg = compose(
+        R_wj,
+        p_wj,
+        np.array([g.parent_joint for g in gs]),
+        np.stack([g.R_jg for g in gs]),
+        np.stack([g.p_jg for g in gs]),
+    )
     for k, q in enumerate(Q):
         pin.updateGeometryPlacements(model, data, geom_r, gdata, q)
         for i, oMg in enumerate(gdata.oMg):
             assert np.allclose(R_wg[k, i], oMg.rotation, atol=1e-12), gs[i].name
             assert np.allclose(p_wg[k, i], oMg.translation, atol=1e-12), gs[i].name
-    assert any(g.kind == "mesh" and g.scale[1] == -1.0 for g in gs), "Talos's right meshes are mirrored"
+    assert any(g.kind == "mesh" and g.scale[1] == -1.0 for g in gs), (
+        "Talos's right meshes are mirrored"
+    )
     assert {g.kind for g in gs} >= {"mesh", "box", "cylinder"}
 
 
@@ -103,7 +123,9 @@ def test_one_recording_keyed_application_id_and_name(rrd):
     assert rec.application_id == bp.application_id == "hierbal talos com-step - int-over-com hro"
     name = rrd.static_value("/__properties", "RecordingInfo:name")
     assert name == ["talos com-step: Int. over CoM, HRO (rigid plant, daqp QP)"]
-    assert not [p for p in os.listdir(rrd.path.parent) if p != rrd.path.name], "temporary file left behind"
+    assert not [p for p in os.listdir(rrd.path.parent) if p != rrd.path.name], (
+        "temporary file left behind"
+    )
 
 
 def test_every_view_shows_data_of_this_recording(rrd):
@@ -112,7 +134,9 @@ def test_every_view_shows_data_of_this_recording(rrd):
     assert len(rrd.views) >= 12
     for v in rrd.views:
         origin = "/" + v["origin"].strip("/")
-        assert any(e == origin or e.startswith(origin + "/") for e in entities), f"view {v['name']!r} is empty"
+        assert any(e == origin or e.startswith(origin + "/") for e in entities), (
+            f"view {v['name']!r} is empty"
+        )
     titles = {v["name"] for v in rrd.views if v["class"] == "3D"}
     assert "talos: Fig. 3: desired CoM +0.05 m vertical step" in titles
     torques = sorted(v["origin"] for v in rrd.views if v["origin"].startswith("plots/torques"))
@@ -122,7 +146,9 @@ def test_every_view_shows_data_of_this_recording(rrd):
 def test_blueprint_ranges_and_legends(rrd):
     by_origin = {v["origin"]: v for v in rrd.views}
     relax = by_origin["plots/relaxation"]["props"]
-    assert relax["ScalarAxis"]["ScalarAxis:range"] == [[0.0, 1.05]], "QP scale factors on a fixed axis"
+    assert relax["ScalarAxis"]["ScalarAxis:range"] == [[0.0, 1.05]], (
+        "QP scale factors on a fixed axis"
+    )
     for key in ("hand_pos_err", "hand_rot_err", "com_pos_err", "com_rot_err", "command"):
         legend = by_origin[f"plots/{key}"]["props"]["PlotLegend"]
         assert legend["PlotLegend:visible"] == [False], f"{key}: no legend over the step responses"
@@ -166,12 +192,14 @@ def test_meshes_stored_once_and_instanced_per_run(robot, short_runs, visual, rrd
     gi = a.members[1]
     res = short_runs[1]
     k = _frames(res)[-1]
-    R_wj, p_wj = joint_placements(robot.model, res.series["q"][k:k + 1])
+    R_wj, p_wj = joint_placements(robot.model, res.series["q"][k : k + 1])
     g = visual.geometries[gi]
     _, p = compose(R_wj, p_wj, np.array([g.parent_joint]), g.R_jg[None], g.p_jg[None])
     _, rows = rrd.column(f"/world/robots/{a.key}", "InstancePoses3D:translations")
     offset = 0.5 * rerun_scene.ROBOT_SPACING
-    np.testing.assert_allclose(rows[-1][1 * len(a.members) + 1], p[0, 0] + [0.0, offset, 0.0], atol=1e-5)
+    np.testing.assert_allclose(
+        rows[-1][1 * len(a.members) + 1], p[0, 0] + [0.0, offset, 0.0], atol=1e-5
+    )
     # a mirrored right link keeps its mirror as its instance's scale
     m = next(x for x in assets if any(visual.geometries[i].scale[1] < 0 for i in x.members))
     _, scales = rrd.column(f"/world/robots/{m.key}", "InstancePoses3D:scales")
@@ -185,17 +213,34 @@ def test_mesh_bytes_do_not_grow_with_the_runs(tmp_path, robot, short_runs, visua
         path = tmp_path / f"{n}.rrd"
         recording.write_rrd(path, robot, short_runs[:n], visual=visual)
         r = read_rrd(path)
-        sizes.append(sum(c.to_record_batch().column("Asset3D:blob").nbytes for c in r.chunks
-                         if c.is_static and "Asset3D:blob" in c.to_record_batch().schema.names))
+        sizes.append(
+            sum(
+                c.to_record_batch().column("Asset3D:blob").nbytes
+                for c in r.chunks
+                if c.is_static and "Asset3D:blob" in c.to_record_batch().schema.names
+            )
+        )
     assert sizes[0] == sizes[1] > 1e6, "the meshes are stored once, whatever the number of runs"
 
 
 def test_overlays_are_where_they_are_visible(robot, short_runs, rrd):
     res, name = short_runs[0], NAMES[0]
     n_frames = len(_frames(res))
-    for ent in ("com/actual", "com/desired", "com/ground", "com/ground_desired", "com/plumb", "support/soles",
-                "support/polygon", "support/cop", "contacts/sole_l/force", "contacts/sole_r/force_cmd",
-                "contacts/sole_l/cop", "frames/hand_r_d", "frames/com"):
+    for ent in (
+        "com/actual",
+        "com/desired",
+        "com/ground",
+        "com/ground_desired",
+        "com/plumb",
+        "support/soles",
+        "support/polygon",
+        "support/cop",
+        "contacts/sole_l/force",
+        "contacts/sole_r/force_cmd",
+        "contacts/sole_l/cop",
+        "frames/hand_r_d",
+        "frames/com",
+    ):
         assert rrd.rows[f"/world/{name}/{ent}"] == n_frames, ent
     S, k = res.series, _frames(res)
     # the measured force rises from below the floor and ends at the measured CoP
@@ -214,7 +259,9 @@ def test_overlays_are_where_they_are_visible(robot, short_runs, rrd):
     _, poly = rrd.column(f"/world/{name}/support/polygon", "LineStrips3D:strips")
     _, ground = rrd.column(f"/world/{name}/com/ground", "Points3D:positions")
     for strips, pts in zip(poly, ground):
-        assert _inside(np.array(strips[0])[:, :2], np.array(pts[0])[:2]), "CoM projection outside support"
+        assert _inside(np.array(strips[0])[:, :2], np.array(pts[0])[:2]), (
+            "CoM projection outside support"
+        )
 
 
 def _inside(loop: np.ndarray, p: np.ndarray) -> bool:
@@ -233,12 +280,16 @@ def test_hand_loads_and_pushes_are_drawn(tmp_path, robot, lib, visual, read_rrd)
     ``push_force``/``push_point`` ends at its point."""
     from hierbal_cli.sim import SimOptions, run_simulation
 
-    res = run_simulation(robot, "hand-load", "hro", SimOptions(duration=0.3, backend="daqp"), lib=lib)
+    res = run_simulation(
+        robot, "hand-load", "hro", SimOptions(duration=0.3, backend="daqp"), lib=lib
+    )
     N = len(res.series["t"])
     push_f, push_p = np.zeros((N, 3)), np.zeros((N, 3))
     push_f[100:200] = [150.0, 0.0, 0.0]
     push_p[100:200] = res.series["com"][100:200]
-    pushed = dataclasses.replace(res, series={**res.series, "push_force": push_f, "push_point": push_p})
+    pushed = dataclasses.replace(
+        res, series={**res.series, "push_force": push_f, "push_point": push_p}
+    )
     path = tmp_path / "loads.rrd"
     recording.write_rrd(path, robot, [pushed], decimate_3d=DECIMATE, visual=visual)
     r = read_rrd(path)
@@ -266,15 +317,23 @@ def test_hand_loads_and_pushes_are_drawn(tmp_path, robot, lib, visual, read_rrd)
 def test_plots_in_their_units_with_the_status_by_name(robot, short_runs, rrd):
     for res, name in zip(short_runs, NAMES):
         S, N = res.series, len(res.series["t"])
-        for key in ("hand_pos_err", "hand_rot_err", "com_pos_err", "com_rot_err", "command", "relaxation",
-                    "normal_force"):
+        for key in (
+            "hand_pos_err",
+            "hand_rot_err",
+            "com_pos_err",
+            "com_rot_err",
+            "command",
+            "relaxation",
+            "normal_force",
+        ):
             ent = f"/plots/{key}/{name}"
             assert rrd.rows[ent] == N, f"{ent}: {rrd.rows[ent]} rows, expected {N}"
             assert "SeriesLines:names" in rrd.static[ent], ent
         t, vals = rrd.column(f"/plots/hand_pos_err/{name}", "Scalars:scalars")
         np.testing.assert_allclose(t, S["t"], atol=1e-9)
-        np.testing.assert_allclose([v[0] for v in vals], np.linalg.norm(S["e_int"][:, 6:9], axis=1) * 1e3,
-                                   rtol=1e-12)
+        np.testing.assert_allclose(
+            [v[0] for v in vals], np.linalg.norm(S["e_int"][:, 6:9], axis=1) * 1e3, rtol=1e-12
+        )
         _, cmd = rrd.column(f"/plots/command/{name}", "Scalars:scalars")
         assert max(v[0] for v in cmd) == pytest.approx(50.0), "the CoM step in mm"
         # torques: one entity per run, one series per joint, at 250 Hz
@@ -295,7 +354,12 @@ def test_summary_in_mm_and_deg_with_every_counter(rrd, short_runs):
     m = short_runs[0].metrics
     assert f"| hand_pos_err_max | {m['hand_pos_err_max'] * 1e3:.3f} mm |" in text
     assert f"{np.rad2deg(m['com_rot_err_max']):.3f} deg" in text
-    for counter in ("torque-saturated steps", "recovered steps", "contact violations", "QP relaxed steps"):
+    for counter in (
+        "torque-saturated steps",
+        "recovered steps",
+        "contact violations",
+        "QP relaxed steps",
+    ):
         assert f"| {counter} |" in text
     assert "Int. over CoM" in text and "HRO" in text
 
@@ -321,15 +385,20 @@ def test_failure_midway_leaves_no_file(tmp_path, robot, short_runs, visual, monk
     assert os.listdir(tmp_path) == []
 
 
-def test_rerun_usage_error_inside_is_raised_not_warned(tmp_path, robot, short_runs, visual, monkeypatch):
+def test_rerun_usage_error_inside_is_raised_not_warned(
+    tmp_path, robot, short_runs, visual, monkeypatch
+):
     """Rerun logs bad input as a warning by default; here it must fail the write."""
     real = recording.log_plots_block
 
     def bad_series(rec, *args, **kwargs):
         import rerun as rr
 
-        rec.send_columns("plots/bad", indexes=[rr.TimeColumn("sim_time", duration=[0.0, 1.0])],
-                         columns=rr.Scalars.columns(scalars=[1.0, 2.0, 3.0]))
+        rec.send_columns(
+            "plots/bad",
+            indexes=[rr.TimeColumn("sim_time", duration=[0.0, 1.0])],
+            columns=rr.Scalars.columns(scalars=[1.0, 2.0, 3.0]),
+        )
         real(rec, *args, **kwargs)
 
     monkeypatch.setattr(recording, "log_plots_block", bad_series)
@@ -371,11 +440,25 @@ def test_analysis_recording(tmp_path, read_rrd):
     levels = ["int", "com", "pose"]
     C = np.abs(np.random.default_rng(0).normal(size=(3, 3))) * 1e-9 + np.eye(3)
     t = np.linspace(0.0, 1.0, 101)
-    recording.write_analysis_rrd(path, C, levels, {"T + sum V": (t, 10.0 - t), "V_int": (t, t**2)},
-                                 robot_name="talos", hierarchy="hro")
+    recording.write_analysis_rrd(
+        path,
+        C,
+        levels,
+        {"T + sum V": (t, 10.0 - t), "V_int": (t, t**2)},
+        robot_name="talos",
+        hierarchy="hro",
+    )
     r = read_rrd(path)
-    assert r.recordings[0].application_id == r.blueprints[0].application_id == "hierbal talos analyze hro"
-    assert {"/analysis/coupling", "/analysis/coupling_log10", "/analysis/coupling_table"} <= r.entities
+    assert (
+        r.recordings[0].application_id
+        == r.blueprints[0].application_id
+        == "hierbal talos analyze hro"
+    )
+    assert {
+        "/analysis/coupling",
+        "/analysis/coupling_log10",
+        "/analysis/coupling_table",
+    } <= r.entities
     assert r.static_value("/analysis/coupling", "Tensor:value_range") == [[0.0, 1.0]]
     assert r.static_value("/analysis/coupling_log10", "Tensor:value_range") == [[-8.0, 0.0]]
     assert r.rows["/energy/T___sum_V"] == 101 and r.rows["/energy/V_int"] == 101

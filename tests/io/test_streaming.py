@@ -36,9 +36,23 @@ class LoopbackServer:
         self.url = f"rerun+http://127.0.0.1:{self.port}/proxy"
         self.saved = tmp_path / "received.rrd"
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "rerun", "--serve-grpc", "--bind", "127.0.0.1", "--port", str(self.port),
-             "--save", str(self.saved)],
-            cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+            [
+                sys.executable,
+                "-m",
+                "rerun",
+                "--serve-grpc",
+                "--bind",
+                "127.0.0.1",
+                "--port",
+                str(self.port),
+                "--save",
+                str(self.saved),
+            ],
+            cwd=tmp_path,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            start_new_session=True,
+        )
         t0 = time.monotonic()
         while time.monotonic() - t0 < 30:
             with socket.socket() as s:
@@ -86,8 +100,20 @@ def server(tmp_path):
 
 def test_simulate_streams_decimated_and_writes_the_full_file(server, tmp_path, read_rrd):
     out = tmp_path / "run.rrd"
-    r = run("-q", "simulate", "-e", "com-step", "-H", "hro", "--duration", "0.5", "--connect", server.url,
-            "--rrd", str(out))
+    r = run(
+        "-q",
+        "simulate",
+        "-e",
+        "com-step",
+        "-H",
+        "hro",
+        "--duration",
+        "0.5",
+        "--connect",
+        server.url,
+        "--rrd",
+        str(out),
+    )
     assert r.exit_code == 0, r.output
     live = server.received(read_rrd, lambda r: "/info/summary" in r.static)
     (rec,) = live.recordings
@@ -100,20 +126,42 @@ def test_simulate_streams_decimated_and_writes_the_full_file(server, tmp_path, r
     assert live.rows["/world/robots/base_link"] == n3d and live.rows["/world/hro/com/ground"] == n3d
     assert "/info/summary" in live.static, "the summary follows the run"
     full = read_rrd(out)
-    assert full.rows["/plots/hand_pos_err/hro"] == 500 and full.rows["/world/robots/base_link"] == 25
+    assert (
+        full.rows["/plots/hand_pos_err/hro"] == 500 and full.rows["/world/robots/base_link"] == 25
+    )
     assert full.recordings[0].application_id == rec.application_id, "the same blueprint serves both"
 
 
 def test_experiments_stream_each_run_then_the_comparison(server, tmp_path, read_rrd):
-    r = run("-q", "experiments", "--out", str(tmp_path / "e"), "-e", "com-step", "--duration-scale", "0.1",
-            "--connect", server.url)
+    r = run(
+        "-q",
+        "experiments",
+        "--out",
+        str(tmp_path / "e"),
+        "-e",
+        "com-step",
+        "--duration-scale",
+        "0.1",
+        "--connect",
+        server.url,
+    )
     assert r.exit_code == 0, r.output
-    got = server.received(read_rrd, lambda r: len(r.recordings) == 4 and sum(
-        1 for c in r.chunks if c.entity_path == "/info/summary") == 4)
+    got = server.received(
+        read_rrd,
+        lambda r: (
+            len(r.recordings) == 4
+            and sum(1 for c in r.chunks if c.entity_path == "/info/summary") == 4
+        ),
+    )
     apps = sorted(s.application_id for s in got.recordings)
-    assert apps == sorted(["hierbal talos com-step - int-over-com", "hierbal talos com-step - com-over-int",
-                           "hierbal talos com-step - hro",
-                           "hierbal talos com-step - int-over-com com-over-int hro"])
+    assert apps == sorted(
+        [
+            "hierbal talos com-step - int-over-com",
+            "hierbal talos com-step - com-over-int",
+            "hierbal talos com-step - hro",
+            "hierbal talos com-step - int-over-com com-over-int hro",
+        ]
+    )
     assert not list((tmp_path / "e").glob("*.rrd")), "no file without --rrd"
 
 
@@ -128,10 +176,23 @@ def test_analyze_streams(server, read_rrd):
 def test_bad_viewer_targets_are_refused_before_any_work(tmp_path, monkeypatch):
     js, rrd = tmp_path / "s.json", tmp_path / "s.rrd"
     dead = f"rerun+http://127.0.0.1:{free_port()}/proxy"
-    for args, words in ((["--connect", dead], "no viewer answers"),
-                        (["--connect", "http://127.0.0.1:9876"], "is not a viewer URL")):
-        r = run("-q", "simulate", "-e", "com-step", "--duration", "0.05", "--json", str(js), "--rrd", str(rrd),
-                *args)
+    for args, words in (
+        (["--connect", dead], "no viewer answers"),
+        (["--connect", "http://127.0.0.1:9876"], "is not a viewer URL"),
+    ):
+        r = run(
+            "-q",
+            "simulate",
+            "-e",
+            "com-step",
+            "--duration",
+            "0.05",
+            "--json",
+            str(js),
+            "--rrd",
+            str(rrd),
+            *args,
+        )
         assert r.exit_code == 2 and words in r.output, r.output
         assert len(r.output.strip().splitlines()) == 1 and r.output.startswith("Error: ")
     monkeypatch.delenv("DISPLAY", raising=False)

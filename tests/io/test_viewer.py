@@ -32,7 +32,8 @@ from hierbal_cli.io.screenshot import (
 
 pytestmark = pytest.mark.skipif(
     not vulkan_available(),
-    reason="the headless Rerun viewer needs a Vulkan driver: apt-get install mesa-vulkan-drivers")
+    reason="the headless Rerun viewer needs a Vulkan driver: apt-get install mesa-vulkan-drivers",
+)
 
 
 def _titles(viewer) -> list[str]:
@@ -50,7 +51,9 @@ def _check_views(viewer, title_part: str) -> None:
 def test_two_recordings_one_after_another(tmp_path, robot, lib, short_runs, visual):
     from hierbal_cli.sim import SimOptions, run_simulation
 
-    load = run_simulation(robot, "hand-load", "hro", SimOptions(duration=0.3, backend="daqp"), lib=lib)
+    load = run_simulation(
+        robot, "hand-load", "hro", SimOptions(duration=0.3, backend="daqp"), lib=lib
+    )
     a, b = tmp_path / "a.rrd", tmp_path / "b.rrd"
     recording.write_rrd(a, robot, short_runs, visual=visual)
     recording.write_rrd(b, robot, [load], visual=visual)
@@ -61,8 +64,9 @@ def test_two_recordings_one_after_another(tmp_path, robot, lib, short_runs, visu
             wait_loaded(viewer)
             time.sleep(1.0)
             _check_views(viewer, title)
-        first = next(r for r in viewer.get_state().recordings if r.store_id.endswith(
-            recording_id(a)))
+        first = next(
+            r for r in viewer.get_state().recordings if r.store_id.endswith(recording_id(a))
+        )
         viewer.set_location(first.location)
         time.sleep(1.0)
         _check_views(viewer, "Fig. 3")
@@ -81,7 +85,9 @@ def _not_black(png) -> None:
 
     with Image.open(png) as im:
         a = np.asarray(im.convert("L"), dtype=float)
-    assert a.shape[0] >= 600 and a.std() > 10 and a.mean() > 8, f"screenshot looks blank: {a.mean()}, {a.std()}"
+    assert a.shape[0] >= 600 and a.std() > 10 and a.mean() > 8, (
+        f"screenshot looks blank: {a.mean()}, {a.std()}"
+    )
 
 
 def test_streamed_recordings_keep_their_own_blueprints():
@@ -89,8 +95,11 @@ def test_streamed_recordings_keep_their_own_blueprints():
     own titles (their application ids differ, so one blueprint never replaces the other's)."""
     with headless_viewer() as viewer:
         for e, h in (("com-step", "hro"), ("hand-step", "com-over-int")):
-            r = CliRunner().invoke(cli, ["-q", "simulate", "-e", e, "-H", h, "--duration", "0.3", "--connect",
-                                         viewer.url], catch_exceptions=False)
+            r = CliRunner().invoke(
+                cli,
+                ["-q", "simulate", "-e", e, "-H", h, "--duration", "0.3", "--connect", viewer.url],
+                catch_exceptions=False,
+            )
             assert r.exit_code == 0, r.output
         time.sleep(1.0)
         recs = viewer.get_state().recordings
@@ -101,21 +110,30 @@ def test_streamed_recordings_keep_their_own_blueprints():
             _check_views(viewer, "Fig. 3" if "com-step" in rec.store_id else "Fig. 5")
 
 
-@pytest.mark.skipif(shutil.which("Xvfb") is None, reason="--spawn opens a viewer window: needs Xvfb "
-                                                          "(apt-get install xvfb)")
+@pytest.mark.skipif(
+    shutil.which("Xvfb") is None,
+    reason="--spawn opens a viewer window: needs Xvfb (apt-get install xvfb)",
+)
 def test_spawn_opens_a_viewer_and_streams(monkeypatch, tmp_path):
     display = f":{free_port() % 1000 + 100}"
-    xvfb = subprocess.Popen(["Xvfb", display, "-screen", "0", "1600x1000x24", "-nolisten", "tcp"],
-                            cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                            start_new_session=True)
+    xvfb = subprocess.Popen(
+        ["Xvfb", display, "-screen", "0", "1600x1000x24", "-nolisten", "tcp"],
+        cwd=tmp_path,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
     port = free_port()
     monkeypatch.setattr(rerun_sinks, "SPAWN_PORT", port)
     monkeypatch.setenv("DISPLAY", display)
     monkeypatch.setenv("WGPU_BACKEND", "vulkan")
     try:
         time.sleep(1.0)
-        r = CliRunner().invoke(cli, ["-q", "simulate", "-e", "com-step", "--duration", "0.3", "--spawn"],
-                               catch_exceptions=False)
+        r = CliRunner().invoke(
+            cli,
+            ["-q", "simulate", "-e", "com-step", "--duration", "0.3", "--spawn"],
+            catch_exceptions=False,
+        )
         assert r.exit_code == 0, r.output
         from rerun.experimental import ViewerClient
 
@@ -136,6 +154,11 @@ def _stop_listener(port: int) -> None:
     import psutil
 
     for conn in psutil.net_connections(kind="tcp"):
-        if conn.laddr and conn.laddr.port == port and conn.status == psutil.CONN_LISTEN and conn.pid:
+        if (
+            conn.laddr
+            and conn.laddr.port == port
+            and conn.status == psutil.CONN_LISTEN
+            and conn.pid
+        ):
             with contextlib.suppress(ProcessLookupError):
                 os.killpg(os.getpgid(conn.pid), signal.SIGTERM)

@@ -39,37 +39,58 @@ def with_frame(doc: dict, label: str, name: str) -> dict:
 
 def urdf_frames(robot) -> list[str]:
     """Names of the URDF's body frames of the reduced Talos (links), the world left out."""
-    return sorted({f.name for f in robot.model.frames if f.type == pin.FrameType.BODY and f.name != "universe"})
+    return sorted(
+        {
+            f.name
+            for f in robot.model.frames
+            if f.type == pin.FrameType.BODY and f.name != "universe"
+        }
+    )
 
 
 # --------------------------------------------------------------------------- distinct frames
 
 
-@pytest.mark.parametrize("a, b", [(a, b) for a, b in itertools.combinations(KEYS, 2) if a[:5] != b[:5]])
+@pytest.mark.parametrize(
+    "a, b", [(a, b) for a, b in itertools.combinations(KEYS, 2) if a[:5] != b[:5]]
+)
 def test_two_levels_on_one_frame_are_refused_naming_both_keys(tmp_path, robot, a, b):
     """Each pair of keys of different levels, on a frame drawn (seeded) from the URDF's links."""
     rng = np.random.default_rng([SEED, KEYS.index(a), KEYS.index(b)])
     name = str(rng.choice(urdf_frames(robot)))
     doc = with_frame(with_frame(talos(), a, name), b, name)
-    if len({n for *_, n in operational_frames(doc["frames"])}) < 4:  # the drawn name was a third key's too
+    if (
+        len({n for *_, n in operational_frames(doc["frames"])}) < 4
+    ):  # the drawn name was a third key's too
         pytest.skip("drawn frame already names another key")
     msg = refused(tmp_path, doc, f"[frames] {a} and {b} both name {name!r}", "must be distinct")
     assert msg.startswith("robot.toml: ")
 
 
 def test_one_level_twice_is_refused(tmp_path):
-    refused(tmp_path, talos(frames__hands=["left_sole_link", "left_sole_link"]),
-            "[frames] hands must be a list of 2 distinct frame names")
+    refused(
+        tmp_path,
+        talos(frames__hands=["left_sole_link", "left_sole_link"]),
+        "[frames] hands must be a list of 2 distinct frame names",
+    )
 
 
 def test_a_custom_frame_at_no_offset_is_the_same_frame(tmp_path):
     doc = talos(frames__custom=[{"name": "left_palm", "parent": "left_sole_link"}])
     doc = with_frame(doc, "hands[0]", "left_palm")
-    refused(tmp_path, doc, "[frames] soles[0] ('left_sole_link') and hands[0] ('left_palm') are the same frame")
+    refused(
+        tmp_path,
+        doc,
+        "[frames] soles[0] ('left_sole_link') and hands[0] ('left_palm') are the same frame",
+    )
 
 
 def test_a_custom_frame_at_an_offset_is_another_frame(tmp_path):
-    doc = talos(frames__custom=[{"name": "left_palm", "parent": "gripper_left_base_link", "xyz": [0, 0, -0.05]}])
+    doc = talos(
+        frames__custom=[
+            {"name": "left_palm", "parent": "gripper_left_base_link", "xyz": [0, 0, -0.05]}
+        ]
+    )
     robot = load_model(write(tmp_path, with_frame(doc, "hands[0]", "left_palm")))
     assert robot.model.frames[robot.frame_ids["hand_l"]].name == "left_palm"
 
@@ -79,27 +100,40 @@ def test_a_custom_frame_at_an_offset_is_another_frame(tmp_path):
 
 @pytest.mark.parametrize("label", KEYS)
 def test_universe_is_not_an_operational_frame(tmp_path, label):
-    refused(tmp_path, with_frame(talos(), label, "universe"), f"[frames] {label} is 'universe', the world frame")
+    refused(
+        tmp_path,
+        with_frame(talos(), label, "universe"),
+        f"[frames] {label} is 'universe', the world frame",
+    )
 
 
 def test_universe_is_not_a_custom_frames_parent(tmp_path):
-    refused(tmp_path, talos(frames__custom=[{"name": "w", "parent": "universe"}]),
-            "[frames.custom #1] parent is 'universe'")
+    refused(
+        tmp_path,
+        talos(frames__custom=[{"name": "w", "parent": "universe"}]),
+        "[frames.custom #1] parent is 'universe'",
+    )
 
 
-@pytest.mark.parametrize("joint, words", [
-    ("universe", ["[joints] locked names 'universe', Pinocchio's world"]),
-    ("root_joint", ["[joints] locked names 'root_joint', the free-flyer root joint"]),
-    ("leg_left_sole_fix_joint", ["'leg_left_sole_fix_joint', a fixed joint of the URDF"]),
-])
+@pytest.mark.parametrize(
+    "joint, words",
+    [
+        ("universe", ["[joints] locked names 'universe', Pinocchio's world"]),
+        ("root_joint", ["[joints] locked names 'root_joint', the free-flyer root joint"]),
+        ("leg_left_sole_fix_joint", ["'leg_left_sole_fix_joint', a fixed joint of the URDF"]),
+    ],
+)
 def test_locked_joints_are_actuated_joints(tmp_path, joint, words):
     refused(tmp_path, talos(joints__locked=["head_1_joint", joint]), *words)
 
 
 @pytest.mark.parametrize("joint", ["universe", "root_joint"])
 def test_stance_of_the_world_or_the_root_is_refused(tmp_path, joint):
-    refused(tmp_path, talos(stance__joints={**TALOS["stance"]["joints"], joint: 0.1}),
-            f"[stance] joints names {joint!r}")
+    refused(
+        tmp_path,
+        talos(stance__joints={**TALOS["stance"]["joints"], joint: 0.1}),
+        f"[stance] joints names {joint!r}",
+    )
 
 
 def test_locked_multi_dof_joint_is_refused(tmp_path):
@@ -111,16 +145,21 @@ def test_locked_multi_dof_joint_is_refused(tmp_path):
   <joint name="ball_joint" type="floating"><parent link="base"/><child link="arm"/></joint>
 </robot>""")
     doc = talos(urdf={"file": "ball.urdf"}, joints__locked=["ball_joint"], stance={})
-    refused(tmp_path, doc, "[joints] locked names 'ball_joint'", "6 DoF", "only actuated 1-DoF joints")
+    refused(
+        tmp_path, doc, "[joints] locked names 'ball_joint'", "6 DoF", "only actuated 1-DoF joints"
+    )
 
 
 # --------------------------------------------------------------------------- left and right
 
 
 def test_swapped_soles_are_refused(tmp_path):
-    msg = refused(tmp_path, talos(frames__soles=["right_sole_link", "left_sole_link"]),
-                  "the left sole 'right_sole_link' is not to the left of the right sole 'left_sole_link'",
-                  "the two are swapped")
+    msg = refused(
+        tmp_path,
+        talos(frames__soles=["right_sole_link", "left_sole_link"]),
+        "the left sole 'right_sole_link' is not to the left of the right sole 'left_sole_link'",
+        "the two are swapped",
+    )
     assert "in the base frame" in msg
 
 
@@ -151,50 +190,79 @@ def test_soles_in_order_are_left_of_right_at_random_yaws(tmp_path, robot):
         good = load_model(write(tmp_path, talos(stance__joints=stance), f"ok{k}.toml"))
         assert good.q0 is not None
         with pytest.raises(ConfigError, match="swapped"):
-            load_model(write(tmp_path, talos(stance__joints=stance,
-                                             frames__soles=["right_sole_link", "left_sole_link"]), f"bad{k}.toml"))
+            load_model(
+                write(
+                    tmp_path,
+                    talos(
+                        stance__joints=stance, frames__soles=["right_sole_link", "left_sole_link"]
+                    ),
+                    f"bad{k}.toml",
+                )
+            )
 
 
 # --------------------------------------------------------------------------- [urdf] path
 
 
-@pytest.mark.parametrize("path", [
-    "talos_reduced.urdf",                       # the file name alone
-    "robots/talos_reduced.urdf",                # a tail of the path
-    "reduced.urdf",                             # a tail of the file name
-    "talos_data/robots/talos_reduced.urdf",     # a longer tail
-    "robots/talos_data/robots/talos.urdf",      # no such file
-    "robots/talos_data/robots",                 # a folder
-])
+@pytest.mark.parametrize(
+    "path",
+    [
+        "talos_reduced.urdf",  # the file name alone
+        "robots/talos_reduced.urdf",  # a tail of the path
+        "reduced.urdf",  # a tail of the file name
+        "talos_data/robots/talos_reduced.urdf",  # a longer tail
+        "robots/talos_data/robots/talos.urdf",  # no such file
+        "robots/talos_data/robots",  # a folder
+    ],
+)
 def test_urdf_path_must_be_the_whole_path(tmp_path, path):
-    msg = refused(tmp_path, talos(urdf__path=path), f"{path!r} is not in the installed 'example-robot-data' wheel",
-                  f"looked for 'share/example-robot-data/{path}'", exc=ModelError)
+    msg = refused(
+        tmp_path,
+        talos(urdf__path=path),
+        f"{path!r} is not in the installed 'example-robot-data' wheel",
+        f"looked for 'share/example-robot-data/{path}'",
+        exc=ModelError,
+    )
     if path.endswith("talos_reduced.urdf"):  # the file the user meant is offered
         assert "robots/talos_data/robots/talos_reduced.urdf" in msg
 
 
-@pytest.mark.parametrize("path", ["/robots/talos_data/robots/talos_reduced.urdf", "../example-robot-data/x.urdf",
-                                  "robots/../robots/talos_data/robots/talos_reduced.urdf", "."])
+@pytest.mark.parametrize(
+    "path",
+    [
+        "/robots/talos_data/robots/talos_reduced.urdf",
+        "../example-robot-data/x.urdf",
+        "robots/../robots/talos_data/robots/talos_reduced.urdf",
+        ".",
+    ],
+)
 def test_urdf_path_outside_the_share_folder(tmp_path, path):
     refused(tmp_path, talos(urdf__path=path), "must be a relative path inside", exc=ModelError)
 
 
 def test_urdf_path_written_with_dot_slash_is_the_same_file(tmp_path, robot):
-    cfg = parse_config(write(tmp_path, talos(urdf__path="./robots/talos_data//robots/talos_reduced.urdf")))
+    cfg = parse_config(
+        write(tmp_path, talos(urdf__path="./robots/talos_data//robots/talos_reduced.urdf"))
+    )
     assert cfg.urdf_path == robot.config.urdf_path
-    f, share = locate_package_data("example-robot-data", "robots/talos_data/robots/talos_reduced.urdf")
+    f, share = locate_package_data(
+        "example-robot-data", "robots/talos_data/robots/talos_reduced.urdf"
+    )
     assert f == robot.config.urdf_path and (share / "example-robot-data").is_dir()
 
 
 # --------------------------------------------------------------------------- through the CLI
 
 
-@pytest.mark.parametrize("changes, words", [
-    ({"frames__hip": "left_sole_link"}, ["soles[0] and hip both name 'left_sole_link'"]),
-    ({"frames__soles": ["right_sole_link", "left_sole_link"]}, ["swapped"]),
-    ({"joints__locked": ["root_joint"]}, ["free-flyer root joint"]),
-    ({"urdf__path": "talos_reduced.urdf"}, ["looked for"]),
-])
+@pytest.mark.parametrize(
+    "changes, words",
+    [
+        ({"frames__hip": "left_sole_link"}, ["soles[0] and hip both name 'left_sole_link'"]),
+        ({"frames__soles": ["right_sole_link", "left_sole_link"]}, ["swapped"]),
+        ({"joints__locked": ["root_joint"]}, ["free-flyer root joint"]),
+        ({"urdf__path": "talos_reduced.urdf"}, ["looked for"]),
+    ],
+)
 def test_cli_one_error_line_and_nothing_written(tmp_path, monkeypatch, changes, words):
     toml = write(tmp_path, talos(**changes))
     work = tmp_path / "work"
@@ -220,17 +288,27 @@ def _urdf_copy(tmp_path, robot, old: str, new: str, count: int = 1) -> dict:
     text = robot.config.urdf_path.read_text()
     assert text.count(old) >= count, old
     (tmp_path / "talos_copy.urdf").write_text(text.replace(old, new, count))
-    return talos(urdf={"file": "talos_copy.urdf", "package_dirs": [str(p) for p in robot.config.package_dirs]})
+    return talos(
+        urdf={
+            "file": "talos_copy.urdf",
+            "package_dirs": [str(p) for p in robot.config.package_dirs],
+        }
+    )
 
 
-@pytest.mark.parametrize("old, new, count, words", [
-    ('<mass value="', '<mass value="nan" old="', 1, "has mass nan kg: give a finite mass >= 0"),
-    ('<mass value="', '<mass value="-', 1, "kg: give a finite mass >= 0"),
-    ('<mass value="', '<mass value="abc" old="', 1, "not a number"),
-    ('ixx="', 'ixx="-5" old="', 1, "not positive semi-definite"),
-    ('<mass value="', '<mass value="0" old="', 10_000, "add up to 0 kg"),
-])
-def test_physically_impossible_inertials_are_refused_naming_the_link(tmp_path, robot, old, new, count, words):
+@pytest.mark.parametrize(
+    "old, new, count, words",
+    [
+        ('<mass value="', '<mass value="nan" old="', 1, "has mass nan kg: give a finite mass >= 0"),
+        ('<mass value="', '<mass value="-', 1, "kg: give a finite mass >= 0"),
+        ('<mass value="', '<mass value="abc" old="', 1, "not a number"),
+        ('ixx="', 'ixx="-5" old="', 1, "not positive semi-definite"),
+        ('<mass value="', '<mass value="0" old="', 10_000, "add up to 0 kg"),
+    ],
+)
+def test_physically_impossible_inertials_are_refused_naming_the_link(
+    tmp_path, robot, old, new, count, words
+):
     text = robot.config.urdf_path.read_text()
     doc = _urdf_copy(tmp_path, robot, old, new, min(count, text.count(old)))
     refused(tmp_path, doc, words, exc=ModelError)

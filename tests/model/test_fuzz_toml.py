@@ -120,15 +120,19 @@ _DELETE = object()
 _chars = st.characters(blacklist_categories=("Cs",))  # no lone surrogates: they are not text
 _text = st.text(_chars, max_size=8)
 _bools = st.booleans()
-_tables = st.dictionaries(st.from_regex(r"[a-z]{1,6}", fullmatch=True), st.integers(0, 9), min_size=1, max_size=2)
+_tables = st.dictionaries(
+    st.from_regex(r"[a-z]{1,6}", fullmatch=True), st.integers(0, 9), min_size=1, max_size=2
+)
 _finite = st.floats(-10, 10, allow_nan=False)
 _non_finite = st.sampled_from([math.nan, math.inf, -math.inf])
 
 
 def _outside(n: Number):
     """Finite numbers outside the range of ``n``."""
-    return st.one_of(st.floats(min_value=n.hi, exclude_min=True, allow_infinity=False),
-                     st.floats(max_value=n.lo, exclude_max=not n.lo_open, allow_infinity=False))
+    return st.one_of(
+        st.floats(min_value=n.hi, exclude_min=True, allow_infinity=False),
+        st.floats(max_value=n.lo, exclude_max=not n.lo_open, allow_infinity=False),
+    )
 
 
 def _wrong_type(t):
@@ -138,16 +142,30 @@ def _wrong_type(t):
     if isinstance(t, (Names, Permutation)):
         bad_lists = st.lists(_finite, min_size=1, max_size=3)
         if isinstance(t, Names) and t.n:
-            bad_lists = st.one_of(bad_lists, st.lists(st.just("left_sole_link"), min_size=0, max_size=1))
+            bad_lists = st.one_of(
+                bad_lists, st.lists(st.just("left_sole_link"), min_size=0, max_size=1)
+            )
         return st.one_of(_finite, _text, _tables, bad_lists)
     if isinstance(t, Number):
         return st.one_of(_text, _bools, st.lists(_finite, min_size=1, max_size=3), _tables)
     if isinstance(t, PerJoint):  # a list must have one value per joint, a table joint names
-        return st.one_of(_text, _bools, st.lists(st.floats(0.1, 1.0), min_size=1, max_size=5), _tables,
-                         st.just([]), st.just(["x"]))
+        return st.one_of(
+            _text,
+            _bools,
+            st.lists(st.floats(0.1, 1.0), min_size=1, max_size=5),
+            _tables,
+            st.just([]),
+            st.just(["x"]),
+        )
     n = t.n if isinstance(t, Numbers) else 2
-    return st.one_of(_text, _bools, _tables, st.lists(_finite, min_size=n + 1, max_size=n + 2),
-                     st.lists(_text, min_size=n, max_size=n), st.just([]))
+    return st.one_of(
+        _text,
+        _bools,
+        _tables,
+        st.lists(_finite, min_size=n + 1, max_size=n + 2),
+        st.lists(_text, min_size=n, max_size=n),
+        st.just([]),
+    )
 
 
 @st.composite
@@ -176,14 +194,38 @@ def non_finite_or_out_of_range(draw):
 @st.composite
 def infeasible(draw):
     """Values in their schema range that the robot or the other values rule out."""
-    case = draw(st.sampled_from(["f_min", "px", "weights", "weights_q", "stance", "per_joint", "locked",
-                                 "same_frame", "universe", "swapped", "root_locked", "urdf_tail"]))
-    frames = ["left_sole_link", "right_sole_link", "gripper_left_base_link", "gripper_right_base_link", "base_link"]
+    case = draw(
+        st.sampled_from(
+            [
+                "f_min",
+                "px",
+                "weights",
+                "weights_q",
+                "stance",
+                "per_joint",
+                "locked",
+                "same_frame",
+                "universe",
+                "swapped",
+                "root_locked",
+                "urdf_tail",
+            ]
+        )
+    )
+    frames = [
+        "left_sole_link",
+        "right_sole_link",
+        "gripper_left_base_link",
+        "gripper_right_base_link",
+        "base_link",
+    ]
     changes = {
         "f_min": (("contact", "f_min"), draw(st.floats(443.0, 1e5))),
         "px": (("contact", "px"), [0.10, -0.08]),
-        "weights": (("qp", "relax_weights"), draw(st.permutations([1e4, 1e6, 1e8]).filter(
-            lambda w: list(w) != [1e4, 1e6, 1e8]))),
+        "weights": (
+            ("qp", "relax_weights"),
+            draw(st.permutations([1e4, 1e6, 1e8]).filter(lambda w: list(w) != [1e4, 1e6, 1e8])),
+        ),
         "weights_q": (("qp", "relax_weights"), [draw(st.floats(1e-3, 1.0)), 1e6, 1e8]),
         "stance": (("stance", "joints", "leg_left_4_joint"), draw(st.floats(2.7, 6.2))),
         "per_joint": (("gains", "posture", "K"), {"no_such_joint": 1.0, "*": 10.0}),
@@ -192,7 +234,10 @@ def infeasible(draw):
         "universe": (("frames", "hip"), "universe"),
         "swapped": (("frames", "soles"), frames[1::-1]),
         "root_locked": (("joints", "locked"), [draw(st.sampled_from(["root_joint", "universe"]))]),
-        "urdf_tail": (("urdf", "path"), "robots/talos_data/robots/talos_reduced.urdf"[draw(st.integers(1, 40)):]),
+        "urdf_tail": (
+            ("urdf", "path"),
+            "robots/talos_data/robots/talos_reduced.urdf"[draw(st.integers(1, 40)) :],
+        ),
     }
     path, v = changes[case]
     return f"infeasible {case} = {v!r}", emit(_set(TALOS, path, v)).encode()
@@ -210,11 +255,17 @@ def unknown_key(draw):
     d = TALOS
     for p in table:
         d = d[p]
-    valid = set(d) | (set(_schema_type(table).keys) if isinstance(_schema_type(table), Table) else set())
-    names = st.one_of(st.from_regex(r"[a-z_]{1,12}", fullmatch=True), st.text(_chars, min_size=1, max_size=10))
+    valid = set(d) | (
+        set(_schema_type(table).keys) if isinstance(_schema_type(table), Table) else set()
+    )
+    names = st.one_of(
+        st.from_regex(r"[a-z_]{1,12}", fullmatch=True), st.text(_chars, min_size=1, max_size=10)
+    )
     name = draw(names.filter(lambda k: k not in valid))
     value = {"x": 1} if not table else draw(st.floats(0.1, 1.0))
-    return f"unknown key {'.'.join(table + (name,))}", emit(_set(TALOS, table + (name,), value)).encode()
+    return f"unknown key {'.'.join(table + (name,))}", emit(
+        _set(TALOS, table + (name,), value)
+    ).encode()
 
 
 @st.composite
@@ -227,7 +278,9 @@ def bad_encoding(draw):
     if case == "byte":
         raw = TALOS_TEXT.encode()
         i = draw(st.integers(0, len(raw)))
-        return "invalid byte", raw[:i] + draw(st.sampled_from([b"\xff", b"\xc0", b"\x80", b"\xfe\xfe"])) + raw[i:]
+        return "invalid byte", raw[:i] + draw(
+            st.sampled_from([b"\xff", b"\xc0", b"\x80", b"\xfe\xfe"])
+        ) + raw[i:]
     if case == "nul":
         return "nul", TALOS_TEXT.replace('name = "talos"', 'name = "ta\x00los"').encode()
     i = TALOS_TEXT.index('name = "talos"') + draw(st.integers(8, 12))
@@ -250,8 +303,15 @@ def bad_name(draw):
     return f"name {name!r}", emit(_set(TALOS, ("model", "name"), name)).encode()
 
 
-CASES = st.one_of(wrong_type(), non_finite_or_out_of_range(), infeasible(), missing_key(), unknown_key(),
-                  bad_encoding(), bad_name())
+CASES = st.one_of(
+    wrong_type(),
+    non_finite_or_out_of_range(),
+    infeasible(),
+    missing_key(),
+    unknown_key(),
+    bad_encoding(),
+    bad_name(),
+)
 
 
 # --------------------------------------------------------------------------- the checks
@@ -263,8 +323,10 @@ def _tree(root: Path) -> set[str]:
 
 def _project_state() -> tuple[set[str], ...]:
     root = project_root()
-    return tuple({p.name for p in (root / d).iterdir()} if (root / d).is_dir() else set()
-                 for d in ("generated", "build"))
+    return tuple(
+        {p.name for p in (root / d).iterdir()} if (root / d).is_dir() else set()
+        for d in ("generated", "build")
+    )
 
 
 def _command(which: str, toml: str) -> list[str]:
@@ -293,9 +355,18 @@ def workdir(tmp_path, monkeypatch):
     return tmp_path
 
 
-@settings(max_examples=FUZZ_EXAMPLES, derandomize=True, database=None, deadline=None, print_blob=False,
-          suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much,
-                                 HealthCheck.function_scoped_fixture])
+@settings(
+    max_examples=FUZZ_EXAMPLES,
+    derandomize=True,
+    database=None,
+    deadline=None,
+    print_blob=False,
+    suppress_health_check=[
+        HealthCheck.too_slow,
+        HealthCheck.filter_too_much,
+        HealthCheck.function_scoped_fixture,
+    ],
+)
 @given(case=CASES, which=st.sampled_from(["codegen", "simulate"]))
 def test_every_bad_toml_gives_one_error_line_and_writes_nothing(workdir, case, which):
     label, data = case
@@ -310,7 +381,8 @@ def test_every_bad_toml_gives_one_error_line_and_writes_nothing(workdir, case, w
         res = CliRunner().invoke(cli, _command(which, str(toml)), env=env)
         created = _tree(tmp) - {"bad.toml"}
         assert res.exception is None or isinstance(res.exception, SystemExit), (
-            f"{label}: {type(res.exception).__name__}: {res.exception}")
+            f"{label}: {type(res.exception).__name__}: {res.exception}"
+        )
         check_refused(label, res.exit_code, res.stdout, res.stderr)
         assert not created, f"{label}: created {sorted(created)}"
         with pytest.raises(ModelError):  # refused by the model stage, not by anything later
@@ -332,24 +404,43 @@ def test_fuzz_counted():
     assert len(SEEN) >= 450, f"only {len(SEEN)} distinct inputs"
 
 
-@pytest.mark.parametrize("label, data", [
-    ("com_step = nan", TALOS_TEXT.replace("com_step = 0.05", "com_step = nan").encode()),
-    ("latin-1", TALOS_TEXT.replace("Talos,", "Talos é,").encode("latin-1")),
-    ("name ../evil", TALOS_TEXT.replace('name = "talos"', 'name = "../evil"').encode()),
-    ("armature list", TALOS_TEXT.replace("armature = 0.1", "armature = [0.1, 0.2]").encode()),
-])
+@pytest.mark.parametrize(
+    "label, data",
+    [
+        ("com_step = nan", TALOS_TEXT.replace("com_step = 0.05", "com_step = nan").encode()),
+        ("latin-1", TALOS_TEXT.replace("Talos,", "Talos é,").encode("latin-1")),
+        ("name ../evil", TALOS_TEXT.replace('name = "talos"', 'name = "../evil"').encode()),
+        ("armature list", TALOS_TEXT.replace("armature = 0.1", "armature = [0.1, 0.2]").encode()),
+    ],
+)
 def test_subprocess_gives_one_error_line_and_writes_nothing(tmp_path, label, data):
     toml = tmp_path / "bad.toml"
     toml.write_bytes(data)
     work = tmp_path / "work"
     work.mkdir()
-    env = {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path / "home"), "HIERBAL_CACHE": str(tmp_path / "cache"),
-           "HIERBAL_BUILD_DIR": str(tmp_path / "build"), "MPLCONFIGDIR": str(tmp_path / "mpl")}
+    env = {
+        "PATH": "/usr/bin:/bin",
+        "HOME": str(tmp_path / "home"),
+        "HIERBAL_CACHE": str(tmp_path / "cache"),
+        "HIERBAL_BUILD_DIR": str(tmp_path / "build"),
+        "MPLCONFIGDIR": str(tmp_path / "mpl"),
+    }
     before, project = _tree(tmp_path), _project_state()
     which = "simulate" if "nan" in label else "codegen"
-    res = subprocess.run([sys.executable, "-c", "from hierbal_cli.cli.main import main; main()",
-                          *_command(which, str(toml))], cwd=work, env=env, capture_output=True, text=True,
-                         timeout=120, check=False)
+    res = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            "from hierbal_cli.cli.main import main; main()",
+            *_command(which, str(toml)),
+        ],
+        cwd=work,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
     check_refused(label, res.returncode, res.stdout, res.stderr)
     assert _tree(tmp_path) == before, f"{label}: created {sorted(_tree(tmp_path) - before)}"
     assert _project_state() == project

@@ -32,8 +32,11 @@ def test_romeo_is_a_larger_humanoid(romeo):
     k = robot.joint_names.index("LWristPitch")
     assert robot.config.K_pose[k] == 2.0 and robot.config.K_pose[0] == 10.0  # per-joint gains
     assert robot.armature[k] == 0.01 and robot.armature[0] == 0.08
-    np.testing.assert_allclose(np.diag(lib.mass_matrix(robot.q0))[6:] - np.diag(
-        _crba_without_armature(robot))[6:], robot.armature, atol=1e-12)
+    np.testing.assert_allclose(
+        np.diag(lib.mass_matrix(robot.q0))[6:] - np.diag(_crba_without_armature(robot))[6:],
+        robot.armature,
+        atol=1e-12,
+    )
 
 
 def _crba_without_armature(robot):
@@ -54,8 +57,11 @@ def test_romeo_codegen_is_up_to_date(romeo):
 
 
 def test_romeo_analysis_passes(romeo):
-    res = CliRunner().invoke(cli, ["-q", "analyze", "--model", "romeo", "-H", "int-over-com", "--samples", "10"],
-                             catch_exceptions=False)
+    res = CliRunner().invoke(
+        cli,
+        ["-q", "analyze", "--model", "romeo", "-H", "int-over-com", "--samples", "10"],
+        catch_exceptions=False,
+    )
     assert res.exit_code == 0, res.output
 
 

@@ -25,7 +25,9 @@ def value(v) -> str:
         if math.isinf(v):
             return "inf" if v > 0 else "-inf"
         return repr(v)
-    if isinstance(v, str):  # JSON string escapes are TOML basic-string escapes; TOML also escapes DEL
+    if isinstance(
+        v, str
+    ):  # JSON string escapes are TOML basic-string escapes; TOML also escapes DEL
         return json.dumps(v, ensure_ascii=False).replace("\x7f", "\\u007f")
     if isinstance(v, list):
         return "[" + ", ".join(value(x) for x in v) + "]"

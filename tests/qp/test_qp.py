@@ -53,7 +53,9 @@ class Kin:
         pin.computeJointJacobians(model, data, q)
         pin.updateFramePlacements(model, data)
         fid = robot.frame_ids
-        self.J = {k: pin.getFrameJacobian(model, data, fid[k], pin.LOCAL_WORLD_ALIGNED) for k in fid}
+        self.J = {
+            k: pin.getFrameJacobian(model, data, fid[k], pin.LOCAL_WORLD_ALIGNED) for k in fid
+        }
         self.g = pin.computeGeneralizedGravity(model, data, q).copy()
         self.Xi_bal = np.vstack([self.J["sole_l"], self.J["sole_r"]]).T  # (nv, 12) = J_balᵀ
         self.R_ws = np.stack([data.oMf[fid["sole_l"]].rotation, data.oMf[fid["sole_r"]].rotation])
@@ -62,8 +64,9 @@ class Kin:
 def perturbed_q(robot, rng, scale=1.0):
     """q0 moved on the manifold: base ±2 cm / ±0.05 rad, joints ±0.06 rad (soles tilt ≲ 10°)."""
     nv = robot.model.nv
-    dq = np.concatenate([rng.uniform(-0.02, 0.02, 3), rng.uniform(-0.05, 0.05, 3),
-                         rng.uniform(-0.06, 0.06, nv - 6)])
+    dq = np.concatenate(
+        [rng.uniform(-0.02, 0.02, 3), rng.uniform(-0.05, 0.05, 3), rng.uniform(-0.06, 0.06, nv - 6)]
+    )
     return pin.integrate(robot.model, robot.q0, scale * dq)
 
 
@@ -124,8 +127,8 @@ def sole_wrenches(F, R_ws):
     """(2, 6) sole-frame wrenches (f̃, m̃) = (R_wsᵀ f, R_wsᵀ m)."""
     out = np.empty((2, 6))
     for i in range(2):
-        out[i, :3] = R_ws[i].T @ F[6 * i: 6 * i + 3]
-        out[i, 3:] = R_ws[i].T @ F[6 * i + 3: 6 * i + 6]
+        out[i, :3] = R_ws[i].T @ F[6 * i : 6 * i + 3]
+        out[i, 3:] = R_ws[i].T @ F[6 * i + 3 : 6 * i + 6]
     return out
 
 
@@ -137,7 +140,9 @@ def check_solution(res, prob, params, friction, label):
     assert np.all(np.isfinite(F)) and np.all(np.isfinite(s)) and np.all(np.isfinite(tau)), label
     u = prob.g - prob.Xi_bal @ F - prob.W @ s
     assert np.abs(u[:6]).max() <= tol * mg, f"{label}: eq. (11) residual {np.abs(u[:6]).max():.3g}"
-    np.testing.assert_allclose(tau, u[6:], rtol=0, atol=1e-9 * mg, err_msg=f"{label}: tau is not eq. (17)")
+    np.testing.assert_allclose(
+        tau, u[6:], rtol=0, atol=1e-9 * mg, err_msg=f"{label}: tau is not eq. (17)"
+    )
     assert np.all(np.abs(tau) <= params.tau_max * (1 + tol)), f"{label}: torque limit (16)"
     assert np.all(s >= 0) and np.all(s <= 1), f"{label}: s outside [0, 1]: {s}"
     c = params.contact
@@ -170,8 +175,15 @@ def inequality_slack(F, s, prob, params):
     tau = prob.g[6:] - prob.Xi_bal[6:] @ F - prob.W[6:] @ s
     m = [np.min(params.tau_max - np.abs(tau))]
     for fx, fy, fz, mx, my, _ in sole_wrenches(F, prob.R_ws):
-        m += [fz - c.f_min, c.mu * fz - max(abs(fx), abs(fy)), c.mu * fz - np.hypot(fx, fy),
-              -my - c.px[0] * fz, c.px[1] * fz + my, mx - c.py[0] * fz, c.py[1] * fz - mx]
+        m += [
+            fz - c.f_min,
+            c.mu * fz - max(abs(fx), abs(fy)),
+            c.mu * fz - np.hypot(fx, fy),
+            -my - c.px[0] * fz,
+            c.px[1] * fz + my,
+            mx - c.py[0] * fz,
+            c.py[1] * fz - mx,
+        ]
     return min(m)
 
 
@@ -183,7 +195,9 @@ def test_every_constraint_holds_at_perturbed_states(backend, friction, params, s
     results = solved[(backend, friction)]
     for k, (res, prob) in enumerate(zip(results, states)):
         label = f"{backend}/{friction} state {k}"
-        assert res.ok and res.status == "solved" and not res.fallback, f"{label}: {res.status} {res.message}"
+        assert res.ok and res.status == "solved" and not res.fallback, (
+            f"{label}: {res.status} {res.message}"
+        )
         check_solution(res, prob, params, friction, label)
         assert res.max_violation <= CERT_REL_TOL, label
 
@@ -202,10 +216,15 @@ def test_reported_certificate_matches_an_independent_evaluation(params, states, 
             px, py = -w[:, 4] / w[:, 2], w[:, 3] / w[:, 2]
             cop = np.stack([px - c.px[0], c.px[1] - px, py - c.py[0], c.py[1] - py], axis=1)
             np.testing.assert_allclose(m.cop, cop, atol=1e-12, err_msg=label)
-            fric = (c.mu * w[:, 2] - np.hypot(w[:, 0], w[:, 1]) if friction == "cone"
-                    else c.mu * w[:, 2] - np.maximum(abs(w[:, 0]), abs(w[:, 1])))
+            fric = (
+                c.mu * w[:, 2] - np.hypot(w[:, 0], w[:, 1])
+                if friction == "cone"
+                else c.mu * w[:, 2] - np.maximum(abs(w[:, 0]), abs(w[:, 1]))
+            )
             np.testing.assert_allclose(m.friction, fric, atol=1e-9, err_msg=label)
-            assert res.contact_violation <= CERT_REL_TOL * params.weight, label  # active rows: round-off
+            assert res.contact_violation <= CERT_REL_TOL * params.weight, (
+                label
+            )  # active rows: round-off
             assert res.torque_violation <= CERT_REL_TOL * params.tau_max.max(), label
             assert set(res.relaxed) == {t for t, sk in zip(TASKS, res.s) if sk < 1 - 1e-6}, label
 
@@ -224,7 +243,11 @@ def interior_cases(robot, params, n_cases=5):
         for signs in itertools.product((1.0, -1.0), repeat=3):
             prob = problem_at(kin, W0 * np.array(signs))
             F, s = kkt_solution(prob, params)
-            if np.all(s > 1e-2) and np.all(s < 1 - 1e-3) and inequality_slack(F, s, prob, params) > 1.0:
+            if (
+                np.all(s > 1e-2)
+                and np.all(s < 1 - 1e-3)
+                and inequality_slack(F, s, prob, params) > 1.0
+            ):
                 cases.append((prob, F, s))
                 break
         if len(cases) == n_cases:
@@ -234,17 +257,23 @@ def interior_cases(robot, params, n_cases=5):
 
 def test_equals_the_closed_form_when_no_inequality_is_active(robot):
     # Weights low enough that the task scales visibly trade against Q (s clearly inside (0, 1)).
-    params = QPParams.from_robot(robot, relax_weights={"posture": 10.0, "interaction": 100.0, "com": 1000.0})
+    params = QPParams.from_robot(
+        robot, relax_weights={"posture": 10.0, "interaction": 100.0, "com": 1000.0}
+    )
     cases = interior_cases(robot, params)
-    for backend, friction, tol_F, tol_s in (("daqp", "pyramid", 1e-8, 1e-10),
-                                            ("clarabel", "pyramid", 1e-4, 1e-6),
-                                            ("clarabel", "cone", 1e-4, 1e-6)):
+    for backend, friction, tol_F, tol_s in (
+        ("daqp", "pyramid", 1e-8, 1e-10),
+        ("clarabel", "pyramid", 1e-4, 1e-6),
+        ("clarabel", "cone", 1e-4, 1e-6),
+    ):
         qp = WrenchDistributionQP(params, backend=backend, friction=friction)
         for k, (prob, F, s) in enumerate(cases):
             res = qp.solve(prob)
             label = f"{backend}/{friction} case {k}"
             assert res.ok, f"{label}: {res.status} {res.message}"
-            assert np.abs(res.F_bal - F).max() <= tol_F, f"{label}: |ΔF| {np.abs(res.F_bal - F).max():.3g} N"
+            assert np.abs(res.F_bal - F).max() <= tol_F, (
+                f"{label}: |ΔF| {np.abs(res.F_bal - F).max():.3g} N"
+            )
             assert np.abs(res.s - s).max() <= tol_s, f"{label}: |Δs| {np.abs(res.s - s).max():.3g}"
 
 
@@ -339,7 +368,9 @@ def test_clarabel_reduced_rows_equal_full_rows(params, states):
         assert a.ok and b.ok, k
         used.append(red._impl.active is red._impl.rows_reduced)
         assert full._impl.active is full._impl.rows_full
-        np.testing.assert_allclose(a.F_bal, b.F_bal, rtol=0, atol=1e-5 * params.weight, err_msg=f"state {k}")
+        np.testing.assert_allclose(
+            a.F_bal, b.F_bal, rtol=0, atol=1e-5 * params.weight, err_msg=f"state {k}"
+        )
         np.testing.assert_allclose(a.s, b.s, rtol=0, atol=1e-5, err_msg=f"state {k}")
         check_solution(a, prob, params, "cone", f"reduced rows, state {k}")
     assert all(used), "the perturbed states keep the arms far from their limits"
@@ -383,8 +414,14 @@ def test_clarabel_cost_scale_jump_is_solved_again_at_scale_one(robot, params, no
     rng = np.random.default_rng(5)
     for _ in range(20):  # a strongly relaxed state that the capped scale cannot solve
         kin = Kin(robot, perturbed_q(robot, rng))
-        hard = problem_at(kin, task_columns(kin, rng, hand=(150.0, 10.0), com=(200.0, 50.0), pose=10.0))
-        if not WrenchDistributionQP(params, "clarabel", settings={"objective_scale": cap}).solve(hard).ok:
+        hard = problem_at(
+            kin, task_columns(kin, rng, hand=(150.0, 10.0), com=(200.0, 50.0), pose=10.0)
+        )
+        if (
+            not WrenchDistributionQP(params, "clarabel", settings={"objective_scale": cap})
+            .solve(hard)
+            .ok
+        ):
             break
     else:
         raise AssertionError("no state fails at the capped scale; make the tasks stronger")
@@ -421,7 +458,9 @@ def test_huge_hand_force_is_given_up_in_the_documented_order(backend, robot, par
 
 def test_weights_decide_the_order(robot, nominal):
     prob = shared_column_problem(nominal, np.array([0.0, 0.0, -60.0, 0.0, 0.0, 0.0]))
-    swapped = QPParams.from_robot(robot, relax_weights={"interaction": 1e4, "posture": 1e6, "com": 1e8})
+    swapped = QPParams.from_robot(
+        robot, relax_weights={"interaction": 1e4, "posture": 1e6, "com": 1e8}
+    )
     qp = WrenchDistributionQP(swapped, "daqp")
     res = qp.solve(prob)
     assert res.ok
@@ -440,7 +479,10 @@ def test_exact_penalty_makes_the_order_strict(robot, nominal):
         res = WrenchDistributionQP(p, backend).solve(prob)
         assert res.ok, backend
         s = dict(zip(TASKS, res.s))
-        assert s["posture"] == pytest.approx(0.0, abs=1e-6) and 0 < s["interaction"] < 1, (backend, s)
+        assert s["posture"] == pytest.approx(0.0, abs=1e-6) and 0 < s["interaction"] < 1, (
+            backend,
+            s,
+        )
         assert s["com"] == pytest.approx(1.0, abs=1e-6), (backend, s)
         assert "com" not in res.relaxed, backend
 
@@ -460,7 +502,9 @@ def test_cut_torque_limits_relax_the_tasks(backend, robot, nominal):
     tau_max = robot.tau_max.copy()
     arms = [i for i, n in enumerate(robot.joint_names) if n.startswith("arm")]
     g_arm = np.abs(nominal.g[6:][arms])
-    tau_max[arms] = 1.2 * g_arm + 0.05  # just above what holding the arms takes (feasible with s = 0)
+    tau_max[arms] = (
+        1.2 * g_arm + 0.05
+    )  # just above what holding the arms takes (feasible with s = 0)
     p = QPParams.from_robot(robot, tau_max=tau_max)
     prob = problem_at(nominal, W)
     res = WrenchDistributionQP(p, backend).solve(prob)
@@ -478,13 +522,17 @@ def com_outside(robot, nominal):
     """The same kinematics with 60 kg hung 1 m in front of the base: the CoM leaves the support
     polygon, so no contact wrench balances gravity even with every task wrench dropped (s = 0)."""
     heavy = pin.Model(robot.model)
-    heavy.inertias[1] = heavy.inertias[1] + pin.Inertia(60.0, np.array([1.0, 0.0, 0.0]), 0.01 * np.eye(3))
+    heavy.inertias[1] = heavy.inertias[1] + pin.Inertia(
+        60.0, np.array([1.0, 0.0, 0.0]), 0.01 * np.eye(3)
+    )
     g = pin.computeGeneralizedGravity(heavy, heavy.createData(), robot.q0).copy()
     return WrenchProblem(nominal.Xi_bal, np.zeros((robot.nv, 3)), g, nominal.R_ws)
 
 
 @pytest.mark.parametrize("backend", ["clarabel", "daqp"])
-def test_infeasible_even_without_tasks_falls_back_to_the_last_certified(backend, params, states, com_outside):
+def test_infeasible_even_without_tasks_falls_back_to_the_last_certified(
+    backend, params, states, com_outside
+):
     qp = WrenchDistributionQP(params, backend)
     good = qp.solve(states[0])
     assert good.ok
@@ -507,7 +555,9 @@ def test_first_step_infeasible_gives_the_safe_default(params, com_outside):
     assert not res.ok and res.fallback
     np.testing.assert_array_equal(res.F_bal, default_F_bal_d(params.mass))
     np.testing.assert_array_equal(res.s, np.zeros(3))
-    expected = np.clip(com_outside.g[6:] - com_outside.Xi_bal[6:] @ res.F_bal, -params.tau_max, params.tau_max)
+    expected = np.clip(
+        com_outside.g[6:] - com_outside.Xi_bal[6:] @ res.F_bal, -params.tau_max, params.tau_max
+    )
     np.testing.assert_allclose(res.tau, expected)
     assert not res.F_bal.flags.writeable, "fallback arrays are shared: read-only"
 
@@ -536,13 +586,16 @@ def test_an_uncertified_answer_is_never_used(backend, params, states, monkeypatc
 # --------------------------------------------------------------------------- bad input
 
 
-@pytest.mark.parametrize("field,value,match", [
-    ("Xi_bal", np.zeros((34, 11)), r"Xi_bal has shape \(34, 11\), expected \(34, 12\)"),
-    ("W", np.zeros((34, 2)), r"W has shape"),
-    ("g", np.zeros(33), r"g has shape"),
-    ("R_ws", np.zeros((3, 3)), r"R_ws has shape"),
-    ("F_bal_d", np.zeros(6), r"F_bal_d has shape"),
-])
+@pytest.mark.parametrize(
+    "field,value,match",
+    [
+        ("Xi_bal", np.zeros((34, 11)), r"Xi_bal has shape \(34, 11\), expected \(34, 12\)"),
+        ("W", np.zeros((34, 2)), r"W has shape"),
+        ("g", np.zeros(33), r"g has shape"),
+        ("R_ws", np.zeros((3, 3)), r"R_ws has shape"),
+        ("F_bal_d", np.zeros(6), r"F_bal_d has shape"),
+    ],
+)
 def test_wrong_shapes_are_refused(field, value, match, params, states):
     prob = states[0]
     kw = dict(Xi_bal=prob.Xi_bal, W=prob.W, g=prob.g, R_ws=prob.R_ws, F_bal_d=None)
@@ -553,13 +606,20 @@ def test_wrong_shapes_are_refused(field, value, match, params, states):
 
 @pytest.mark.filterwarnings("ignore::RuntimeWarning")  # NumPy notes the NaN before we refuse it
 @pytest.mark.parametrize("backend", ["clarabel", "daqp"])
-@pytest.mark.parametrize("field,index", [("Xi_bal", (20, 3)), ("W", (3, 2)), ("g", (7,)),
-                                          ("R_ws", (1, 2, 0)), ("F_bal_d", (4,))])
+@pytest.mark.parametrize(
+    "field,index",
+    [("Xi_bal", (20, 3)), ("W", (3, 2)), ("g", (7,)), ("R_ws", (1, 2, 0)), ("F_bal_d", (4,))],
+)
 @pytest.mark.parametrize("bad", [np.nan, np.inf])
 def test_non_finite_inputs_are_refused(backend, field, index, bad, params, states):
     prob = states[0]
-    kw = dict(Xi_bal=prob.Xi_bal.copy(), W=prob.W.copy(), g=prob.g.copy(), R_ws=prob.R_ws.copy(),
-              F_bal_d=default_F_bal_d(params.mass))
+    kw = dict(
+        Xi_bal=prob.Xi_bal.copy(),
+        W=prob.W.copy(),
+        g=prob.g.copy(),
+        R_ws=prob.R_ws.copy(),
+        F_bal_d=default_F_bal_d(params.mass),
+    )
     kw[field][index] = bad
     qp = WrenchDistributionQP(params, backend)
     with pytest.raises(QPError, match=rf"WrenchProblem\.{field} has 1 NaN/Inf"):
@@ -601,8 +661,12 @@ def test_default_distribution_shares_the_weight(params):
 
 
 def test_optional_yaw_moment_bound(robot, states):
-    p = QPParams.from_robot(robot, contact=ContactModel(f_min=50.0, mu=0.4, px=(-0.08, 0.10),
-                                                        py=(-0.05, 0.05), mu_torsion=0.002))
+    p = QPParams.from_robot(
+        robot,
+        contact=ContactModel(
+            f_min=50.0, mu=0.4, px=(-0.08, 0.10), py=(-0.05, 0.05), mu_torsion=0.002
+        ),
+    )
     for backend in ("clarabel", "daqp"):
         res = WrenchDistributionQP(p, backend).solve(states[3])
         assert res.ok, backend

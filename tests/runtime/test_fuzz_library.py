@@ -24,9 +24,16 @@ from hierbal_cli.runtime import STAMP, GeneratedLibrary
 EXAMPLES = 300
 FILES = ("manifest", "stamp", "library")
 JSON_VALUES = st.recursive(
-    st.none() | st.booleans() | st.integers(-2**40, 2**40) | st.floats(allow_nan=False) | st.text(max_size=8),
-    lambda inner: st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=4), inner, max_size=3),
-    max_leaves=6)
+    st.none()
+    | st.booleans()
+    | st.integers(-(2**40), 2**40)
+    | st.floats(allow_nan=False)
+    | st.text(max_size=8),
+    lambda inner: (
+        st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=4), inner, max_size=3)
+    ),
+    max_leaves=6,
+)
 
 
 @pytest.fixture(scope="module")
@@ -40,7 +47,11 @@ def pristine(lib, tmp_path_factory):
 
 
 def _paths(lib_name: str) -> dict[str, str]:
-    return {"manifest": "gen/manifest.json", "stamp": f"build/{STAMP}", "library": f"build/{lib_name}"}
+    return {
+        "manifest": "gen/manifest.json",
+        "stamp": f"build/{STAMP}",
+        "library": f"build/{lib_name}",
+    }
 
 
 def _json_paths(doc, prefix=()):
@@ -56,7 +67,9 @@ def _json_paths(doc, prefix=()):
 @st.composite
 def corruption(draw, sizes: dict[str, int], docs: dict[str, object]):
     which = draw(st.sampled_from(FILES))
-    kinds = ["truncate", "zero", "flip", "append"] + (["value", "delete"] if which != "library" else [])
+    kinds = ["truncate", "zero", "flip", "append"] + (
+        ["value", "delete"] if which != "library" else []
+    )
     kind = draw(st.sampled_from(kinds))
     n = sizes[which]
     if kind == "truncate":
@@ -76,10 +89,10 @@ def _corrupt(data: bytes, kind: str, arg) -> bytes:
         return data[:arg]
     if kind == "zero":
         a, m = arg
-        return data[:a] + bytes(m) + data[a + m:]
+        return data[:a] + bytes(m) + data[a + m :]
     if kind == "flip":
         a, m = arg
-        return data[:a] + bytes(b ^ 0xFF for b in data[a:a + m]) + data[a + m:]
+        return data[:a] + bytes(b ^ 0xFF for b in data[a : a + m]) + data[a + m :]
     if kind == "append":
         return data + arg
     doc = json.loads(data)
@@ -114,8 +127,11 @@ def _layout(root: Path, pristine_root: Path, lib_name: str) -> dict[str, Path]:
 
 
 def _sizes_and_docs(pristine_root: Path, lib_name: str):
-    files = {"manifest": pristine_root / "manifest.json", "stamp": pristine_root / STAMP,
-             "library": pristine_root / lib_name}
+    files = {
+        "manifest": pristine_root / "manifest.json",
+        "stamp": pristine_root / STAMP,
+        "library": pristine_root / lib_name,
+    }
     sizes = {k: p.stat().st_size for k, p in files.items()}
     docs = {k: json.loads(files[k].read_text()) for k in ("manifest", "stamp")}
     return files, sizes, docs
@@ -128,8 +144,13 @@ def test_every_corrupt_generated_file_is_refused_before_loading(robot, pristine,
     work = tmp_path_factory.mktemp("fuzz")
     paths = _layout(work, root, lib_name)
 
-    @settings(max_examples=EXAMPLES, deadline=None, derandomize=True, database=None,
-              suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+    @settings(
+        max_examples=EXAMPLES,
+        deadline=None,
+        derandomize=True,
+        database=None,
+        suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
+    )
     @given(corruption(sizes, docs))
     def run(case):
         which, kind, arg = case
@@ -150,26 +171,58 @@ def test_every_corrupt_generated_file_is_refused_before_loading(robot, pristine,
     run()
     assert len(seen) > EXAMPLES * 0.8, len(seen)
     assert {"truncate", "zero", "flip", "append", "value", "delete"} <= set(seen)
-    GeneratedLibrary(robot, gen_dir=paths["manifest"].parent, lib_path=paths["library"])  # restored: loads
+    GeneratedLibrary(
+        robot, gen_dir=paths["manifest"].parent, lib_path=paths["library"]
+    )  # restored: loads
 
 
-@pytest.mark.parametrize("which,kind,arg", [("library", "truncate", 300_000), ("library", "zero", (5000, 4000)),
-                                            ("stamp", "truncate", 10), ("stamp", "append", b"}")])
+@pytest.mark.parametrize(
+    "which,kind,arg",
+    [
+        ("library", "truncate", 300_000),
+        ("library", "zero", (5000, 4000)),
+        ("stamp", "truncate", 10),
+        ("stamp", "append", b"}"),
+    ],
+)
 def test_cli_refuses_corrupt_generated_files_in_one_line(lib, tmp_path, which, kind, arg):
     """Through the CLI, in a process of its own, on a build folder of its own (``--build-dir``:
     the shipped model's build goes to ``<dir>/talos``): exit 2, one ``Error:`` line naming the
     command that rebuilds it, nothing written."""
     bd = tmp_path / "bd"
-    shutil.copytree(lib.lib_path.parent, bd / "talos", ignore=shutil.ignore_patterns("CMakeFiles", "*.bin", "*.mjb"))
+    shutil.copytree(
+        lib.lib_path.parent,
+        bd / "talos",
+        ignore=shutil.ignore_patterns("CMakeFiles", "*.bin", "*.mjb"),
+    )
     target = bd / "talos" / (lib.lib_path.name if which == "library" else STAMP)
     target.write_bytes(_corrupt(target.read_bytes(), kind, arg))
     before = sorted(str(p) for p in tmp_path.rglob("*"))
-    res = subprocess.run([sys.executable, "-m", "hierbal_cli.cli.entry", "simulate", "-e", "com-step",
-                          "--duration", "0.01", "--build-dir", str(bd), "--json", "out.json"],
-                         cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    res = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "hierbal_cli.cli.entry",
+            "simulate",
+            "-e",
+            "com-step",
+            "--duration",
+            "0.01",
+            "--build-dir",
+            str(bd),
+            "--json",
+            "out.json",
+        ],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert res.returncode == 2, res.stderr
     lines = res.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("Error: ") and "hierbal codegen" in lines[0], res.stderr
+    assert len(lines) == 1 and lines[0].startswith("Error: ") and "hierbal codegen" in lines[0], (
+        res.stderr
+    )
     assert res.stdout == "" and sorted(str(p) for p in tmp_path.rglob("*")) == before
 
 

@@ -43,7 +43,9 @@ def test_stale_model_refused(robot, lib, tmp_path):
 
 def test_manifest_of_other_sources_refused(robot, lib, tmp_path):
     gen = _copy_gen(robot, tmp_path, lambda m: m.update(hash="0" * 64))
-    with pytest.raises(LibraryError, match=r"built from other sources.*hierbal codegen --model talos"):
+    with pytest.raises(
+        LibraryError, match=r"built from other sources.*hierbal codegen --model talos"
+    ):
         GeneratedLibrary(robot, gen_dir=gen, lib_path=lib.lib_path)
 
 
@@ -53,22 +55,31 @@ def test_other_dimensions_refused(robot, lib, tmp_path):
         GeneratedLibrary(robot, gen_dir=gen, lib_path=lib.lib_path)
 
 
-@pytest.mark.parametrize("raw", [b"\xff\xfe not utf-8", b"[]", b"null", b"{}", b'{"model": "talos"}', b"{trunc"],
-                         ids=["not-utf8", "list", "null", "empty", "incomplete", "truncated"])
+@pytest.mark.parametrize(
+    "raw",
+    [b"\xff\xfe not utf-8", b"[]", b"null", b"{}", b'{"model": "talos"}', b"{trunc"],
+    ids=["not-utf8", "list", "null", "empty", "incomplete", "truncated"],
+)
 def test_corrupt_manifest_refused(robot, lib, tmp_path, raw):
     gen = _copy_gen(robot, tmp_path, raw=raw)
-    with pytest.raises(LibraryError, match=r"(corrupt|another hierbal).*hierbal codegen --model talos"):
+    with pytest.raises(
+        LibraryError, match=r"(corrupt|another hierbal).*hierbal codegen --model talos"
+    ):
         GeneratedLibrary(robot, gen_dir=gen, lib_path=lib.lib_path)
 
 
 def test_manifest_with_wrong_buffer_size_refused(robot, lib, tmp_path):
     """A manifest whose layouts disagree with the library is refused before any buffer is used
     (it used to give a double free)."""
+
     def edit(m):
         m["layouts"]["step"]["size"] -= 10
+
     gen = _copy_gen(robot, tmp_path, edit)
     stamp = json.loads((lib.lib_path.parent / STAMP).read_text())
-    stamp["manifest_sha256"] = file_sha256(gen / "manifest.json")  # as if built from the edited manifest
+    stamp["manifest_sha256"] = file_sha256(
+        gen / "manifest.json"
+    )  # as if built from the edited manifest
     bdir = tmp_path / "build"
     bdir.mkdir()
     shutil.copy2(lib.lib_path, bdir / lib.lib_path.name)
@@ -89,8 +100,14 @@ def _broken_library(lib, tmp_path, how: str) -> Path:
     elif how == "empty":
         target.write_bytes(b"")
     elif how == "foreign":
-        shutil.copy2(next(p for p in (Path("/lib/x86_64-linux-gnu/libm.so.6"), Path("/usr/lib/libm.so.6"))
-                          if p.exists()), target)
+        shutil.copy2(
+            next(
+                p
+                for p in (Path("/lib/x86_64-linux-gnu/libm.so.6"), Path("/usr/lib/libm.so.6"))
+                if p.exists()
+            ),
+            target,
+        )
     shutil.copy2(lib.lib_path.parent / STAMP, bdir / STAMP)
     return target
 
@@ -100,7 +117,9 @@ def test_corrupt_library_refused_before_loading(robot, lib, tmp_path, how):
     """Refused by its SHA-256 against the build stamp, before dlopen (a truncated .so used to
     give a bus error)."""
     target = _broken_library(lib, tmp_path, how)
-    with pytest.raises(LibraryError, match="corrupt or was replaced.*hierbal codegen --model talos"):
+    with pytest.raises(
+        LibraryError, match="corrupt or was replaced.*hierbal codegen --model talos"
+    ):
         GeneratedLibrary(robot, lib_path=target)
 
 
@@ -119,7 +138,6 @@ def test_missing_library_refused(robot, tmp_path):
         GeneratedLibrary(robot, lib_path=tmp_path / "libhierbal_talos.so")
     with pytest.raises(LibraryError, match="no generated code"):
         GeneratedLibrary(robot, gen_dir=tmp_path)
-
 
 
 def test_loading_needs_no_casadi_and_hashes_no_sources(robot, lib, tmp_path):
@@ -141,8 +159,9 @@ bad = [m for m in ('codegen.generate', 'codegen.symbolic', 'codegen.build') if m
 assert not bad, bad
 print('ok')
 """
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False,
-                          cwd=str(tmp_path))
+    proc = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=False, cwd=str(tmp_path)
+    )
     assert proc.returncode == 0 and proc.stdout.strip() == "ok", proc.stderr[-2000:]
     assert np.isfinite(1.0)
 
@@ -153,7 +172,9 @@ def test_loading_waits_for_a_codegen_in_progress(robot, lib):
     ws = workspace(robot)
     loaded = threading.Event()
     with locked_folders((ws.generated, "generated-sources"), (ws.build, "build")):
-        t = threading.Thread(target=lambda: (GeneratedLibrary(robot, ws=ws), loaded.set()), daemon=True)
+        t = threading.Thread(
+            target=lambda: (GeneratedLibrary(robot, ws=ws), loaded.set()), daemon=True
+        )
         t.start()
         time.sleep(0.5)
         assert not loaded.is_set()

@@ -35,8 +35,19 @@ def _near(x: float) -> float:
 
 def _values(r) -> list[float]:
     """Each end of the range, a little inside and outside, NaN and both infinities."""
-    return [r.lo - _near(r.lo), r.lo, r.lo + _near(r.lo), r.hi - _near(r.hi), r.hi, r.hi + _near(r.hi),
-            math.nan, math.inf, -math.inf, -1e300, 1e300]
+    return [
+        r.lo - _near(r.lo),
+        r.lo,
+        r.lo + _near(r.lo),
+        r.hi - _near(r.hi),
+        r.hi,
+        r.hi + _near(r.hi),
+        math.nan,
+        math.inf,
+        -math.inf,
+        -1e300,
+        1e300,
+    ]
 
 
 def _cases(lib) -> list[tuple[str, int, float]]:
@@ -81,8 +92,18 @@ def test_c_and_python_refuse_the_same_single_values(lib):
         seen.add(reasons[c[0]])
         r = lib.contract.param_ranges[field]
         if not r.contains(x):  # a value out of its range is always refused for that field
-            assert c == (reasons.index("nonfinite" if not math.isfinite(x) else "range"), field), (field, x)
-    assert {"none", "nonfinite", "range", "cop_interval", "f_min_weight", "relax_weights"} <= seen, seen
+            assert c == (reasons.index("nonfinite" if not math.isfinite(x) else "range"), field), (
+                field,
+                x,
+            )
+    assert {
+        "none",
+        "nonfinite",
+        "range",
+        "cop_interval",
+        "f_min_weight",
+        "relax_weights",
+    } <= seen, seen
 
 
 def test_c_and_python_agree_on_random_vectors_and_the_cross_checks(lib):
@@ -101,10 +122,18 @@ def test_c_and_python_agree_on_random_vectors_and_the_cross_checks(lib):
     d = lib.params_default
     o = {k: v[0] for k, v in off.items()}
     fmax = lib.contract.f_min_max
-    for edit in ({o["px"]: d[o["px"] + 1], o["px"] + 1: d[o["px"]]}, {o["py"] + 1: d[o["py"]]},
-                 {o["f_min"]: fmax}, {o["f_min"]: fmax * (1 + 1e-12)}, {o["f_min"]: np.nextafter(fmax, np.inf)},
-                 {o["relax_w"] + 1: d[o["relax_w"]]}, {o["relax_w"] + 2: 1.0}, {o["relax_w"] + 2: 1.0 + 1e-12},
-                 {o["Q_sole"] + 3: 1e4}, {o["Q_sole"] + 3: 1e4 - 1e-6}):
+    for edit in (
+        {o["px"]: d[o["px"] + 1], o["px"] + 1: d[o["px"]]},
+        {o["py"] + 1: d[o["py"]]},
+        {o["f_min"]: fmax},
+        {o["f_min"]: fmax * (1 + 1e-12)},
+        {o["f_min"]: np.nextafter(fmax, np.inf)},
+        {o["relax_w"] + 1: d[o["relax_w"]]},
+        {o["relax_w"] + 2: 1.0},
+        {o["relax_w"] + 2: 1.0 + 1e-12},
+        {o["Q_sole"] + 3: 1e4},
+        {o["Q_sole"] + 3: 1e4 - 1e-6},
+    ):
         p = d.copy()
         for k, x in edit.items():
             p[k] = x
@@ -133,7 +162,9 @@ def test_the_step_and_the_core_refuse_what_the_checks_refuse(lib):
         st, bad = ws.core_raw(q, v, ref.ctypes.data, p.ctypes.data, 0)
         if why is None:
             ctx.set_params(p)
-            assert bad == 0 and st in (0, core_codes.index("singular")) and np.isfinite(ws.out).all(), (field, x)
+            assert (
+                bad == 0 and st in (0, core_codes.index("singular")) and np.isfinite(ws.out).all()
+            ), (field, x)
             continue
         with pytest.raises(ControllerError) as exc:
             ctx.set_params(p)
@@ -150,10 +181,13 @@ def test_set_gains_raises_naming_the_value_and_its_range(robot, lib):
     before = ctrl.params.copy()
     cfg = robot.config
     hands = cfg.hand_gains
-    for gains, K_pose, field in ((replace(hands, K=np.array([-1.0, 600, 600])), 10.0, "K_h"),
-                                 (replace(hands, B=np.array([np.nan, 3, 3])), 10.0, "B_h"),
-                                 (replace(hands, e_max=11.0), 10.0, "e_max"),
-                                 (hands, 2e6, "K_pose"), (hands, 0.0, "K_pose")):
+    for gains, K_pose, field in (
+        (replace(hands, K=np.array([-1.0, 600, 600])), 10.0, "K_h"),
+        (replace(hands, B=np.array([np.nan, 3, 3])), 10.0, "B_h"),
+        (replace(hands, e_max=11.0), 10.0, "e_max"),
+        (hands, 2e6, "K_pose"),
+        (hands, 0.0, "K_pose"),
+    ):
         with pytest.raises(ControllerError) as exc:
             ctrl.set_gains(gains, cfg.com_gains, K_pose, cfg.D_pose)
         msg = str(exc.value)
@@ -161,21 +195,32 @@ def test_set_gains_raises_naming_the_value_and_its_range(robot, lib):
         np.testing.assert_array_equal(ctrl.params, before)
     with pytest.raises(ControllerError, match="cond_min"):
         Controller(robot, "int-over-com", lib=lib, cond_min=1.5)
-    ctrl.set_gains(replace(hands, K=np.array([1e6, 1e6, 1e6])), cfg.com_gains, 1e6, cfg.D_pose)  # the closed end
+    ctrl.set_gains(
+        replace(hands, K=np.array([1e6, 1e6, 1e6])), cfg.com_gains, 1e6, cfg.D_pose
+    )  # the closed end
 
 
 #: params field -> (TOML section, key, entry of its list (None: one value for all), the params
 #: entry it gives (None: all)). relax_order is (posture, interaction, com) and relax_w is in TASKS
 #: order (interaction, com, posture): the TOML's third weight is the params' second.
 _TOML = {
-    "K_h": ("gains.hands", "K", None, None), "D_h": ("gains.hands", "D", None, None),
-    "L_h": ("gains.hands", "L", None, None), "B_h": ("gains.hands", "B", None, None),
-    "K_c": ("gains.com", "K", None, None), "D_c": ("gains.com", "D", None, None),
-    "L_c": ("gains.com", "L", None, None), "B_c": ("gains.com", "B", None, None),
-    "K_pose": ("gains.posture", "K", None, None), "D_pose": ("gains.posture", "D", None, None),
-    "e_max": ("gains.hands", "e_max", None, 0), "Q_sole": ("contact", "Q", None, None),
-    "f_min": ("contact", "f_min", None, None), "mu": ("contact", "mu", None, None),
-    "px": ("contact", "px", 0, 0), "py": ("contact", "py", 1, 1), "relax_w": ("qp", "relax_weights", 2, 1),
+    "K_h": ("gains.hands", "K", None, None),
+    "D_h": ("gains.hands", "D", None, None),
+    "L_h": ("gains.hands", "L", None, None),
+    "B_h": ("gains.hands", "B", None, None),
+    "K_c": ("gains.com", "K", None, None),
+    "D_c": ("gains.com", "D", None, None),
+    "L_c": ("gains.com", "L", None, None),
+    "B_c": ("gains.com", "B", None, None),
+    "K_pose": ("gains.posture", "K", None, None),
+    "D_pose": ("gains.posture", "D", None, None),
+    "e_max": ("gains.hands", "e_max", None, 0),
+    "Q_sole": ("contact", "Q", None, None),
+    "f_min": ("contact", "f_min", None, None),
+    "mu": ("contact", "mu", None, None),
+    "px": ("contact", "px", 0, 0),
+    "py": ("contact", "py", 1, 1),
+    "relax_w": ("qp", "relax_weights", 2, 1),
 }
 
 
@@ -200,23 +245,35 @@ def test_the_toml_schema_refuses_the_same_values(lib):
             o, n = off[field]
             p = lib.params_default.copy()
             if p_entry is None:
-                p[o:o + n] = x
+                p[o : o + n] = x
             else:
                 p[o + p_entry] = x
             code, _ = lib.check_params(p)
-            refused = reasons[code] in (("nonfinite", "range", "cop_interval") if field in ("px", "py")
-                                        else ("nonfinite", "range"))
+            refused = reasons[code] in (
+                ("nonfinite", "range", "cop_interval")
+                if field in ("px", "py")
+                else ("nonfinite", "range")
+            )
             try:
                 walk(doc, SCHEMA, Path("talos.toml"))
                 toml_refused = False
             except ConfigError as exc:
                 toml_refused = True
                 assert f"[{section}] {key}" in str(exc), str(exc)
-            assert toml_refused == refused, f"{field} = {x}: TOML {toml_refused}, params {reasons[code]}"
+            assert toml_refused == refused, (
+                f"{field} = {x}: TOML {toml_refused}, params {reasons[code]}"
+            )
 
 
-@pytest.mark.parametrize("line,new", [("mu = 0.4 ", "mu = nan "), ("f_min = 50.0 ", "f_min = inf "),
-                                      ("K = 10.0 ", "K = -inf "), ("e_max = 0.15 ", "e_max = 10.000001 ")])
+@pytest.mark.parametrize(
+    "line,new",
+    [
+        ("mu = 0.4 ", "mu = nan "),
+        ("f_min = 50.0 ", "f_min = inf "),
+        ("K = 10.0 ", "K = -inf "),
+        ("e_max = 0.15 ", "e_max = 10.000001 "),
+    ],
+)
 def test_the_toml_loader_refuses_nan_inf_and_out_of_range_text(tmp_path, line, new):
     assert line in TALOS_TEXT
     path = tmp_path / "talos.toml"
@@ -234,7 +291,11 @@ def test_the_toml_loader_and_the_checks_agree_on_the_cross_checks(robot, lib, tm
     for f_min, refused in ((fmax, False), (np.nextafter(fmax, np.inf), True), (fmax * 1.01, True)):
         p = lib.params_default.copy()
         p[off["f_min"][0]] = f_min
-        assert (lib.check_params(p)[0] != 0) == refused == (params_refusal(lib.contract, p) is not None)
+        assert (
+            (lib.check_params(p)[0] != 0)
+            == refused
+            == (params_refusal(lib.contract, p) is not None)
+        )
         cfg2 = replace(cfg, contact=replace(cfg.contact, f_min=float(f_min)))
         if refused:
             with pytest.raises(ConfigError, match="cannot be met"):
@@ -242,13 +303,23 @@ def test_the_toml_loader_and_the_checks_agree_on_the_cross_checks(robot, lib, tm
         else:
             check_feasible(robot.model, robot.q0, robot.frame_ids, cfg2)
     o = off["relax_w"][0]
-    for toml_w, params_w in (([1e4, 1e4, 1e8], [1e4, 1e8, 1e4]), ([0.5, 1e6, 1e8], [1e6, 1e8, 0.5])):
+    for toml_w, params_w in (
+        ([1e4, 1e4, 1e8], [1e4, 1e8, 1e4]),
+        ([0.5, 1e6, 1e8], [1e6, 1e8, 0.5]),
+    ):
         p = lib.params_default.copy()
-        p[o:o + 3] = params_w  # TASKS order: interaction, com, posture
-        assert lib.check_params(p) == (lib.contract.params_refusals.index("relax_weights"), "relax_w")
+        p[o : o + 3] = params_w  # TASKS order: interaction, com, posture
+        assert lib.check_params(p) == (
+            lib.contract.params_refusals.index("relax_weights"),
+            "relax_w",
+        )
         path = tmp_path / "talos.toml"
-        path.write_text(TALOS_TEXT.replace("relax_weights = [1e4, 1e6, 1e8]",
-                                           f"relax_weights = [{', '.join(repr(w) for w in toml_w)}]"))
+        path.write_text(
+            TALOS_TEXT.replace(
+                "relax_weights = [1e4, 1e6, 1e8]",
+                f"relax_weights = [{', '.join(repr(w) for w in toml_w)}]",
+            )
+        )
         with pytest.raises(ConfigError, match="relax_weights"):
             parse_config(path)
 
@@ -271,8 +342,9 @@ def test_a_context_of_another_model_is_refused(lib):
         ref, out = lib.references_at(q), np.zeros(lib.layouts["step"]["size"])
         status = lib._step(ctx, q.ctypes.data, v.ctypes.data, ref.ctypes.data, out.ctypes.data)
         assert status == lib.contract.status_codes["bad_input"] and not out.any()
-        assert lib._set_params(ctx, lib.params_default.ctypes.data) == lib.contract.params_refusals.index(
-            "null_pointer")
+        assert lib._set_params(
+            ctx, lib.params_default.ctypes.data
+        ) == lib.contract.params_refusals.index("null_pointer")
         assert lib._set_variant(ctx, 0) == 1
     finally:
         other._free(ctx)
@@ -294,19 +366,19 @@ def _random_accepted(lib, rng) -> np.ndarray:
             x = 10 ** rng.uniform(np.log10(lo), np.log10(r.hi), n)
         else:
             x = rng.uniform(r.lo, r.hi, n)
-        p[o:o + n] = np.clip(x, np.nextafter(r.lo, np.inf) if r.lo_open else r.lo, r.hi)
+        p[o : o + n] = np.clip(x, np.nextafter(r.lo, np.inf) if r.lo_open else r.lo, r.hi)
     for field in ("px", "py"):
         o, _ = off[field]
-        p[o:o + 2] = np.sort(p[o:o + 2])
+        p[o : o + 2] = np.sort(p[o : o + 2])
         if p[o] == p[o + 1]:  # pragma: no cover - a draw of probability zero
             p[o + 1] = np.nextafter(p[o], np.inf)
     if "f_min" in drawn:
         p[off["f_min"][0]] = rng.uniform(0.0, lib.contract.f_min_max)
     oq, nq = off["Q_sole"]
     o, n = off["relax_w"]
-    q_max = p[oq:oq + nq].max()
+    q_max = p[oq : oq + nq].max()
     if "relax_w" in drawn or "Q_sole" in drawn:
-        p[o:o + n] = q_max * 10 ** rng.uniform(0.1, np.log10(1e12 / q_max), n)
+        p[o : o + n] = q_max * 10 ** rng.uniform(0.1, np.log10(1e12 / q_max), n)
     return p
 
 

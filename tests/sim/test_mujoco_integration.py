@@ -25,8 +25,13 @@ def test_standing_10_s(robot, lib, hierarchy, monkeypatch):
     from hierbal_cli.sim import experiments as ex
 
     monkeypatch.setattr(ex.Profile, "references", lambda self, t, refs: None)  # no command input
-    res = run_simulation(robot, "com-step", hierarchy,
-                         SimOptions(plant="mujoco", backend="daqp", duration=10.0), lib=lib)
+    res = run_simulation(
+        robot,
+        "com-step",
+        hierarchy,
+        SimOptions(plant="mujoco", backend="daqp", duration=10.0),
+        lib=lib,
+    )
     assert not res.fell
     assert res.counts["contact_violations"] == 0, "slip, lift-off or CoP outside the sole"
     assert res.metrics["com_pos_err_max"] < 1e-3 and res.metrics["hand_pos_err_max"] < 1e-3
@@ -35,20 +40,45 @@ def test_standing_10_s(robot, lib, hierarchy, monkeypatch):
 @pytest.mark.parametrize("experiment", list(EXPERIMENTS))
 def test_experiments_run_on_mujoco(robot, lib, experiment):
     for h in HIERARCHIES:
-        res = run_simulation(robot, experiment, h, SimOptions(plant="mujoco", backend="daqp", duration=0.5),
-                             lib=lib)
+        res = run_simulation(
+            robot, experiment, h, SimOptions(plant="mujoco", backend="daqp", duration=0.5), lib=lib
+        )
         assert not res.fell and np.isfinite(res.series["tau"]).all(), f"{experiment}/{h}"
 
 
 def test_cli_mujoco(lib, tmp_path):
     js = tmp_path / "m.json"
-    r = run("-q", "simulate", "-e", "hand-step", "--plant", "mujoco", "--backend", "daqp", "--duration", "0.3",
-            "--json", str(js))
+    r = run(
+        "-q",
+        "simulate",
+        "-e",
+        "hand-step",
+        "--plant",
+        "mujoco",
+        "--backend",
+        "daqp",
+        "--duration",
+        "0.3",
+        "--json",
+        str(js),
+    )
     assert r.exit_code == 0, r.output
     d = json.loads(js.read_text())
     assert d["fell"] is False and d["time_of_fall"] is None and d["options"]["plant"] == "mujoco"
-    r = run("-q", "experiments", "--out", str(tmp_path / "e"), "--plant", "mujoco", "--backend", "daqp",
-            "--duration-scale", "0.05", "-e", "com-step")
+    r = run(
+        "-q",
+        "experiments",
+        "--out",
+        str(tmp_path / "e"),
+        "--plant",
+        "mujoco",
+        "--backend",
+        "daqp",
+        "--duration-scale",
+        "0.05",
+        "-e",
+        "com-step",
+    )
     assert r.exit_code == 0, r.output
     rep = json.loads((tmp_path / "e" / "report.json").read_text())
     assert set(rep["findings_by_plant"]) == {"rigid", "mujoco"}
@@ -62,10 +92,19 @@ def test_push_topples_and_is_reported(robot, lib, monkeypatch):
     from hierbal_cli.sim import experiments as ex
 
     def push(self, t):
-        return {robot.config.hip: np.array([400.0, 0.0, 0.0, 0.0, 0.0, 0.0])} if 0.1 <= t < 0.5 else None
+        return (
+            {robot.config.hip: np.array([400.0, 0.0, 0.0, 0.0, 0.0, 0.0])}
+            if 0.1 <= t < 0.5
+            else None
+        )
 
     monkeypatch.setattr(ex.Profile, "external", push)
-    res = run_simulation(robot, "com-step", "int-over-com", SimOptions(plant="mujoco", backend="daqp", duration=3.0),
-                         lib=lib)
+    res = run_simulation(
+        robot,
+        "com-step",
+        "int-over-com",
+        SimOptions(plant="mujoco", backend="daqp", duration=3.0),
+        lib=lib,
+    )
     assert res.fell and 0.1 < res.time_of_fall < 3.0
     assert res.sim_time_s < 3.0 and res.summary()["fell"] is True

@@ -59,7 +59,9 @@ def random_state(model, rng, base_height=1.0):
     lo, hi = model.lowerPositionLimit.copy(), model.upperPositionLimit.copy()
     lo[:3], hi[:3] = (-1.0, -1.0, base_height - 0.3), (1.0, 1.0, base_height + 0.3)
     lo[3:7], hi[3:7] = -1.0, 1.0
-    pin.seed(int(rng.integers(2**31)))  # pin.randomConfiguration draws from Pinocchio's own generator
+    pin.seed(
+        int(rng.integers(2**31))
+    )  # pin.randomConfiguration draws from Pinocchio's own generator
     q = pin.randomConfiguration(model, lo, hi)
     v = rng.uniform(-1.0, 1.0, model.nv)
     return q, v
@@ -115,8 +117,10 @@ def test_state_mapping_matches_pinocchio_poses_and_velocities(robot, plant):
         mujoco.mj_forward(m, d)
         pin.forwardKinematics(model, data, q, v)
         pin.updateFramePlacements(model, data)
-        targets = [(robot.frame_ids[k], mujoco.mjtObj.mjOBJ_SITE, s, d.site_xpos, d.site_xmat)
-                   for k, s in zip(("sole_l", "sole_r"), plant.sole_site_ids)]
+        targets = [
+            (robot.frame_ids[k], mujoco.mjtObj.mjOBJ_SITE, s, d.site_xpos, d.site_xmat)
+            for k, s in zip(("sole_l", "sole_r"), plant.sole_site_ids)
+        ]
         targets.append(
             (model.getFrameId(HAND), mujoco.mjtObj.mjOBJ_XBODY, hand_body, d.xpos, d.xmat)
         )

@@ -149,8 +149,9 @@ def test_contact_wrenches_match_independent_kkt(robot, seed):
     q, v = plant.q, plant.v
     s = plant.step(tau)
     tau_full = np.concatenate([np.zeros(6), tau])
-    ddq, F = kkt_reference(plant.model, q, v, tau_full, sole_ids(robot), plant.contact_placements,
-                           *plant.baumgarte)
+    ddq, F = kkt_reference(
+        plant.model, q, v, tau_full, sole_ids(robot), plant.contact_placements, *plant.baumgarte
+    )
     assert np.abs(plant.drift(q)).max() > 1e-9, "the check needs a non-zero drift"
     scale = max(1.0, np.abs(F).max())
     assert np.abs(s.F_sole - F).max() < 1e-8 * scale, f"seed {seed}: wrench mismatch"
@@ -161,8 +162,9 @@ def test_contact_wrenches_match_independent_kkt(robot, seed):
     pin.framesForwardKinematics(plant.model, data, q)
     for i, fid in enumerate(sole_ids(robot)):
         R = data.oMf[fid].rotation
-        np.testing.assert_allclose(s.F_world[i], np.concatenate([R @ F[i, :3], R @ F[i, 3:]]),
-                                   atol=1e-8 * scale)
+        np.testing.assert_allclose(
+            s.F_world[i], np.concatenate([R @ F[i, :3], R @ F[i, 3:]]), atol=1e-8 * scale
+        )
     np.testing.assert_allclose(s.drift, plant.drift(q), atol=1e-14)
 
 
@@ -215,15 +217,24 @@ def test_external_hand_force_satisfies_newton_euler(robot):
     A_g = pin.computeCentroidalMap(model, data, q)
     c = data.com[0]
     pin.framesForwardKinematics(model, data, q)
-    moment = sum(np.cross(data.oMf[f].translation - c, s.F_world[i, :3]) + s.F_world[i, 3:]
-                 for i, f in enumerate(sole_ids(robot)))
+    moment = sum(
+        np.cross(data.oMf[f].translation - c, s.F_world[i, :3]) + s.F_world[i, 3:]
+        for i, f in enumerate(sole_ids(robot))
+    )
     moment = moment + np.cross(data.oMf[model.getFrameId(HAND)].translation - c, w[:3]) + w[3:]
     np.testing.assert_allclose(moment, A_g[3:] @ ddq, atol=1e-6)
     # Equal to the generalized force J_extᵀ w on the KKT reference.
     J = pin.computeFrameJacobian(model, data, q, model.getFrameId(HAND), LWA)
     tau_full = np.concatenate([np.zeros(6), tau]) + J.T @ w
-    ddq_ref, F_ref = kkt_reference(model, q, np.zeros(model.nv), tau_full, sole_ids(robot),
-                                   plant.contact_placements, *plant.baumgarte)
+    ddq_ref, F_ref = kkt_reference(
+        model,
+        q,
+        np.zeros(model.nv),
+        tau_full,
+        sole_ids(robot),
+        plant.contact_placements,
+        *plant.baumgarte,
+    )
     assert np.abs(s.F_sole - F_ref).max() < 1e-6
     assert np.abs(ddq - ddq_ref).max() < 1e-6
     # With torques that also hold the load (computed with τ_ext = J_extᵀ w), the robot stays at
@@ -243,8 +254,12 @@ def expected_flags(F, c, tol=1e-6):
     ft = np.hypot(F[:, 0], F[:, 1])
     px, py = -F[:, 4] / fz, F[:, 3] / fz
     inside = (fz > 0) & (px >= c.px[0]) & (px <= c.px[1]) & (py >= c.py[0]) & (py <= c.py[1])
-    return {"lift_off": fz < -tol, "slip": ft > c.mu * fz + tol, "cop_outside": ~inside,
-            "below_f_min": fz < c.f_min - tol}
+    return {
+        "lift_off": fz < -tol,
+        "slip": ft > c.mu * fz + tol,
+        "cop_outside": ~inside,
+        "below_f_min": fz < c.f_min - tol,
+    }
 
 
 def internal_pair(model, q, fids, delta_left):
@@ -271,8 +286,11 @@ HALF = 0.5 * 90.27 * 9.81  # N, about half the weight of Talos
         ("balanced", [0, 0, 0, 0, 0, 0], {}),
         ("cop_toe_heel", [0, 0, 0, 0, -0.16 * HALF, 0], {"cop_outside": [1, 1]}),
         ("cop_side", [0, 0, 0, 0.10 * HALF, 0, 0], {"cop_outside": [1, 1]}),
-        ("lift", [0, 0, -HALF - 30, 0, 0, 0],
-         {"lift_off": [1, 0], "below_f_min": [1, 0], "cop_outside": [1, 1], "slip": [1, 0]}),
+        (
+            "lift",
+            [0, 0, -HALF - 30, 0, 0, 0],
+            {"lift_off": [1, 0], "below_f_min": [1, 0], "cop_outside": [1, 1], "slip": [1, 0]},
+        ),
         ("light", [0, 0, -HALF + 25, 0, 0, 0], {"below_f_min": [1, 0], "cop_outside": [1, 1]}),
         ("slip", [0.6 * HALF, 0, 0, 0, 0, 0], {"slip": [1, 1]}),
     ],
@@ -282,8 +300,9 @@ def test_violation_detection(robot, case, delta_left, flagged):
     plant = RigidContactPlant(robot)
     fids = sole_ids(robot)
     F_bal, _ = static_forces(plant.model, robot.q0, fids)
-    F, tau = static_forces(plant.model, robot.q0, fids,
-                           F_bal + internal_pair(plant.model, robot.q0, fids, delta_left))
+    F, tau = static_forces(
+        plant.model, robot.q0, fids, F_bal + internal_pair(plant.model, robot.q0, fids, delta_left)
+    )
     s = plant.step(tau)
     assert np.abs(s.F_sole - F).max() < 1e-6, case
     want = {k: np.array(flagged.get(k, [0, 0]), bool) for k in VIOLATION_KEYS}
@@ -310,9 +329,16 @@ def test_viscous_and_coulomb_friction_match_linearly_implicit_reference(robot):
     tau_f = -b * dth - c * np.tanh(dth / vs)
     D = b + c / vs / np.cosh(dth / vs) ** 2  # −∂τ_f/∂θ̇
     np.testing.assert_allclose(s.tau_friction, tau_f, atol=1e-12)
-    ddq, F = kkt_reference(plant.model, q, v, np.concatenate([np.zeros(6), tau + tau_f]),
-                           sole_ids(robot), plant.contact_placements, *plant.baumgarte,
-                           extra_armature=np.concatenate([np.zeros(6), h * D]))
+    ddq, F = kkt_reference(
+        plant.model,
+        q,
+        v,
+        np.concatenate([np.zeros(6), tau + tau_f]),
+        sole_ids(robot),
+        plant.contact_placements,
+        *plant.baumgarte,
+        extra_armature=np.concatenate([np.zeros(6), h * D]),
+    )
     assert np.abs(s.ddq - ddq).max() < 1e-6
     assert np.abs(s.F_sole - F).max() < 1e-6
     # The plant's model keeps its physical armature outside step() (energy uses it).
@@ -383,19 +409,24 @@ def test_mass_scale(robot):
         RigidContactPlant(robot, com_offset=(1e300, 0, 0))
 
 
-@pytest.mark.parametrize("friction", [[0.5], np.array([0.5, 0.6]), 1 + 0j, object(), 10**400, "0.5", True, 0.0])
+@pytest.mark.parametrize(
+    "friction", [[0.5], np.array([0.5, 0.6]), 1 + 0j, object(), 10**400, "0.5", True, 0.0]
+)
 def test_rigid_friction_is_a_positive_number(robot, friction):
     with pytest.raises(PlantError, match="friction"):
         RigidContactPlant(robot, friction=friction)
 
 
-@pytest.mark.parametrize("external, words", [
-    ({"torso_2_link": [10**400, 0, 0, 0, 0, 0]}, "finite (6,) wrench"),
-    ({"torso_2_link": ["1"] * 6}, "text"),
-    ({"torso_2_link": [1j, 0, 0, 0, 0, 0]}, "complex"),
-    ({"universe": [1, 0, 0, 0, 0, 0]}, "fixed to the world"),
-    ({True: [1, 0, 0, 0, 0, 0]}, "is not in the model"),
-])
+@pytest.mark.parametrize(
+    "external, words",
+    [
+        ({"torso_2_link": [10**400, 0, 0, 0, 0, 0]}, "finite (6,) wrench"),
+        ({"torso_2_link": ["1"] * 6}, "text"),
+        ({"torso_2_link": [1j, 0, 0, 0, 0, 0]}, "complex"),
+        ({"universe": [1, 0, 0, 0, 0, 0]}, "fixed to the world"),
+        ({True: [1, 0, 0, 0, 0, 0]}, "is not in the model"),
+    ],
+)
 def test_rigid_external_wrenches_refused(robot, external, words):
     plant = RigidContactPlant(robot)
     with pytest.raises(PlantError, match=re.escape(words)):
@@ -473,10 +504,23 @@ def test_report_fields_are_each_steps_own_and_match_when_read_late(robot):
     for _ in range(5):
         starts.append(a.q)
         s = a.step(tau)
-        now.append({k: np.copy(getattr(s, k)) for k in ("F_sole", "F_world", "cop_world", "cop_sole",
-                                                         "drift", "tau_friction", "ddq", "at_limit",
-                                                         "tau_limit")}
-                   | {"violations": {k: f.copy() for k, f in s.violations.items()}})
+        now.append(
+            {
+                k: np.copy(getattr(s, k))
+                for k in (
+                    "F_sole",
+                    "F_world",
+                    "cop_world",
+                    "cop_sole",
+                    "drift",
+                    "tau_friction",
+                    "ddq",
+                    "at_limit",
+                    "tau_limit",
+                )
+            }
+            | {"violations": {k: f.copy() for k, f in s.violations.items()}}
+        )
         late.append(b.step(tau))
     for k, (want, s, q0) in enumerate(zip(now, late, starts)):
         for key, val in want.items():
@@ -487,13 +531,20 @@ def test_report_fields_are_each_steps_own_and_match_when_read_late(robot):
             else:
                 np.testing.assert_array_equal(getattr(s, key), val, err_msg=f"step {k}: {key}")
         F = s.F_sole
-        np.testing.assert_array_equal(s.cop_sole, np.column_stack([-F[:, 4] / F[:, 2], F[:, 3] / F[:, 2]]))
+        np.testing.assert_array_equal(
+            s.cop_sole, np.column_stack([-F[:, 4] / F[:, 2], F[:, 3] / F[:, 2]])
+        )
         pin.framesForwardKinematics(robot.model, data, q0)
         for i, fid in enumerate(sole_ids(robot)):
             X = data.oMf[fid]
-            np.testing.assert_allclose(s.cop_world[i], X.act(np.array([*s.cop_sole[i], 0.0])), atol=1e-12)
-            np.testing.assert_allclose(s.F_world[i], np.concatenate([X.rotation @ F[i, :3], X.rotation @ F[i, 3:]]),
-                                       atol=1e-9)
+            np.testing.assert_allclose(
+                s.cop_world[i], X.act(np.array([*s.cop_sole[i], 0.0])), atol=1e-12
+            )
+            np.testing.assert_allclose(
+                s.F_world[i],
+                np.concatenate([X.rotation @ F[i, :3], X.rotation @ F[i, 3:]]),
+                atol=1e-9,
+            )
         np.testing.assert_allclose(s.drift, a.drift(q0), atol=1e-14)
         assert s.violated == any(s.violations[f].any() for f in ("lift_off", "slip", "cop_outside"))
     assert now[0]["at_limit"][j] and now[0]["tau_limit"][j] < 0, "the stop acts at first"
@@ -531,8 +582,14 @@ class Posture:
         p = self.plant
         T, V = p.energy()
         th = p.q[7:]
-        return (T + V - self.tau0 @ th - self.extra * th[self.j]
-                + 0.5 * self.kp @ (th - self.theta_ref) ** 2 + p.limit_energy())
+        return (
+            T
+            + V
+            - self.tau0 @ th
+            - self.extra * th[self.j]
+            + 0.5 * self.kp @ (th - self.theta_ref) ** 2
+            + p.limit_energy()
+        )
 
     def run(self, steps):
         """(E (steps + 1,), θ_j, θ̇_j (steps,) after each step, the PlantSteps)."""
@@ -553,7 +610,9 @@ def test_joint_limit_torque_matches_linearly_implicit_reference(robot):
     plant = RigidContactPlant(robot, viscous_friction=b)
     names = robot.joint_names
     cases = {  # joint: (signed penetration [rad], θ̇ [rad/s])
-        ELBOW: (0.01, 0.5), "arm_left_2_joint": (-0.005, 0.3), "arm_right_4_joint": (0.003, 0.0),
+        ELBOW: (0.01, 0.5),
+        "arm_left_2_joint": (-0.005, 0.3),
+        "arm_right_4_joint": (0.003, 0.0),
     }
     rng = np.random.default_rng(13)
     q, v = random_state(robot, rng, dq=0.02, dv=0.1)
@@ -575,8 +634,16 @@ def test_joint_limit_torque_matches_linearly_implicit_reference(robot):
     extra[6:] = h * b
     extra[6 + idx] += h * d_on
     tau_full = np.concatenate([np.zeros(6), tau - b * dth + tau_lim])
-    ddq, F = kkt_reference(plant.model, q, v, tau_full, sole_ids(robot), plant.contact_placements,
-                           *plant.baumgarte, extra_armature=extra)
+    ddq, F = kkt_reference(
+        plant.model,
+        q,
+        v,
+        tau_full,
+        sole_ids(robot),
+        plant.contact_placements,
+        *plant.baumgarte,
+        extra_armature=extra,
+    )
     assert np.abs(s.ddq - ddq).max() < 1e-6
     assert np.abs(s.F_sole - F).max() < 1e-6
     want = tau_lim.copy()
@@ -589,8 +656,9 @@ def test_joint_limit_torque_matches_linearly_implicit_reference(robot):
     M = mass_matrix(plant.model, plant.model.createData(), robot.q0)
     I_min, M_jj = 1.0 / np.diag(np.linalg.inv(M))[6:], np.diag(M)[6:]
     np.testing.assert_allclose(plant.limit_stiffness, I_min * (0.2 / h) ** 2, rtol=1e-12)
-    np.testing.assert_allclose(plant.limit_damping, 2 * np.sqrt(plant.limit_stiffness * M_jj),
-                               rtol=1e-12)
+    np.testing.assert_allclose(
+        plant.limit_damping, 2 * np.sqrt(plant.limit_stiffness * M_jj), rtol=1e-12
+    )
 
 
 def test_constant_torque_stops_at_the_limit_and_the_release_gains_no_energy(robot):
@@ -668,7 +736,9 @@ def test_inside_the_limits_the_stops_change_nothing(robot):
     """joint_limits=True and False give bit-identical steps while no joint reaches a limit."""
     rng = np.random.default_rng(17)
     q, v = random_state(robot, rng, dq=0.05, dv=0.3)
-    plants = [RigidContactPlant(robot, joint_limits=on, viscous_friction=0.5) for on in (True, False)]
+    plants = [
+        RigidContactPlant(robot, joint_limits=on, viscous_friction=0.5) for on in (True, False)
+    ]
     _, tau = hold_torques(plants[0], robot)
     for p in plants:
         p.reset(q, v)
@@ -683,7 +753,9 @@ def test_inside_the_limits_the_stops_change_nothing(robot):
     assert ((th > plants[0].lower_limit) & (th < plants[0].upper_limit)).all()
 
 
-@pytest.mark.parametrize("index, value, words", [(0, 1e300, "q is out of range"), (7, 1e3, "q is out of range")])
+@pytest.mark.parametrize(
+    "index, value, words", [(0, 1e300, "q is out of range"), (7, 1e3, "q is out of range")]
+)
 def test_reset_far_outside_the_controllers_limits_is_refused(robot, index, value, words):
     plant = RigidContactPlant(robot)
     q = robot.q0.copy()

@@ -24,20 +24,23 @@ def test_parse_push():
     assert p.active(1.0) and p.active(1.0999) and not p.active(1.1) and not p.active(0.99)
 
 
-@pytest.mark.parametrize("text, words", [
-    ("base_link,1,2,3", "FRAME,FX,FY,FZ,T0,DURATION"),
-    (",1,2,3,0,1", "FRAME,FX,FY,FZ,T0,DURATION"),
-    ("base_link,a,0,0,0,1", "must be numbers"),
-    ("base_link,inf,0,0,0,1", "finite"),
-    ("base_link,1,0,0,nan,1", "finite"),
-    ("base_link,1,0,0,0,0", "0 s < duration"),
-    ("base_link,1,0,0,-1,1", "0 s <= t0"),
-    ("base_link,1,0,0,0,601", "duration <= 600 s"),
-    ("base_link,1e6,0,0,0,1", "above 100000 N"),
-    ("base_link,\u0661,0,0,0,1", "ASCII digits"),
-    ("base_link, 1,0,0,0,1", "ASCII digits"),
-    ("base_link,1_0,0,0,0,1", "ASCII digits"),
-])
+@pytest.mark.parametrize(
+    "text, words",
+    [
+        ("base_link,1,2,3", "FRAME,FX,FY,FZ,T0,DURATION"),
+        (",1,2,3,0,1", "FRAME,FX,FY,FZ,T0,DURATION"),
+        ("base_link,a,0,0,0,1", "must be numbers"),
+        ("base_link,inf,0,0,0,1", "finite"),
+        ("base_link,1,0,0,nan,1", "finite"),
+        ("base_link,1,0,0,0,0", "0 s < duration"),
+        ("base_link,1,0,0,-1,1", "0 s <= t0"),
+        ("base_link,1,0,0,0,601", "duration <= 600 s"),
+        ("base_link,1e6,0,0,0,1", "above 100000 N"),
+        ("base_link,\u0661,0,0,0,1", "ASCII digits"),
+        ("base_link, 1,0,0,0,1", "ASCII digits"),
+        ("base_link,1_0,0,0,0,1", "ASCII digits"),
+    ],
+)
 def test_parse_push_refuses(text, words):
     with pytest.raises(SimulationError, match=words):
         parse_push(text)
@@ -50,7 +53,9 @@ def test_unknown_frame_refused_with_hint(robot):
 
 def test_schedule_adds_pushes_to_the_loads(robot):
     hand = robot.config.hands[1]
-    s = PushSchedule(robot, [Push(hand, (0, 0, -5), 0.1, 0.2), Push("base_link", (10, 0, 0), 0.0, 0.05)])
+    s = PushSchedule(
+        robot, [Push(hand, (0, 0, -5), 0.1, 0.2), Push("base_link", (10, 0, 0), 0.0, 0.05)]
+    )
     load = {hand: np.array([0, 0, -14.7, 0, 0, 0.0])}
     out = s.external(0.15, load)
     assert out[hand].tolist() == [0, 0, -19.7, 0, 0, 0] and "base_link" not in out
@@ -61,7 +66,9 @@ def test_schedule_adds_pushes_to_the_loads(robot):
 
 def test_push_series_and_response(robot, lib):
     push = Push("base_link", (80.0, 0.0, 0.0), 0.2, 0.1)
-    r = run_simulation(robot, "stand", "int-over-com", SimOptions(duration=0.5, pushes=(push,)), lib=lib)
+    r = run_simulation(
+        robot, "stand", "int-over-com", SimOptions(duration=0.5, pushes=(push,)), lib=lib
+    )
     S = r.series
     on = (S["t"] >= 0.2 - 1e-9) & (S["t"] < 0.3 - 1e-9)
     assert np.all(S["push_force"][on] == [80.0, 0.0, 0.0]) and not np.any(S["push_force"][~on])
@@ -69,8 +76,9 @@ def test_push_series_and_response(robot, lib):
     data = robot.model.createData()
     k = int(np.flatnonzero(on)[3])
     pin.framesForwardKinematics(robot.model, data, S["q"][k])
-    np.testing.assert_allclose(S["push_point"][k], data.oMf[robot.model.getFrameId("base_link")].translation,
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        S["push_point"][k], data.oMf[robot.model.getFrameId("base_link")].translation, atol=1e-12
+    )
     assert S["com"][-1, 0] - S["com"][0, 0] > 1e-3  # pushed forward
     assert r.summary()["pushes"] == [push.as_dict()]
     json.dumps(r.summary())
@@ -135,12 +143,27 @@ def test_simulate_cli_push(tmp_path):
     from hierbal_cli.cli.main import cli
 
     out = tmp_path / "run.json"
-    res = CliRunner().invoke(cli, ["-q", "simulate", "-e", "stand", "--duration", "0.3", "--push",
-                                   "base_link,50,0,0,0.1,0.1", "--json", str(out)])
+    res = CliRunner().invoke(
+        cli,
+        [
+            "-q",
+            "simulate",
+            "-e",
+            "stand",
+            "--duration",
+            "0.3",
+            "--push",
+            "base_link,50,0,0,0.1,0.1",
+            "--json",
+            str(out),
+        ],
+    )
     assert res.exit_code == 0, res.output
     assert json.loads(out.read_text())["pushes"][0]["force"] == [50.0, 0.0, 0.0]
     bad = tmp_path / "bad.json"
-    res = CliRunner().invoke(cli, ["simulate", "-e", "stand", "--push", "nowhere,1,0,0,0,1", "--json", str(bad)])
+    res = CliRunner().invoke(
+        cli, ["simulate", "-e", "stand", "--push", "nowhere,1,0,0,0,1", "--json", str(bad)]
+    )
     assert res.exit_code == 2 and "Error: push frame 'nowhere'" in res.output and not bad.exists()
     assert issubclass(SimulationError, HierbalError)
 
@@ -154,8 +177,11 @@ def test_pushes_drawn_in_the_recording(robot, lib, tmp_path):
     r = run_simulation(robot, "stand", "int-over-com", opts, lib=lib)
     path = tmp_path / "push.rrd"
     write_rrd(path, robot, [r], decimate_3d=10)
-    rows = sum(c.num_rows for c in RrdReader(path).stream().to_chunks()
-               if c.entity_path.endswith("/loads/push") and not c.is_static)
+    rows = sum(
+        c.num_rows
+        for c in RrdReader(path).stream().to_chunks()
+        if c.entity_path.endswith("/loads/push") and not c.is_static
+    )
     assert rows == 30  # one row per 3D frame, an arrow on the 10 frames of the push
 
 

@@ -12,8 +12,21 @@ def test_bench_sweep_smoke(tmp_path):
     from hierbal_cli.cli.main import cli
 
     out = tmp_path / "bench.json"
-    res = CliRunner().invoke(cli, ["-q", "bench", "--sweep", "3", "--sweep-duration", "0.2", "--repeats", "1",
-                                   "--json", str(out)])
+    res = CliRunner().invoke(
+        cli,
+        [
+            "-q",
+            "bench",
+            "--sweep",
+            "3",
+            "--sweep-duration",
+            "0.2",
+            "--repeats",
+            "1",
+            "--json",
+            str(out),
+        ],
+    )
     assert res.exit_code == 0, res.output
     r = json.loads(out.read_text())
     assert r["tasks"] == 3 and set(r["median_s"]) == {"plain", "dask-1", "dask-2"}

@@ -26,12 +26,25 @@ from hierbal_cli.sweep import (
     run_plan,
 )
 
-CHAINS = {"study": {"name": "chains", "duration": 0.6},
-          "axes": {"hierarchy": ["int-over-com", "hro"], "push": {"azimuth": [0, 90, 180, 270], "onset": 0.2,
-                                                                  "magnitude": {"bisect": [0, 600], "steps": 3}}}}
-GRID = {"study": {"name": "grid", "duration": 0.3},
-        "axes": {"hierarchy": ["int-over-com", "com-over-int"], "push": {"magnitude": [0, 60], "onset": 0.1},
-                 "mass_scale": [0.9, 1.1]}}
+CHAINS = {
+    "study": {"name": "chains", "duration": 0.6},
+    "axes": {
+        "hierarchy": ["int-over-com", "hro"],
+        "push": {
+            "azimuth": [0, 90, 180, 270],
+            "onset": 0.2,
+            "magnitude": {"bisect": [0, 600], "steps": 3},
+        },
+    },
+}
+GRID = {
+    "study": {"name": "grid", "duration": 0.3},
+    "axes": {
+        "hierarchy": ["int-over-com", "com-over-int"],
+        "push": {"magnitude": [0, 60], "onset": 0.1},
+        "mass_scale": [0.9, 1.1],
+    },
+}
 
 
 @pytest.fixture(scope="module")
@@ -100,8 +113,14 @@ def test_resume_after_an_interrupted_run(tmp_path, robot, client2):
             raise _Stop
 
     with pytest.raises(_Stop):
-        run_plan(plan, tmp_path, client2, h, prepare_output(tmp_path, plan, h, resume=False),
-                 on_row=stop_after_seven)
+        run_plan(
+            plan,
+            tmp_path,
+            client2,
+            h,
+            prepare_output(tmp_path, plan, h, resume=False),
+            on_row=stop_after_seven,
+        )
     counts, _ = _rows(tmp_path)
     assert sorted(counts) == sorted(seen) and len(seen) == 7  # what finished is stored, whole
     with pytest.raises(SweepError, match="pass --resume"):
@@ -122,8 +141,10 @@ def test_sweep_command_end_to_end_and_resume(tmp_path):
     from hierbal_cli.cli.main import cli
 
     study = tmp_path / "grid.toml"
-    study.write_text('[study]\nname = "grid"\nduration = 0.3\n[axes]\nhierarchy = ["int-over-com", "hro"]\n'
-                     'push.magnitude = [0, 60]\npush.onset = 0.1\nmass_scale = [0.9, 1.1]\n')
+    study.write_text(
+        '[study]\nname = "grid"\nduration = 0.3\n[axes]\nhierarchy = ["int-over-com", "hro"]\n'
+        "push.magnitude = [0, 60]\npush.onset = 0.1\nmass_scale = [0.9, 1.1]\n"
+    )
     out = tmp_path / "out"
     res = CliRunner().invoke(cli, ["-q", "sweep", str(study), "--out", str(out), "--workers", "2"])
     assert res.exit_code == 0, res.output
@@ -136,7 +157,9 @@ def test_sweep_command_end_to_end_and_resume(tmp_path):
     assert "## int-over-com" in text and "## hro" in text
     res = CliRunner().invoke(cli, ["-q", "sweep", str(study), "--out", str(out)])
     assert res.exit_code == 2 and "--resume" in res.output
-    res = CliRunner().invoke(cli, ["sweep", str(study), "--out", str(out), "--workers", "1", "--resume"])
+    res = CliRunner().invoke(
+        cli, ["sweep", str(study), "--out", str(out), "--workers", "1", "--resume"]
+    )
     assert res.exit_code == 0, res.output
     assert "8 runs (8 stored)" in res.output and "dashboard http" in res.output
     assert read_results(out).num_rows == 8
@@ -154,17 +177,54 @@ def _dask(*args) -> list[str]:
 def scheduler_and_worker(tmp_path):
     """``dask scheduler`` and ``dask worker`` as processes of their own, on loopback."""
     sched_file = tmp_path / "scheduler.json"
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
-    procs = [subprocess.Popen(_dask("scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
-                                    "--scheduler-file", str(sched_file)),
-                              cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    env = {
+        **os.environ,
+        "OMP_NUM_THREADS": "1",
+        "OPENBLAS_NUM_THREADS": "1",
+        "MKL_NUM_THREADS": "1",
+    }
+    procs = [
+        subprocess.Popen(
+            _dask(
+                "scheduler",
+                "--host",
+                "127.0.0.1",
+                "--port",
+                "0",
+                "--no-dashboard",
+                "--scheduler-file",
+                str(sched_file),
+            ),
+            cwd=tmp_path,
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+    ]
     try:
         deadline = time.monotonic() + 60
         while not sched_file.is_file() and time.monotonic() < deadline:
             time.sleep(0.1)
-        procs.append(subprocess.Popen(_dask("worker", "--scheduler-file", str(sched_file), "--nthreads", "1",
-                                            "--nworkers", "1", "--host", "127.0.0.1", "--no-dashboard"),
-                                      cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        procs.append(
+            subprocess.Popen(
+                _dask(
+                    "worker",
+                    "--scheduler-file",
+                    str(sched_file),
+                    "--nthreads",
+                    "1",
+                    "--nworkers",
+                    "1",
+                    "--host",
+                    "127.0.0.1",
+                    "--no-dashboard",
+                ),
+                cwd=tmp_path,
+                env=env,
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+            )
+        )
         time.sleep(0.2)
         address = json.loads(sched_file.read_text())["address"]
         yield address
@@ -189,8 +249,10 @@ def test_sweep_on_a_separate_scheduler_and_worker(tmp_path, scheduler_and_worker
     with Client(address, timeout="30s") as c:
         c.wait_for_workers(1, timeout=60)
     study = tmp_path / "grid.toml"
-    study.write_text('[study]\nduration = 0.3\n[axes]\nhierarchy = ["int-over-com", "com-over-int", "hro"]\n'
-                     'push.magnitude = 40\npush.onset = 0.1\n')
+    study.write_text(
+        '[study]\nduration = 0.3\n[axes]\nhierarchy = ["int-over-com", "com-over-int", "hro"]\n'
+        "push.magnitude = 40\npush.onset = 0.1\n"
+    )
     out = tmp_path / "out"
     res = CliRunner().invoke(cli, ["sweep", str(study), "--out", str(out), "--scheduler", address])
     assert res.exit_code == 0, res.output
@@ -198,16 +260,31 @@ def test_sweep_on_a_separate_scheduler_and_worker(tmp_path, scheduler_and_worker
     t = read_results(out)
     assert t.num_rows == 3 and len(set(t.column("worker").to_pylist())) == 1
     assert str(os.getpid()) not in t.column("worker").to_pylist()[0]  # run in the worker process
-    res = CliRunner().invoke(cli, ["sweep", str(study), "--out", str(tmp_path / "o2"), "--scheduler", address,
-                                   "--workers", "2"])
+    res = CliRunner().invoke(
+        cli,
+        [
+            "sweep",
+            str(study),
+            "--out",
+            str(tmp_path / "o2"),
+            "--scheduler",
+            address,
+            "--workers",
+            "2",
+        ],
+    )
     assert res.exit_code == 2 and "give one of the two" in res.output
 
 
 def test_worker_with_another_model_hash_refused(tmp_path, robot, client2):
     plan = build_plan(parse_study(GRID), robot)
     stored = prepare_output(tmp_path, plan, "0" * 64, resume=False)
-    with pytest.raises(SweepError, match="install the same hierbal and model files on every worker"):
+    with pytest.raises(
+        SweepError, match="install the same hierbal and model files on every worker"
+    ):
         run_plan(plan, tmp_path, client2, "0" * 64, stored)
     assert read_results(tmp_path).num_rows == 0
-    assert not any(name.startswith("hierbal-sweep-000000") for name in client2.run(
-        lambda dask_worker: list(dask_worker.plugins)).popitem()[1])
+    assert not any(
+        name.startswith("hierbal-sweep-000000")
+        for name in client2.run(lambda dask_worker: list(dask_worker.plugins)).popitem()[1]
+    )

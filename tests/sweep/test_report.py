@@ -40,9 +40,21 @@ def _info(runner):
 
 
 def test_chain_limits_and_censoring(tmp_path, runner):
-    plan = build_plan(parse_study({"study": {"duration": 0.4},
-                                   "axes": {"push": {"onset": 0.1, "azimuth": [0, 90],
-                                                     "magnitude": {"bisect": [0, 80], "steps": 2}}}}), runner.robot)
+    plan = build_plan(
+        parse_study(
+            {
+                "study": {"duration": 0.4},
+                "axes": {
+                    "push": {
+                        "onset": 0.1,
+                        "azimuth": [0, 90],
+                        "magnitude": {"bisect": [0, 80], "steps": 2},
+                    }
+                },
+            }
+        ),
+        runner.robot,
+    )
     rows = []
     for chain in plan.chains:
         state = chain.start()
@@ -51,24 +63,39 @@ def test_chain_limits_and_censoring(tmp_path, runner):
             rows.append(row)
     cols = as_columns(_store(tmp_path, rows))
     limits = chain_limits(plan, cols)
-    assert [lim["limit"] for lim in limits] == [60.0, 60.0]  # 40 and 60 N survived: the limit is >= 60
+    assert [lim["limit"] for lim in limits] == [
+        60.0,
+        60.0,
+    ]  # 40 and 60 N survived: the limit is >= 60
     assert all(lim["censored"] == "≥" and lim["complete"] and lim["runs"] == 2 for lim in limits)
     partial = chain_limits(plan, {k: v[:1] for k, v in cols.items()})
     assert partial[0]["runs"] == 1 and not partial[0]["complete"] and partial[1]["runs"] == 0
     i = worst_row(plan, cols)
     assert task_of_row(cols, i).key == cols["key"][i]
-    write_report(tmp_path, plan, read_results(tmp_path), _info(runner), standing_bound(runner.robot))
+    write_report(
+        tmp_path, plan, read_results(tmp_path), _info(runner), standing_bound(runner.robot)
+    )
     rep = json.loads((tmp_path / "report.json").read_text())
-    assert rep["limits"][0]["bound"] > 200 and rep["limits"][0]["ratio"] == pytest.approx(60.0 / rep["limits"][0]["bound"])
+    assert rep["limits"][0]["bound"] > 200 and rep["limits"][0]["ratio"] == pytest.approx(
+        60.0 / rep["limits"][0]["bound"]
+    )
     assert (tmp_path / "polar.png").is_file()
     assert "≥60" in (tmp_path / "report.md").read_text()
 
 
 def test_report_of_random_axes(tmp_path, runner):
-    study = parse_study({"study": {"duration": 0.3, "samples": 6, "seed": 1},
-                         "axes": {"hierarchy": ["int-over-com", "hro"], "push": {"magnitude": 200, "onset": 0.05},
-                                  "com_offset": {"x": {"uniform": [-0.03, 0.03]}}, "mass_scale": [0.9, 1.1]},
-                         "report": {"heatmap": ["com_offset.x", "mass_scale"]}})
+    study = parse_study(
+        {
+            "study": {"duration": 0.3, "samples": 6, "seed": 1},
+            "axes": {
+                "hierarchy": ["int-over-com", "hro"],
+                "push": {"magnitude": 200, "onset": 0.05},
+                "com_offset": {"x": {"uniform": [-0.03, 0.03]}},
+                "mass_scale": [0.9, 1.1],
+            },
+            "report": {"heatmap": ["com_offset.x", "mass_scale"]},
+        }
+    )
     plan = build_plan(study, runner.robot)
     table = _store(tmp_path, [runner.run(t) for t in plan.tasks])
     assert table.num_rows == 24

@@ -28,10 +28,16 @@ STUDIES = Path(__file__).resolve().parents[2] / "studies"
 
 
 def test_grid_and_range_axes(robot):
-    s = parse_study({"study": {"duration": 1.0},
-                     "axes": {"hierarchy": ["hro", "int-over-com"],
-                              "push": {"azimuth": {"start": 0, "stop": 270, "step": 90}, "magnitude": 50},
-                              "mass_scale": {"start": 0.9, "stop": 1.1, "num": 3}}})
+    s = parse_study(
+        {
+            "study": {"duration": 1.0},
+            "axes": {
+                "hierarchy": ["hro", "int-over-com"],
+                "push": {"azimuth": {"start": 0, "stop": 270, "step": 90}, "magnitude": 50},
+                "mass_scale": {"start": 0.9, "stop": 1.1, "num": 3},
+            },
+        }
+    )
     assert s.axes["push.azimuth"].values == (0.0, 90.0, 180.0, 270.0)
     assert s.axes["mass_scale"].values == pytest.approx((0.9, 1.0, 1.1))
     assert s.varied == ["hierarchy", "push.azimuth", "mass_scale"]
@@ -46,9 +52,14 @@ def test_grid_and_range_axes(robot):
 
 
 def test_random_axes_are_seeded_and_joint(robot):
-    raw = {"study": {"seed": 3, "samples": 5, "duration": 1.0},
-           "axes": {"hierarchy": ["hro", "com-over-int"], "mass_scale": {"uniform": [0.8, 1.2]},
-                    "com_offset": {"x": {"normal": [0.0, 0.01]}}}}
+    raw = {
+        "study": {"seed": 3, "samples": 5, "duration": 1.0},
+        "axes": {
+            "hierarchy": ["hro", "com-over-int"],
+            "mass_scale": {"uniform": [0.8, 1.2]},
+            "com_offset": {"x": {"normal": [0.0, 0.01]}},
+        },
+    }
     a, b = build_plan(parse_study(raw), robot), build_plan(parse_study(raw), robot)
     assert [t.key for t in a.tasks] == [t.key for t in b.tasks] and len(a.tasks) == 10
     ms = [t["mass_scale"] for t in a.tasks[:5]]
@@ -59,8 +70,15 @@ def test_random_axes_are_seeded_and_joint(robot):
 
 
 def test_bisection_chains(robot):
-    s = parse_study({"study": {"duration": 1.0},
-                     "axes": {"hierarchy": ["hro", "int-over-com"], "push": {"magnitude": {"bisect": [0, 400], "steps": 4}}}})
+    s = parse_study(
+        {
+            "study": {"duration": 1.0},
+            "axes": {
+                "hierarchy": ["hro", "int-over-com"],
+                "push": {"magnitude": {"bisect": [0, 400], "steps": 4}},
+            },
+        }
+    )
     plan = build_plan(s, robot)
     assert len(plan.chains) == 2 and plan.total == 8 and not plan.tasks
     c = plan.chains[0]
@@ -69,7 +87,9 @@ def test_bisection_chains(robot):
     st = st.after(fell=True).after(fell=False)  # 200 fell, 100 survived
     assert (st.survives, st.falls, st.step, st.value) == (100.0, 200.0, 2, 150.0)
     assert c.resolution() == 25.0
-    assert BisectState(10.0, 0.0).after(False).survives == 5.0  # a falling end below the surviving one
+    assert (
+        BisectState(10.0, 0.0).after(False).survives == 5.0
+    )  # a falling end below the surviving one
 
 
 def test_example_studies_parse(robot):
@@ -103,13 +123,18 @@ def test_contact_margins():
     F[0, 0, 4] = -400.0 * 0.09  # CoP x = 0.09: 1 cm inside px = (-0.08, 0.10)
     F[1, 1, 0] = 100.0  # |f_t| / f_z = 0.25
     m = contact_margins(F, (-0.08, 0.10), (-0.05, 0.05), 0.4)
-    assert m["cop_margin_min"] == pytest.approx(0.01) and m["friction_margin_min"] == pytest.approx(0.15)
+    assert m["cop_margin_min"] == pytest.approx(0.01) and m["friction_margin_min"] == pytest.approx(
+        0.15
+    )
     assert m["normal_force_min"] == 400.0
     assert math.isnan(contact_margins(np.zeros((0, 2, 6)), (0, 1), (0, 1), 1.0)["cop_margin_min"])
 
 
 BAD = [
-    ({"axes": {"push": {"magnitud": 10}}}, "unknown axis 'push.magnitud' (did you mean push.magnitude?)"),
+    (
+        {"axes": {"push": {"magnitud": 10}}},
+        "unknown axis 'push.magnitud' (did you mean push.magnitude?)",
+    ),
     ({"axes": {"mass": [1.0]}}, "unknown axis 'mass'"),
     ({"axes": {"hierarchy": []}}, "is empty"),
     ({"axes": {"push": {"azimuth": {"start": 90, "stop": 0, "step": 30}}}}, "empty range"),
@@ -125,16 +150,34 @@ BAD = [
     ({"axes": {"mass_scale": "big"}}, "takes numbers"),
     ({"axes": {"mass_scale": {"uniform": [0.8, 1.2]}}}, "samples = N"),
     ({"axes": {"mass_scale": {"normal": [0.1, 0.2]}}, "study": {"samples": 50}}, "out of range"),
-    ({"axes": {"mass_scale": {"bisect": [1, 2]}, "push": {"magnitude": {"bisect": [0, 1]}}}}, "at most one"),
+    (
+        {"axes": {"mass_scale": {"bisect": [1, 2]}, "push": {"magnitude": {"bisect": [0, 1]}}}},
+        "at most one",
+    ),
     ({"axis": {}}, "unknown table 'axis' (did you mean axes?)"),
     ({"study": {"duraton": 1.0}}, "unknown key 'duraton'"),
     ({"report": {"heatmap": ["mass_scale", "push.azimuth"]}}, "not varied"),
-    ({"axes": {"push": {"azimuth": {"start": 0, "stop": 330, "step": 1e-300}}}}, "more than 10000 values"),
-    ({"axes": {"push": {"azimuth": {"start": 0, "stop": 330, "num": 10**9}}}}, "more than 10000 values"),
-    ({"axes": {"mass_scale": {"uniform": [0.8, 1.2]}}, "study": {"samples": 10**10}}, "samples = 10000000000 must be"),
-    ({"axes": {"mass_scale": {"start": 0.5, "stop": 1.5, "num": 1000}, "contact_mu": {"start": 0.3, "stop": 1.0,
-                                                                                     "num": 1001}}},
-     "1,001,000 runs, more than 1,000,000"),
+    (
+        {"axes": {"push": {"azimuth": {"start": 0, "stop": 330, "step": 1e-300}}}},
+        "more than 10000 values",
+    ),
+    (
+        {"axes": {"push": {"azimuth": {"start": 0, "stop": 330, "num": 10**9}}}},
+        "more than 10000 values",
+    ),
+    (
+        {"axes": {"mass_scale": {"uniform": [0.8, 1.2]}}, "study": {"samples": 10**10}},
+        "samples = 10000000000 must be",
+    ),
+    (
+        {
+            "axes": {
+                "mass_scale": {"start": 0.5, "stop": 1.5, "num": 1000},
+                "contact_mu": {"start": 0.3, "stop": 1.0, "num": 1001},
+            }
+        },
+        "1,001,000 runs, more than 1,000,000",
+    ),
     ({"study": {"seed": 2**64}}, "seed = 18446744073709551616 must be in [0, 2^32 - 1]"),
     ({"study": {"name": "a\n../b"}}, "must be one line of printable text"),
 ]
@@ -148,17 +191,25 @@ def test_bad_study_refused(raw, words):
 
 def test_push_after_the_run_and_unknown_frame_refused(robot):
     with pytest.raises(SweepError, match="ends after the run"):
-        build_plan(parse_study({"study": {"duration": 0.5}, "axes": {"push": {"onset": 0.45, "magnitude": 10}}}), robot)
+        build_plan(
+            parse_study(
+                {"study": {"duration": 0.5}, "axes": {"push": {"onset": 0.45, "magnitude": 10}}}
+            ),
+            robot,
+        )
     with pytest.raises(SweepError, match="not a frame of the model"):
         build_plan(parse_study({"axes": {"push": {"frame": "nowhere"}}}), robot)
 
 
-@pytest.mark.parametrize("text, words", [
-    ("[axes]\nmass_scale = nan\n", "not finite"),
-    ("[axes]\npush.azimut = [0, 90]\n", "unknown axis 'push.azimut'"),
-    ("[axes]\nhierarchy = []\n", "is empty"),
-    ("[axes\n", "not valid TOML"),
-])
+@pytest.mark.parametrize(
+    "text, words",
+    [
+        ("[axes]\nmass_scale = nan\n", "not finite"),
+        ("[axes]\npush.azimut = [0, 90]\n", "unknown axis 'push.azimut'"),
+        ("[axes]\nhierarchy = []\n", "is empty"),
+        ("[axes\n", "not valid TOML"),
+    ],
+)
 def test_cli_refuses_bad_study_before_anything_starts(tmp_path, text, words):
     from hierbal_cli.cli.main import cli
 
@@ -194,5 +245,7 @@ def test_gain_scales_outside_the_schemas_ranges_refused_before_any_run(robot):
     cfg = stiff.config
     stiff.config = replace(cfg, hand_gains=replace(cfg.hand_gains, K=np.full(3, 6e5)))
     runner.robot = stiff
-    with pytest.raises(SweepError, match=r"at gain_scale.hands = 2.*K_h.*narrow the gain_scale axes"):
+    with pytest.raises(
+        SweepError, match=r"at gain_scale.hands = 2.*K_h.*narrow the gain_scale axes"
+    ):
         runner.check_gains(build_plan(study, stiff))

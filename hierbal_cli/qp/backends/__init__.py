@@ -15,7 +15,14 @@ from .daqp_ import DaqpBackend
 #: backend name -> class (the names of :data:`hierbal_cli.qp.params.BACKENDS`)
 BACKEND_CLASSES = {"clarabel": ClarabelBackend, "daqp": DaqpBackend}
 
-__all__ = ["BACKEND_CLASSES", "Backend", "BackendAnswer", "ClarabelBackend", "DaqpBackend", "make_backend"]
+__all__ = [
+    "BACKEND_CLASSES",
+    "Backend",
+    "BackendAnswer",
+    "ClarabelBackend",
+    "DaqpBackend",
+    "make_backend",
+]
 
 
 def make_backend(name: str, qp) -> Backend:

@@ -122,8 +122,10 @@ class ClarabelBackend:
             try:
                 setattr(st, k, v)
             except (TypeError, ValueError, OverflowError):
-                raise QPError(f"Clarabel setting {k} = {shown(v)} has the wrong type: see "
-                              f"clarabel.DefaultSettings().{k}") from None
+                raise QPError(
+                    f"Clarabel setting {k} = {shown(v)} has the wrong type: see "
+                    f"clarabel.DefaultSettings().{k}"
+                ) from None
         self.settings = st
         self.support = None  # (n, 2) bool: joint j is in the chain of sole i
         self.rows_full = self.rows_reduced = self.active = None
@@ -138,7 +140,9 @@ class ClarabelBackend:
 
     def cost_changed(self):
         c = self.objective_scale
-        self.P = self.sparse.csc_matrix((c * self.qp._P_hat, np.arange(15), np.arange(16)), shape=(15, 15))
+        self.P = self.sparse.csc_matrix(
+            (c * self.qp._P_hat, np.arange(15), np.arange(16)), shape=(15, 15)
+        )
         self.q = np.zeros(15)
         self.q[:3] = c * self.qp._q_lin_hat
         for rows in (self.rows_full, self.rows_reduced):
@@ -155,7 +159,7 @@ class ClarabelBackend:
 
     def _grow_support(self):
         qp = self.qp
-        support = np.any(qp._D[6: qp.nv, 3:15].reshape(qp.n, 2, 6) != 0, axis=2)
+        support = np.any(qp._D[6 : qp.nv, 3:15].reshape(qp.n, 2, 6) != 0, axis=2)
         self.support = support if self.support is None else (self.support | support)
         n = qp.n
         passive = np.flatnonzero(~self.support.any(axis=1))
@@ -171,8 +175,13 @@ class ClarabelBackend:
         # the 8 corners of the box 0 ≤ δ̂ ≤ 1/S_δ, as columns (3, 8)
         corners = np.array(list(itertools.product((0.0, 1.0), repeat=3))).T
         self.box_corners = corners * qp._inv_S_d[:, None]
-        out = [(6 + j) * 15 + 3 + 6 * i + k for j in range(n) for i in range(2) if not self.support[j, i]
-               for k in range(6)]
+        out = [
+            (6 + j) * 15 + 3 + 6 * i + k
+            for j in range(n)
+            for i in range(2)
+            if not self.support[j, i]
+            for k in range(6)
+        ]
         self.out_idx = np.array(out, dtype=np.intp)  # entries of D that must stay zero
         qp.n_setups += 1
 
@@ -190,21 +199,27 @@ class ClarabelBackend:
         rows = [(r, 1.0, mask(slice(0, 15)), 0.0, 1.0, r) for r in range(6)]  # eq. (11): b = rE
         # −δ ≤ 0 (b set per step: 1 for an all-zero column of W), δ ≤ 1: the rows are S_δ δ̂, i.e.
         # written in δ (12 → 7 iterations against δ̂ ≤ 1/S_δ)
-        rows += [(nv + qp.nc + k, sign, mask(k), b0, 0.0, 0) for sign, b0 in ((-1.0, 0.0), (1.0, 1.0))
-                 for k in range(3)]
+        rows += [
+            (nv + qp.nc + k, sign, mask(k), b0, 0.0, 0)
+            for sign, b0 in ((-1.0, 0.0), (1.0, 1.0))
+            for k in range(3)
+        ]
         for sign in (1.0, -1.0):  # τ upper: b = τ_max + rE;  τ lower: b = τ_max − rE
             for j in jt:
                 m = mask(slice(0, 3))
                 for i in range(2):
-                    m[3 + 6 * i: 9 + 6 * i] = self.support[j, i]
+                    m[3 + 6 * i : 9 + 6 * i] = self.support[j, i]
                 rows.append((6 + j, sign, m, float(tau_max[j]), sign, 6 + j))
         Cfm, c = qp._Cfm, qp._spec.c_sole
-        for sign, rng in ((1.0, range(nl)), (-1.0, range(nl, nl + ns))):  # linear: b = c − h_c; SOC: b = h_c
+        for sign, rng in (
+            (1.0, range(nl)),
+            (-1.0, range(nl, nl + ns)),
+        ):  # linear: b = c − h_c; SOC: b = h_c
             for i in range(2):
                 for r in rng:
                     m = np.zeros(15, dtype=bool)
-                    m[3 + 6 * i: 6 + 6 * i] = bool(np.any(Cfm[0, r]))
-                    m[6 + 6 * i: 9 + 6 * i] = bool(np.any(Cfm[1, r]))
+                    m[3 + 6 * i : 6 + 6 * i] = bool(np.any(Cfm[0, r]))
+                    m[6 + 6 * i : 9 + 6 * i] = bool(np.any(Cfm[1, r]))
                     b0 = float(c[r]) if r < nl else 0.0
                     rows.append((nv + i * npr + r, sign, m, b0, -sign, nv + i * npr + r))
         return rows
@@ -295,12 +310,16 @@ class ClarabelBackend:
             else:
                 self._fill(rs)
                 rs.A.data[:] = rs.Adata
-                rs.solver = self.clarabel.DefaultSolver(self.P, self.q, rs.A, rs.b, rs.cones, self.settings)
+                rs.solver = self.clarabel.DefaultSolver(
+                    self.P, self.q, rs.A, rs.b, rs.cones, self.settings
+                )
             t_setup += time.perf_counter() - ts
         else:
             self._fill(rs)
             if rs.cost_dirty:
-                rs.solver.update(P=self.P.data.tolist(), q=self.q.tolist(), A=rs.Adata.tolist(), b=rs.b.tolist())
+                rs.solver.update(
+                    P=self.P.data.tolist(), q=self.q.tolist(), A=rs.Adata.tolist(), b=rs.b.tolist()
+                )
                 rs.cost_dirty = False
             else:
                 rs.solver.update(A=rs.Adata.tolist(), b=rs.b.tolist())
@@ -318,6 +337,11 @@ class ClarabelBackend:
             if not 0.5 < c / self.objective_scale < 2.0:
                 self.objective_scale = c
                 self.cost_changed()
-        return BackendAnswer(x, status, sol.iterations, t_setup, t_solve, "" if status == "solved" else f"Clarabel: {name}")
-
-
+        return BackendAnswer(
+            x,
+            status,
+            sol.iterations,
+            t_setup,
+            t_solve,
+            "" if status == "solved" else f"Clarabel: {name}",
+        )

@@ -21,8 +21,14 @@ if TYPE_CHECKING:
 
 
 DAQP_STATUS = {1: "solved", 2: "solved", -1: "infeasible", -4: "max_iter"}
-DAQP_EXIT = {-1: "infeasible", -2: "cycling", -3: "unbounded", -4: "iteration limit",
-              -5: "nonconvex", -6: "overdetermined initial working set"}
+DAQP_EXIT = {
+    -1: "infeasible",
+    -2: "cycling",
+    -3: "unbounded",
+    -4: "iteration limit",
+    -5: "nonconvex",
+    -6: "overdetermined initial working set",
+}
 
 
 #: DAQP's constraint sense of an equality row.
@@ -48,20 +54,33 @@ class DaqpBackend:
         known = daqp.Model().settings
         unknown = sorted(map(str, set(self.user) - set(known)))
         if unknown:
-            raise QPError(f"unknown DAQP setting(s) {shown(unknown)}: use {', '.join(sorted(known))}")
+            raise QPError(
+                f"unknown DAQP setting(s) {shown(unknown)}: use {', '.join(sorted(known))}"
+            )
         for k, v in self.user.items():
-            number(v, f"DAQP setting {k}", QPError, 0.0, 1e12, open_lo=k.endswith("tol") or k == "iter_limit")
+            number(
+                v,
+                f"DAQP setting {k}",
+                QPError,
+                0.0,
+                1e12,
+                open_lo=k.endswith("tol") or k == "iter_limit",
+            )
         self.model = None
         nv, nc = qp.nv, qp.nc
         m = 3 + nv + nc
         self.bu, self.bl = np.empty(m), np.empty(m)
         self.bl[:3] = 0.0
-        self.bl[3 + nv:] = -np.inf
+        self.bl[3 + nv :] = -np.inf
         self.sense0 = np.zeros(m, dtype=np.int32)
         self.sense0[3:9] = SENSE_EQ
         self.f = np.zeros(15)
         # views written every step
-        self.bu_E, self.bl_E, self.bu_c = self.bu[3: 3 + nv], self.bl[3: 3 + nv], self.bu[3 + nv:]
+        self.bu_E, self.bl_E, self.bu_c = (
+            self.bu[3 : 3 + nv],
+            self.bl[3 : 3 + nv],
+            self.bu[3 + nv :],
+        )
         self.cost_dirty = False
         self.cost_changed()
         self.cold = True
@@ -102,8 +121,12 @@ class DaqpBackend:
                     )
                 model.settings = self.user
             flag, _ = model.setup(self.H, self.f, qp._Dv, bu, bl, self.sense0.copy())
-            if flag < 0:  # data-dependent (e.g. dependent equality rows): fail this step, retry next
-                return BackendAnswer(None, "failed", message=f"DAQP setup failed ({DAQP_EXIT.get(flag, flag)})")
+            if (
+                flag < 0
+            ):  # data-dependent (e.g. dependent equality rows): fail this step, retry next
+                return BackendAnswer(
+                    None, "failed", message=f"DAQP setup failed ({DAQP_EXIT.get(flag, flag)})"
+                )
             self.model = model
             self.cold = self.cost_dirty = False
             t_setup = time.perf_counter() - ts
@@ -129,6 +152,11 @@ class DaqpBackend:
         status = DAQP_STATUS.get(exitflag, "failed")
         if status == "solved":
             return BackendAnswer(x, status, info["iterations"], t_setup, t_solve)
-        return BackendAnswer(None, status, info["iterations"], t_setup, t_solve, f"DAQP: {DAQP_EXIT.get(exitflag, exitflag)}")
-
-
+        return BackendAnswer(
+            None,
+            status,
+            info["iterations"],
+            t_setup,
+            t_solve,
+            f"DAQP: {DAQP_EXIT.get(exitflag, exitflag)}",
+        )
