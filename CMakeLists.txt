@@ -65,40 +65,95 @@ set_target_properties(${HB_LIB}_objects PROPERTIES POSITION_INDEPENDENT_CODE ON
 # The large straight-line CasADi files compile much faster at -O1 and run about as fast.
 set_source_files_properties(${HB_GEN_SOURCES} PROPERTIES COMPILE_OPTIONS "-O1;-fno-math-errno")
 target_compile_options(${HB_LIB}_objects PRIVATE $<$<COMPILE_LANGUAGE:CXX>:-O3 -fno-math-errno>)
+# GCC marks the static locals of inline functions (Eigen's cache sizes) STB_GNU_UNIQUE, which
+# objcopy cannot make local: plain weak symbols instead, so the static library keeps none global.
+target_compile_options(${HB_LIB}_objects PRIVATE $<$<CXX_COMPILER_ID:GNU>:$<$<COMPILE_LANGUAGE:CXX>:-fno-gnu-unique>>)
 if(HB_NATIVE)
   target_compile_options(${HB_LIB}_objects PRIVATE -march=native)
 endif()
+
+# The version of the library and of its C API: declared once, in the generated header (from
+# codegen/contract.py); the shared library's SONAME carries major.minor (0.x: a minor release may
+# change the API).
+file(STRINGS "${HB_GEN_DIR}/${HB_MODEL}_hierbal.h" HB_VERSION_LINE REGEX "_HB_VERSION \"[0-9.]+\"")
+string(REGEX MATCH "[0-9]+\\.[0-9]+\\.[0-9]+" HB_VERSION "${HB_VERSION_LINE}")
+if(NOT HB_VERSION STREQUAL PROJECT_VERSION)
+  message(FATAL_ERROR "${HB_MODEL}_hierbal.h declares version '${HB_VERSION}', CMakeLists.txt ${PROJECT_VERSION}: run `hierbal codegen --model ${HB_MODEL} --force`")
+endif()
+set(HB_SOVERSION "${PROJECT_VERSION_MAJOR}.${PROJECT_VERSION_MINOR}")
 
 add_library(${HB_LIB} SHARED $<TARGET_OBJECTS:${HB_LIB}_objects>)
 # DAQP's symbols stay private to the library (they are unprefixed, and Python's daqp exports some).
 target_link_libraries(${HB_LIB} PRIVATE "${HB_DAQP_LIBRARY}" m)
 target_link_options(${HB_LIB} PRIVATE "LINKER:--exclude-libs,ALL" "LINKER:--no-undefined")
-add_library(${HB_LIB}_static STATIC $<TARGET_OBJECTS:${HB_LIB}_objects>)
+set_target_properties(${HB_LIB} PROPERTIES VERSION ${PROJECT_VERSION} SOVERSION ${HB_SOVERSION})
+
+# The static library: the same objects and DAQP, linked into one relocatable object (ld -r; the
+# COMDAT groups of Eigen's templates dissolved into plain sections), whose global symbols are then
+# only the model's own <model>_* (objcopy): the core, Eigen's instances and DAQP's 55 unprefixed
+# functions become local, so two models link into one program and an application's own get_time
+# or another DAQP (acados ships one) cannot clash. No DAQP archive is needed at the final link.
+set(HB_STATIC_OBJ "${CMAKE_BINARY_DIR}/${HB_LIB}_static.o")
+if(NOT CMAKE_OBJCOPY)
+  message(FATAL_ERROR "objcopy not found (binutils): needed to make the static library's internal symbols local")
+endif()
+add_custom_command(OUTPUT "${HB_STATIC_OBJ}"
+  COMMAND "${CMAKE_LINKER}" -r --force-group-allocation -o "${HB_STATIC_OBJ}.all"
+    "$<TARGET_OBJECTS:${HB_LIB}_objects>" "${HB_DAQP_LIBRARY}"
+  COMMAND "${CMAKE_OBJCOPY}" --wildcard "--keep-global-symbol=${HB_MODEL}_*" "${HB_STATIC_OBJ}.all"
+    "${HB_STATIC_OBJ}"
+  COMMAND "${CMAKE_COMMAND}" -E remove "${HB_STATIC_OBJ}.all"
+  DEPENDS ${HB_LIB}_objects "$<TARGET_OBJECTS:${HB_LIB}_objects>" "${HB_DAQP_LIBRARY}"
+  COMMAND_EXPAND_LISTS VERBATIM
+  COMMENT "Linking ${HB_LIB}_static.o: one object, only ${HB_MODEL}_* global")
+add_library(${HB_LIB}_static STATIC "${HB_STATIC_OBJ}")
+set_target_properties(${HB_LIB}_static PROPERTIES LINKER_LANGUAGE CXX)
 foreach(t ${HB_LIB} ${HB_LIB}_static)
   target_include_directories(${t} INTERFACE $<BUILD_INTERFACE:${HB_GEN_DIR}> $<INSTALL_INTERFACE:include/hierbal>)
   set_target_properties(${t} PROPERTIES OUTPUT_NAME ${HB_LIB} LIBRARY_OUTPUT_DIRECTORY "${CMAKE_BINARY_DIR}"
     ARCHIVE_OUTPUT_DIRECTORY "${CMAKE_BINARY_DIR}")
 endforeach()
-# The static library needs DAQP and the C++ runtime at the final link.
-target_link_libraries(${HB_LIB}_static INTERFACE $<BUILD_INTERFACE:${HB_DAQP_LIBRARY}>
-  $<INSTALL_INTERFACE:$<INSTALL_PREFIX>/lib/libhierbal_daqp.a> stdc++ m)
+# The static library needs the C++ runtime and libm at the final link.
+target_link_libraries(${HB_LIB}_static INTERFACE stdc++ m)
 
-# --- install: headers, both libraries, DAQP's archive for static users, a CMake package
+# --- install: per-model names only (headers, both libraries, the manifest, a CMake package and
+# two pkg-config files), so that the models of one robot stack install into one prefix side by
+# side.
 include(GNUInstallDirs)
 include(CMakePackageConfigHelpers)
 install(TARGETS ${HB_LIB} ${HB_LIB}_static EXPORT ${HB_LIB}Targets
   LIBRARY DESTINATION lib ARCHIVE DESTINATION lib)
 install(FILES "${HB_GEN_DIR}/${HB_MODEL}_hierbal.h" "${HB_GEN_DIR}/${HB_MODEL}_params.h"
-  "${HB_GEN_DIR}/hb_model.h" "${HB_GEN_DIR}/manifest.json" DESTINATION include/hierbal)
-install(FILES "${HB_DAQP_LIBRARY}" DESTINATION lib RENAME libhierbal_daqp.a)
+  DESTINATION include/hierbal)
+# hb_model.h (the unprefixed names, for model-generic programs such as the examples) and the
+# manifest under the model's own folder
+install(FILES "${HB_GEN_DIR}/hb_model.h" DESTINATION include/hierbal/${HB_MODEL})
+install(FILES "${HB_GEN_DIR}/manifest.json" DESTINATION share/hierbal/${HB_MODEL})
 install(EXPORT ${HB_LIB}Targets NAMESPACE hierbal:: DESTINATION lib/cmake/${HB_LIB})
 file(WRITE "${CMAKE_BINARY_DIR}/${HB_LIB}Config.cmake.in"
   "@PACKAGE_INIT@\ninclude(\"\${CMAKE_CURRENT_LIST_DIR}/${HB_LIB}Targets.cmake\")\ncheck_required_components(${HB_LIB})\n")
 configure_package_config_file("${CMAKE_BINARY_DIR}/${HB_LIB}Config.cmake.in" "${CMAKE_BINARY_DIR}/${HB_LIB}Config.cmake"
   INSTALL_DESTINATION lib/cmake/${HB_LIB})
-write_basic_package_version_file("${CMAKE_BINARY_DIR}/${HB_LIB}ConfigVersion.cmake" COMPATIBILITY SameMajorVersion)
+write_basic_package_version_file("${CMAKE_BINARY_DIR}/${HB_LIB}ConfigVersion.cmake" COMPATIBILITY SameMinorVersion)
 install(FILES "${CMAKE_BINARY_DIR}/${HB_LIB}Config.cmake" "${CMAKE_BINARY_DIR}/${HB_LIB}ConfigVersion.cmake"
   DESTINATION lib/cmake/${HB_LIB})
+# pkg-config: hierbal_<m> links the shared library, hierbal_<m>_static the archive (the C++
+# runtime and libm with it): cc app.c $(pkg-config --cflags --libs hierbal_talos_static)
+# (relocatable: the prefix is found from the .pc file's own folder).
+foreach(kind shared static)
+  if(kind STREQUAL "shared")
+    set(pc_name ${HB_LIB})
+    set(pc_libs "-L\${libdir} -l${HB_LIB}")
+  else()
+    set(pc_name ${HB_LIB}_static)
+    set(pc_libs "\${libdir}/lib${HB_LIB}.a -lstdc++ -lm")
+  endif()
+  file(WRITE "${CMAKE_BINARY_DIR}/${pc_name}.pc"
+    "prefix=\${pcfiledir}/../..\nlibdir=\${prefix}/lib\nincludedir=\${prefix}/include/hierbal\n\n"
+    "Name: ${pc_name}\nDescription: hierbal whole-body balancing controller of ${HB_MODEL} (${kind} library)\n"
+    "Version: ${PROJECT_VERSION}\nCflags: -I\${includedir}\nLibs: ${pc_libs}\n")
+  install(FILES "${CMAKE_BINARY_DIR}/${pc_name}.pc" DESTINATION lib/pkgconfig)
+endforeach()
 
 # --- MuJoCo's C library (the mujoco wheel) for the C closed loop; optional
 find_path(HB_MUJOCO_INCLUDE_DIR mujoco/mujoco.h HINTS "${HB_MUJOCO_DIR}/include")

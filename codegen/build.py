@@ -161,6 +161,7 @@ def build(
     ]
     output: list[str] = []
     times = {"configure_s": 0.0}
+    _drop_orphaned_versions(model_name, bdir)
     try:
         failed = _configure_and_build(cmake, cfg, root, bdir, jobs, times, output)
     finally:  # interrupted too: what ran is in the log
@@ -178,6 +179,21 @@ def build(
     write_atomic(stamp, stamp_text(formulation_hash, lib, manifest_sha256, native).encode())
     times["total_s"] = time.perf_counter() - t0
     return times
+
+
+def _drop_orphaned_versions(model_name: str, bdir: Path) -> None:
+    """The shared library is ``libhierbal_<m>.so`` -> ``.so.<major>.<minor>`` -> ``.so.<version>``
+    (its SONAME). Make relinks only when the last file is missing: if the first link is gone but
+    a versioned file is left, the versioned files are removed so that the build makes all three
+    again."""
+    lib = library_path(model_name, bdir)
+    if lib.exists():
+        return
+    for p in bdir.glob(f"{lib.name}.*"):
+        try:
+            p.unlink()
+        except OSError:
+            pass
 
 
 #: CMake's cache file and the folder of its per-configure state.

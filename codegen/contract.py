@@ -30,6 +30,23 @@ from dataclasses import dataclass
 #: Version of the manifest's format (a reader refuses any other).
 MANIFEST_VERSION = 3
 
+#: Version of the generated library and of its C API (major, minor, patch), emitted as
+#: ``<M>_HB_VERSION*`` and returned by ``<m>_hb_version()``; CMake builds the shared library with
+#: the SONAME ``libhierbal_<m>.so.<major>.<minor>`` (before 1.0 a minor release may change the
+#: API) and refuses to build a header of another version. ``pyproject.toml`` carries the same.
+LIBRARY_VERSION: tuple[int, int, int] = (0, 1, 0)
+
+
+def version_string() -> str:
+    """``LIBRARY_VERSION`` as ``"major.minor.patch"``."""
+    return ".".join(str(x) for x in LIBRARY_VERSION)
+
+
+def version_number() -> int:
+    """``LIBRARY_VERSION`` as one integer, ``major * 10000 + minor * 100 + patch``."""
+    major, minor, patch = LIBRARY_VERSION
+    return major * 10000 + minor * 100 + patch
+
 #: Operational frames in the order the generated ``frames`` function returns them.
 FRAME_KEYS: tuple[str, ...] = ("sole_l", "sole_r", "hand_l", "hand_r", "hip")
 

@@ -5,6 +5,12 @@
 // `hb_model.h` of one model (emitted by codegen/generate.py from codegen/contract.py). One model
 // per build; every size below is a compile-time constant, so the step allocates nothing.
 //
+// Per model: the internals live in the namespace HB_NS of `hb_model.h` (`hb_<model>`), aliased
+// `hb` here, so that the cores of two models linked statically into one program never share a
+// symbol (each model's sizes differ). The static archive goes further: its objects and DAQP are
+// linked into one relocatable object whose only global symbols are the model's `<model>_*`
+// (CMakeLists.txt), so neither the core nor DAQP can clash with another library or model.
+//
 // Stages, one file each:
 //   hb_linalg.cpp  M and J_aug M^-1 J_aug^T factorisations, projections (eq. 3), the explicit
 //                  hierarchy of eqs. (3)-(8), (22)-(24) for the analysis functions
@@ -26,7 +32,23 @@ extern "C" {
 
 #include "hb_model.h"
 
-namespace hb {
+#include <type_traits>
+
+// The core relies on DAQP v0.5's internals (the casadi wheel's): its workspace, the hot start
+// through update_ldp / activate_constraints and the UPDATE_* / IMMUTABLE flags. DAQP declares no
+// version macro, so the signatures the core calls are its version check: another DAQP fails here,
+// at compile time, rather than at run time.
+static_assert(std::is_same<decltype(&setup_daqp), int (*)(DAQPProblem*, DAQPWorkspace*, double*)>::value &&
+                  std::is_same<decltype(&update_ldp), int (*)(const int, DAQPWorkspace*)>::value &&
+                  std::is_same<decltype(&activate_constraints), int (*)(DAQPWorkspace*)>::value &&
+                  std::is_same<decltype(&daqp_solve), void (*)(DAQPResult*, DAQPWorkspace*)>::value &&
+                  std::is_same<decltype(&free_daqp_ldp), void (*)(DAQPWorkspace*)>::value &&
+                  std::is_same<decltype(&free_daqp_workspace), void (*)(DAQPWorkspace*)>::value &&
+                  std::is_same<decltype(DAQPWorkspace::sense), int*>::value && UPDATE_sense > 0 && IMMUTABLE > 0,
+              "DAQP is not v0.5 (the casadi wheel's): the core uses its internals; pass "
+              "-DHB_DAQP_INCLUDE_DIR/-DHB_DAQP_LIBRARY of DAQP v0.5");
+
+namespace HB_NS {
 
 constexpr int NQ = HB_NQ;
 constexpr int NV = HB_NV;
@@ -202,6 +224,8 @@ void solve_qp(Wdqp& q, const Problem& p, QpOut& out);
 bool solve_recovery(Daqp& d, const QpSetup& k, const double* params, const Problem& p, QpOut& out,
                     double& miss);
 
-}  // namespace hb
+}  // namespace HB_NS
+
+namespace hb = HB_NS;
 
 #endif  // HB_INTERNAL_HPP

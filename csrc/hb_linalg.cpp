@@ -10,7 +10,7 @@
 
 #include "hb_internal.hpp"
 
-namespace hb {
+namespace HB_NS {
 
 namespace {
 const int kParent[NV] = HB_PARENTS;
@@ -198,4 +198,4 @@ int hierarchy_explicit(Core& c, const double* q, int variant, double* N2, double
   return HB_CODE_OK;
 }
 
-}  // namespace hb
+}  // namespace HB_NS

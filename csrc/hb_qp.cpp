@@ -20,7 +20,7 @@
 
 #include "hb_internal.hpp"
 
-namespace hb {
+namespace HB_NS {
 
 namespace {
 
@@ -394,4 +394,4 @@ bool solve_recovery(Daqp& d, const QpSetup& k, const double* params, const Probl
   return true;
 }
 
-}  // namespace hb
+}  // namespace HB_NS

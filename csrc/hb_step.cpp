@@ -24,7 +24,7 @@
 
 #include "hb_internal.hpp"
 
-namespace hb {
+namespace HB_NS {
 
 const VariantRow kVariants[HB_N_VARIANTS] = HB_VARIANT_TABLE;
 
@@ -258,13 +258,13 @@ int step(Ctx& c, const double* q, const double* v, const double* ref, double* ou
   return status;
 }
 
-Ctx* ctx_of(void* p) {
-  Ctx* c = static_cast<Ctx*>(p);
+Ctx* ctx_of(HB_CTX* p) {
+  Ctx* c = reinterpret_cast<Ctx*>(p);
   return c && c->magic == kCtxMagic ? c : nullptr;
 }
 
 }  // namespace
-}  // namespace hb
+}  // namespace HB_NS
 
 using hb::Ctx;
 using hb::ctx_of;
@@ -275,6 +275,8 @@ HB_EXPORT int HB_SYM(hb_nv)(void) { return hb::NV; }
 HB_EXPORT int HB_SYM(hb_nq)(void) { return hb::NQ; }
 HB_EXPORT int HB_SYM(hb_casadi_int_size)(void) { return (int)sizeof(casadi_int); }
 HB_EXPORT const char* HB_SYM(hb_hash)(void) { return HB_HASH; }
+HB_EXPORT const char* HB_SYM(hb_version)(void) { return HB_VERSION; }
+HB_EXPORT int HB_SYM(hb_version_number)(void) { return HB_VERSION_NUMBER; }
 
 // Sizes of the buffers: 0 ref, 1 params, 2 core, 3 step; -1 otherwise.
 HB_EXPORT int HB_SYM(hb_layout_size)(int which) {
@@ -292,7 +294,7 @@ HB_EXPORT const char* HB_SYM(hb_status_name)(int status) {
   return (status >= 0 && status < HB_N_STATUSES) ? names[status] : "unknown";
 }
 
-HB_EXPORT void HB_SYM(hb_free)(void* p) {
+HB_EXPORT void HB_SYM(hb_free)(HB_CTX* p) {
   Ctx* c = ctx_of(p);
   if (!c) return;
   c->magic = 0;  // a stale copy of the pointer is then likely refused (its use is still undefined)
@@ -302,7 +304,7 @@ HB_EXPORT void HB_SYM(hb_free)(void* p) {
   delete c;
 }
 
-HB_EXPORT void* HB_SYM(hb_alloc)(void) {
+HB_EXPORT HB_CTX* HB_SYM(hb_alloc)(void) {
   Ctx* c = new (std::nothrow) Ctx();
   if (!c) return nullptr;
   std::memcpy(c->params, hb::kParamsDefault, sizeof(c->params));
@@ -311,22 +313,22 @@ HB_EXPORT void* HB_SYM(hb_alloc)(void) {
   for (int j = 0; j < hb::NJ; ++j) c->has_passive = c->has_passive || passive[j];
   hb::configure(*c);
   if (c->main.d.setup(15) || c->released.d.setup(15) || c->recovery.setup(21)) {
-    HB_SYM(hb_free)(c);
+    HB_SYM(hb_free)(reinterpret_cast<HB_CTX*>(c));
     return nullptr;
   }
-  return c;
+  return reinterpret_cast<HB_CTX*>(c);
 }
 
-HB_EXPORT int HB_SYM(hb_set_variant)(void* p, int variant) {
+HB_EXPORT int HB_SYM(hb_set_variant)(HB_CTX* p, int variant) {
   if (!ctx_of(p) || variant < 0 || variant >= HB_N_VARIANTS) return 1;
   ctx_of(p)->variant = variant;
   return 0;
 }
 
-HB_EXPORT int HB_SYM(hb_variant)(void* p) { return ctx_of(p) ? ctx_of(p)->variant : -1; }
+HB_EXPORT int HB_SYM(hb_variant)(HB_CTX* p) { return ctx_of(p) ? ctx_of(p)->variant : -1; }
 
 // Returns 0, or the HB_PARAMS_BAD_* reason of the refusal (nothing changes then).
-HB_EXPORT int HB_SYM(hb_set_params)(void* p, const double* params) {
+HB_EXPORT int HB_SYM(hb_set_params)(HB_CTX* p, const double* params) {
   if (!ctx_of(p) || !params) return HB_PARAMS_BAD_NULL_POINTER;
   int field;
   if (const int why = hb::check_params(params, field)) return why;
@@ -345,7 +347,7 @@ HB_EXPORT int HB_SYM(hb_check_params)(const double* params, int* field) {
   return why;
 }
 
-HB_EXPORT void HB_SYM(hb_get_params)(void* p, double* params) {
+HB_EXPORT void HB_SYM(hb_get_params)(HB_CTX* p, double* params) {
   if (ctx_of(p) && params) std::memcpy(params, ctx_of(p)->params, sizeof(ctx_of(p)->params));
 }
 
@@ -358,7 +360,7 @@ HB_EXPORT void HB_SYM(hb_q0)(double* q) {
 }
 
 // Forget the held torque and the QP's working sets and last answers.
-HB_EXPORT void HB_SYM(hb_reset)(void* p) {
+HB_EXPORT void HB_SYM(hb_reset)(HB_CTX* p) {
   if (!ctx_of(p)) return;
   Ctx& c = *ctx_of(p);
   std::memset(c.last_tau, 0, sizeof(c.last_tau));
@@ -373,7 +375,7 @@ HB_EXPORT void HB_SYM(hb_reset)(void* p) {
 // the torque is always finite. Layout of `out`: HB_STEP_*. A null q, v or ref is refused like a
 // NaN (HB_BAD_NULL_POINTER, the last torque held); with no context or no `out` there is nothing
 // to hold or write: HB_STATUS_BAD_INPUT is returned and nothing is written.
-HB_EXPORT int HB_SYM(hb_step)(void* p, const double* q, const double* v, const double* ref, double* out) {
+HB_EXPORT int HB_SYM(hb_step)(HB_CTX* p, const double* q, const double* v, const double* ref, double* out) {
   Ctx* c = ctx_of(p);
   if (!c || !out) return HB_STATUS_BAD_INPUT;
   return hb::step(*c, q, v, ref, out);
@@ -382,7 +384,7 @@ HB_EXPORT int HB_SYM(hb_step)(void* p, const double* q, const double* v, const d
 // References equal to the pose at q with zero velocities: hands and CoM frame where they are,
 // theta_d = q's joints, no feed-forward, F_bal^d the weight shared equally by the soles.
 // Returns 0, or a HB_BAD_* reason for q.
-HB_EXPORT int HB_SYM(hb_references_at)(void* p, const double* q, double* ref) {
+HB_EXPORT int HB_SYM(hb_references_at)(HB_CTX* p, const double* q, double* ref) {
   if (!ctx_of(p) || !q || !ref) return HB_BAD_NULL_POINTER;
   Ctx& c = *ctx_of(p);
   std::memset(ref, 0, sizeof(double) * HB_REF_SIZE);
@@ -412,7 +414,7 @@ HB_EXPORT int HB_SYM(hb_references_at)(void* p, const double* q, double* ref) {
 // checks as the step and the checks of hb_set_params on `params` (reason into *bad if not null:
 // HB_BAD_PARAMS for refused parameters), then the HB_CORE_* block. Returns a core code; on a
 // refusal the block (if `out` is not null) is zeroed.
-HB_EXPORT int HB_SYM(hb_controller_core)(void* p, const double* q, const double* v, const double* ref,
+HB_EXPORT int HB_SYM(hb_controller_core)(HB_CTX* p, const double* q, const double* v, const double* ref,
                                          const double* params, int variant, double* out, int* bad) {
   if (!ctx_of(p) || !params || !out) {
     if (out) std::memset(out, 0, sizeof(double) * HB_CORE_SIZE);
@@ -434,7 +436,7 @@ HB_EXPORT int HB_SYM(hb_controller_core)(void* p, const double* q, const double*
 // Explicit hierarchy quantities for a projected variant: N2, N3, N4 (nv x nv), Z (stacked Z_1..Z_4),
 // Jbar (stacked), Lambda. Any output pointer may be null. Returns a core code: bad input for a q the
 // step refuses (non-finite, out of range, a zero or non-unit base quaternion).
-HB_EXPORT int HB_SYM(hb_hierarchy)(void* p, const double* q, int variant, double* N2, double* N3,
+HB_EXPORT int HB_SYM(hb_hierarchy)(HB_CTX* p, const double* q, int variant, double* N2, double* N3,
                                    double* N4, double* Z, double* Jbar, double* Lambda) {
   if (!ctx_of(p) || !q) return HB_CODE_NULL_POINTER;
   Ctx& c = *ctx_of(p);

@@ -8,7 +8,7 @@
 
 #include "hb_internal.hpp"
 
-namespace hb {
+namespace HB_NS {
 
 namespace {
 
@@ -190,4 +190,4 @@ int run_core(Core& c, const double* q, const double* v, const double* ref, const
   return st;
 }
 
-}  // namespace hb
+}  // namespace HB_NS

@@ -9,6 +9,14 @@ add_executable(hb_hostile hb_hostile.c)
 target_link_libraries(hb_hostile PRIVATE ${HB_LIB} m)
 add_test(NAME hostile_calls COMMAND hb_hostile)
 
+# an application with its own get_time and add_constraint (names of DAQP's) links the static library
+add_executable(hb_symbol_clash hb_symbol_clash.c)
+target_link_libraries(hb_symbol_clash PRIVATE ${HB_LIB}_static m)
+add_test(NAME static_symbol_clash COMMAND hb_symbol_clash)
+# nm: only <model>_* global symbols in the shared and the static library
+add_test(NAME exported_symbols COMMAND "${CMAKE_COMMAND}" -DHB_NM=${CMAKE_NM} -DHB_MODEL=${HB_MODEL}
+  "-DHB_LIBS=$<TARGET_FILE:${HB_LIB}>;$<TARGET_FILE:${HB_LIB}_static>" -P "${CMAKE_CURRENT_SOURCE_DIR}/exported_symbols.cmake")
+
 add_executable(hb_replay hb_replay.c)
 target_link_libraries(hb_replay PRIVATE ${HB_LIB} m)
 add_executable(hb_bench hb_bench.c)
@@ -52,4 +60,24 @@ if(HB_MUJOCO_INCLUDE_DIR AND HB_MUJOCO_LIBRARY)
   endforeach()
 else()
   message(STATUS "MuJoCo's C library not found (pip install mujoco): the C closed-loop tests are not built")
+endif()
+
+# Two models: another shipped model's library is built from its committed sources (kept between
+# runs), both are installed into one prefix and linked into one program, static and shared, with
+# find_package and with pkg-config (two_models_test.cmake).
+file(GLOB HB_OTHER_MODELS RELATIVE "${CMAKE_SOURCE_DIR}/generated" "${CMAKE_SOURCE_DIR}/generated/*")
+list(REMOVE_ITEM HB_OTHER_MODELS ${HB_MODEL})
+find_program(HB_PKG_CONFIG NAMES pkg-config pkgconf)
+if(HB_OTHER_MODELS AND HB_PKG_CONFIG)
+  list(SORT HB_OTHER_MODELS)
+  list(GET HB_OTHER_MODELS 0 HB_OTHER)
+  # the dependencies and compilers of this build, for the other model's (read by the test)
+  file(WRITE "${CMAKE_BINARY_DIR}/two_models_args.cmake"
+    "set(HB_CACHE_ARGS [[-DEIGEN3_INCLUDE_DIR=${EIGEN3_INCLUDE_DIR}]] [[-DHB_DAQP_INCLUDE_DIR=${HB_DAQP_INCLUDE_DIR}]]\n"
+    "  [[-DHB_DAQP_LIBRARY=${HB_DAQP_LIBRARY}]] [[-DHB_PYTHON=${HB_PYTHON}]] [[-DHB_NATIVE=${HB_NATIVE}]]\n"
+    "  [[-DCMAKE_C_COMPILER=${CMAKE_C_COMPILER}]] [[-DCMAKE_CXX_COMPILER=${CMAKE_CXX_COMPILER}]])\n")
+  add_test(NAME two_models COMMAND "${CMAKE_COMMAND}" -DHB_BUILD=${CMAKE_BINARY_DIR} -DHB_SOURCE=${CMAKE_SOURCE_DIR}
+    -DHB_MODEL=${HB_MODEL} -DHB_OTHER=${HB_OTHER} -DHB_CC=${CMAKE_C_COMPILER} -DHB_PKG_CONFIG=${HB_PKG_CONFIG}
+    -P "${CMAKE_CURRENT_SOURCE_DIR}/two_models_test.cmake")
+  set_tests_properties(two_models PROPERTIES TIMEOUT 1200)
 endif()
