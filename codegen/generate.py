@@ -229,8 +229,38 @@ def _stance_jacobians(robot):
     return J
 
 
+#: Relative tolerance within which two columns' residual norms tie in :func:`pivot_columns`.
+PIVOT_TIE_RTOL = 1e-9
+
+
+def pivot_columns(A: np.ndarray, rtol: float = PIVOT_TIE_RTOL) -> list[int]:
+    """The ``rows(A)`` columns of ``A`` a column-pivoted QR keeps, with a deterministic tie-break.
+
+    Greedy, as Businger-Golub pivoting: each step takes the column of largest norm after the
+    chosen ones are projected out (Gram-Schmidt, twice for accuracy). Columns whose norms are
+    within ``rtol`` of the largest tie, and the tie goes to the lowest column index. LAPACK's
+    ``geqp3`` breaks such ties (mirror-symmetric joints give exactly equal norms) by round-off,
+    which differs between BLAS builds and machines; this choice does not, so the generated basis
+    (and the formulation hash that identifies it) is reproducible. Returns the indices in the
+    order they were chosen."""
+    R = np.array(A, dtype=float, copy=True)
+    k = R.shape[0]
+    chosen: list[int] = []
+    for _ in range(k):
+        norms = np.linalg.norm(R, axis=0)
+        norms[chosen] = -1.0
+        top = norms.max()
+        j = int(np.flatnonzero(norms >= top * (1.0 - rtol))[0])
+        chosen.append(j)
+        u = R[:, j] / norms[j]
+        for _pass in range(2):
+            R -= np.outer(u, u @ R)
+    return chosen
+
+
 def basis_partition(robot) -> tuple[list[int], list[int], float]:
-    """Columns of J_aug kept as pivots (by pivoted QR at the nominal stance) and the free ones.
+    """Columns of J_aug kept as pivots (by :func:`pivot_columns` at the nominal stance) and the
+    free ones.
 
     The null-space basis ``Y`` of ``J_aug = [J_bal; J_int; J_c]`` is ``Yᵀ = [−A_P⁻¹ A_F; I]`` for
     this fixed column partition: smooth in q and generatable. Both level orders have the same
@@ -238,10 +268,8 @@ def basis_partition(robot) -> tuple[list[int], list[int], float]:
     """
     J = _stance_jacobians(robot)
     A = np.vstack([J["sole_l"], J["sole_r"], J["hand_l"], J["hand_r"], J["com"], J["hip"][3:6]])
-    _, _, perm = scipy.linalg.qr(A, pivoting=True, mode="economic")
-    k = A.shape[0]
-    piv = sorted(int(i) for i in perm[:k])
-    free = sorted(int(i) for i in perm[k:])
+    piv = sorted(pivot_columns(A))
+    free = [i for i in range(A.shape[1]) if i not in piv]
     return piv, free, float(np.linalg.cond(A[:, piv]))
 
 
