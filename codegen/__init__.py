@@ -1,7 +1,7 @@
 """Symbolic model (CasADi), C code generation and the CMake build of hierbal's embedded library.
 
-Three steps that each run alone (acados style): :func:`codegen.generate.generate` writes the
-sources, :func:`codegen.build.build` compiles them, :class:`hierbal_cli.runtime.GeneratedLibrary`
+Three steps that each run alone (acados style): :func:`hierbal_codegen.generate.generate` writes the
+sources, :func:`hierbal_codegen.build.build` compiles them, :class:`hierbal_cli.runtime.GeneratedLibrary`
 loads the library. :func:`run_codegen` runs the first two when needed. The package depends on
 nothing of :mod:`hierbal_cli`: the robot is passed in, and so are the folders.
 """
@@ -12,9 +12,9 @@ import logging
 import time
 from pathlib import Path
 
-from .errors import BuildError
-from .files import locked_folders
-from .paths import project_root
+from hierbal_cli.base.errors import BuildError
+from hierbal_cli.base.files import locked_folders
+from hierbal_cli.base.paths import project_root
 
 log = logging.getLogger(__name__)
 

@@ -20,9 +20,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from .errors import BuildError
-from .files import write_atomic
-from .stamp import STAMP, cpu_signature, file_sha256, read_stamp, stamp_text  # noqa: F401 (re-exported)
+from hierbal_cli.base.errors import BuildError
+from hierbal_cli.base.files import write_atomic
+from hierbal_cli.base.stamp import STAMP, cpu_signature, file_sha256, read_stamp, stamp_text  # noqa: F401 (re-exported)
 
 log = logging.getLogger(__name__)
 
@@ -43,7 +43,7 @@ def eigen_include_dir() -> Path:
 
 
 def cmake_executable() -> str:
-    """cmake from PATH, else the one of the ``cmake`` wheel."""
+    """Cmake from PATH, else the one of the ``cmake`` wheel."""
     exe = shutil.which("cmake")
     if exe:
         return exe
@@ -56,6 +56,7 @@ def cmake_executable() -> str:
 
 
 def library_path(model_name: str, build_dir: Path) -> Path:
+    """The shared library of ``model_name`` in ``build_dir``."""
     return Path(build_dir) / f"libhierbal_{model_name}.so"
 
 

@@ -1,7 +1,7 @@
 """Code generation: symbolic model → CasADi C sources + headers + manifest in ``generated/<model>/``.
 
 Three steps that each run alone (acados style): :func:`generate` writes the sources,
-:func:`codegen.build.build` compiles them with CMake, :mod:`hierbal_cli.runtime` loads the library.
+:func:`hierbal_codegen.build.build` compiles them with CMake, :mod:`hierbal_cli.runtime` loads the library.
 
 Generated files (all but ``hb_model.h`` prefixed with the model name):
 
@@ -10,7 +10,7 @@ Generated files (all but ``hb_model.h`` prefixed with the model name):
   (``<m>_projectors_<variant>``, ``<m>_lambda_<variant>``, ``<m>_hierarchy_<variant>``);
 * ``<m>_hierbal.h``: the public C API of the library — dimensions, the status, variant,
   input-refusal and parameter-refusal codes as enums, the buffer layouts, the parameter ranges,
-  the constants of the contract (:mod:`codegen.contract`) and every exported function. A C user
+  the constants of the contract (:mod:`hierbal_cli.base.contract`) and every exported function. A C user
   includes only this header;
 * ``<m>_params.h``: the model's values: nominal stance ``q0``, mass, the default run-time
   parameters (gains, contact model, torque limits, soft-constraint weights, from the TOML), the
@@ -43,29 +43,31 @@ import numpy as np
 import pinocchio as pin
 import scipy.linalg
 
-from . import contract as K
-from .files import write_if_changed as _write_if_changed
-from .paths import project_root
-from .stamp import MAX_MANIFEST_BYTES, JsonFileError, read_json_file
+from hierbal_cli.base import contract
+from hierbal_cli.base.files import write_if_changed as _write_if_changed
+from hierbal_cli.base.paths import project_root
+from hierbal_cli.base.stamp import MAX_MANIFEST_BYTES, JsonFileError, read_json_file
+
 from .symbolic import SymbolicModel
 
 CODEGEN_DIR = Path(__file__).resolve().parent
 MANIFEST = "manifest.json"
-MANIFEST_VERSION = K.MANIFEST_VERSION
+MANIFEST_VERSION = contract.MANIFEST_VERSION
 
 #: Hierarchy variants exposed through the CasADi API (HRO has no projectors of its own).
-API_VARIANTS = tuple(v.name for v in K.VARIANTS if v.projected)
+API_VARIANTS = tuple(v.name for v in contract.VARIANTS if v.projected)
 
 
 # =========================================================================== hashes
 
 
 def source_hash(root: Path | None = None) -> str:
-    """SHA-256 of hierbal's own sources that the library is built from: codegen, the core
+    """SHA-256 of hierbal's own sources that the library is built from: the generator, the contract
     (``csrc/*``, not its examples), the CMake file, and the CasADi version (the generator)."""
     root = Path(root) if root else project_root()
     h = hashlib.sha256()
     files = [(f"codegen/{p.name}", p) for p in sorted(CODEGEN_DIR.glob("*.py"))]
+    files.append(("hierbal_cli/base/contract.py", Path(contract.__file__)))  # what the headers emit
     csrc = root / "csrc"  # the core's sources (csrc/examples holds the C programs, not the library)
     files += [(f"csrc/{p.name}", p) for p in sorted(csrc.glob("*")) if p.is_file()]
     files.append(("CMakeLists.txt", root / "CMakeLists.txt"))
@@ -77,6 +79,7 @@ def source_hash(root: Path | None = None) -> str:
 
 
 def combined_hash(model_hash: str, src_hash: str) -> str:
+    """The formulation hash: SHA-256 of the model's content hash and the source hash."""
     return hashlib.sha256(f"{model_hash}:{src_hash}".encode()).hexdigest()
 
 
@@ -90,6 +93,8 @@ def formulation_hash(robot, root: Path | None = None) -> str:
 
 @dataclass
 class FunctionSpec:
+    """One exported function of the library: its name, inputs and outputs with their shapes."""
+
     name: str  # without the model prefix
     inputs: list[tuple[str, tuple[int, int]]]
     outputs: list[tuple[str, tuple[int, int]]]
@@ -108,10 +113,10 @@ def casadi_functions(robot) -> tuple[list[ca.Function], list[FunctionSpec]]:
     M = sym.mass_matrix()
     g = sym.gravity()
     x_com, J_com = sym.com()
-    places = [sym.frame_placement(fid[k]) for k in K.FRAME_KEYS]
+    places = [sym.frame_placement(fid[k]) for k in contract.FRAME_KEYS]
     p_frames = ca.horzcat(*[p for p, _ in places])  # (3, 5)
     R_frames = ca.horzcat(*[R for _, R in places])  # (3, 15)
-    J = {k: sym.frame_jacobian(fid[k]) for k in K.FRAME_KEYS}
+    J = {k: sym.frame_jacobian(fid[k]) for k in contract.FRAME_KEYS}
     J_bal = ca.vertcat(J["sole_l"], J["sole_r"])  # (12, nv) LOCAL_WORLD_ALIGNED, left then right
     J_int = ca.vertcat(J["hand_l"], J["hand_r"])  # (12, nv)
     J_c = ca.vertcat(J_com, J["hip"][3:6, :])  # (6, nv): CoM translation, hip angular
@@ -129,7 +134,9 @@ def casadi_functions(robot) -> tuple[list[ca.Function], list[FunctionSpec]]:
             "frames",
             [("q", q)],
             [("p", p_frames), ("R", R_frames)],
-            "world placements of " + ", ".join(K.FRAME_KEYS) + " (p: 3x5, R: 3x15 side by side)",
+            "world placements of "
+            + ", ".join(contract.FRAME_KEYS)
+            + " (p: 3x5, R: 3x15 side by side)",
         ),
         (
             "com",
@@ -223,7 +230,7 @@ def _stance_jacobians(robot):
     pin.framesForwardKinematics(m, d, robot.q0)
     J = {
         k: pin.getFrameJacobian(m, d, robot.frame_ids[k], pin.LOCAL_WORLD_ALIGNED)
-        for k in K.FRAME_KEYS
+        for k in contract.FRAME_KEYS
     }
     J["com"] = pin.jacobianCenterOfMass(m, d, robot.q0)
     return J
@@ -279,7 +286,7 @@ def parents(robot) -> list[int]:
 
 
 def params_vector(robot) -> list[float]:
-    """The default run-time parameters (:func:`codegen.contract.params_layout`) from the TOML."""
+    """The default run-time parameters (:func:`hierbal_cli.base.contract.params_layout`) from the TOML."""
     cfg = robot.config
     n = robot.n
     hands, com, c = cfg.hand_gains, cfg.com_gains, cfg.contact
@@ -296,18 +303,18 @@ def params_vector(robot) -> list[float]:
         "K_pose": np.broadcast_to(cfg.K_pose, (n,)),
         "D_pose": np.broadcast_to(cfg.D_pose, (n,)),
         "e_max": [hands.e_max, com.e_max],
-        "cond_min": [K.CONSTANTS["cond_min"]],
+        "cond_min": [contract.CONSTANTS["cond_min"]],
         "Q_sole": c.Q,
         "f_min": [c.f_min],
         "mu": [c.mu],
         "px": list(c.px),
         "py": list(c.py),
         "tau_max": robot.tau_max,
-        "relax_w": [weights[t] for t in K.TASKS],
+        "relax_w": [weights[t] for t in contract.TASKS],
         "relax_linear": [0.0],
     }
     out: list[float] = []
-    for name, size in K.params_layout(n).fields:
+    for name, size in contract.params_layout(n).fields:
         vec = [float(x) for x in np.asarray(values[name], dtype=float).reshape(-1)]
         if len(vec) != size:  # pragma: no cover - a contract/mapping mismatch in this file
             raise ValueError(f"params field {name}: {len(vec)} values, layout says {size}")
@@ -333,7 +340,7 @@ def _upper(s: str) -> str:
 
 
 def _contract_entries(
-    robot, hash_: str, piv, free
+    robot, piv, free
 ) -> tuple[list[tuple[str, str, str]], list[tuple[str, list]]]:
     """The named constants of the contract for one model, as (NAME, C value, comment), and the
     enums as (type suffix, [(NAME, value, comment)]). Emitted with the prefix ``<M>_HB_`` in the
@@ -343,34 +350,34 @@ def _contract_entries(
         ("NQ", str(nq), "configuration size (p, quat_xyzw, theta)"),
         ("NV", str(nv), "velocity size (v_base, omega_base, theta_dot)"),
         ("NJ", str(nv - 6), "actuated joints"),
-        ("N_VARIANTS", str(len(K.VARIANTS)), "hierarchy variants"),
-        ("N_STATUSES", str(len(K.STATUSES)), "step statuses"),
-        ("SOLE_ROWS", str(K.SOLE_ROWS_PYRAMID), "QP rows per sole (pyramid)"),
+        ("N_VARIANTS", str(len(contract.VARIANTS)), "hierarchy variants"),
+        ("N_STATUSES", str(len(contract.STATUSES)), "step statuses"),
+        ("SOLE_ROWS", str(contract.SOLE_ROWS_PYRAMID), "QP rows per sole (pyramid)"),
     ]
-    for lay in K.layouts(nv):
+    for lay in contract.layouts(nv):
         up = _upper(lay.name)
         for fname, (off, size) in lay.offsets.items():
             defs.append((f"{up}_{_upper(fname)}", str(off), f"size {size}"))
         defs.append((f"{up}_SIZE", str(lay.size), f"doubles in the {lay.name} buffer"))
-    for name, val in K.CONSTANTS.items():
+    for name, val in contract.CONSTANTS.items():
         defs.append((f"CONST_{_upper(name)}", _c_num(val), ""))
-    for name, val in K.DAQP_SETTINGS.items():
+    for name, val in contract.DAQP_SETTINGS.items():
         is_int = name in ("cycle_tol", "iter_limit")
         defs.append(
             (f"DAQP_{_upper(name)}", str(int(val)) if is_int else _c_num(val), "DAQP setting")
         )
     table = ", ".join(
-        "{%d, %d}" % (int(v.levels[1] == "interaction"), int(v.projected)) for v in K.VARIANTS
+        f"{{{int(v.levels[1] == 'interaction')}, {int(v.projected)}}}" for v in contract.VARIANTS
     )
     defs.append(
         ("VARIANT_TABLE", "{" + table + "}", "per variant: {interaction is level 2, projected}")
     )
-    ref = K.ref_layout(robot.n)
+    ref = contract.ref_layout(robot.n)
     ranges = []
     for fname, (off, size) in ref.offsets.items():
-        cls = K.REF_RANGES[fname]
+        cls = contract.REF_RANGES[fname]
         ranges.append(
-            "{%d, %d, %s}" % (off, size, "0.0" if cls == "quat" else _c_num(K.CONSTANTS[cls]))
+            f"{{{off}, {size}, {'0.0' if cls == 'quat' else _c_num(contract.CONSTANTS[cls])}}}"
         )
     defs.append(
         (
@@ -379,22 +386,16 @@ def _contract_entries(
             "ref fields: {offset, size, max |x| (0: quaternion)}",
         )
     )
-    params = K.params_layout(robot.n)
+    params = contract.params_layout(robot.n)
     if [f for f, _ in params.fields] != list(
-        K.PARAM_RANGES
+        contract.PARAM_RANGES
     ):  # pragma: no cover - a contract mismatch
         raise ValueError(
-            "codegen/contract.py: PARAM_RANGES must give the params fields in their layout order"
+            "hierbal_cli/base/contract.py: PARAM_RANGES must give the params fields in their layout order"
         )
     pr = [
-        "{%d, %d, %s, %s, %d}"
-        % (
-            off,
-            size,
-            _c_num(K.PARAM_RANGES[f].lo),
-            _c_num(K.PARAM_RANGES[f].hi),
-            int(K.PARAM_RANGES[f].lo_open),
-        )
+        f"{{{off}, {size}, {_c_num(contract.PARAM_RANGES[f].lo)}, "
+        f"{_c_num(contract.PARAM_RANGES[f].hi)}, {int(contract.PARAM_RANGES[f].lo_open)}}}"
         for f, (off, size) in params.offsets.items()
     ]
     defs.append(
@@ -404,8 +405,10 @@ def _contract_entries(
             "params fields: {offset, size, lo, hi, lo open}; the TOML schema's ranges",
         )
     )
-    defs.append(("N_SOLES", str(K.N_SOLES), "soles sharing the weight (f_min <= m g / N_SOLES)"))
-    defs.append(("STATUS_NAMES", "{" + ", ".join(f'"{s}"' for s, _ in K.STATUSES) + "}", ""))
+    defs.append(
+        ("N_SOLES", str(contract.N_SOLES), "soles sharing the weight (f_min <= m g / N_SOLES)")
+    )
+    defs.append(("STATUS_NAMES", "{" + ", ".join(f'"{s}"' for s, _ in contract.STATUSES) + "}", ""))
     defs.append(
         (
             "PARENTS",
@@ -418,26 +421,32 @@ def _contract_entries(
     )
     defs.append(("BASIS_FREE", _c_array(free), ""))
     enums = [
-        ("status", [(f"STATUS_{_upper(s)}", i, d) for i, (s, d) in enumerate(K.STATUSES)]),
-        ("variant", [(f"VARIANT_{_upper(v.name)}", v.index, v.label) for v in K.VARIANTS]),
+        ("status", [(f"STATUS_{_upper(s)}", i, d) for i, (s, d) in enumerate(contract.STATUSES)]),
+        ("variant", [(f"VARIANT_{_upper(v.name)}", v.index, v.label) for v in contract.VARIANTS]),
         (
             "bad_input",
             [
-                (f"BAD_{_upper(s)}", i, m.format(**K.CONSTANTS))
-                for i, (s, m) in enumerate(K.BAD_INPUT)
+                (f"BAD_{_upper(s)}", i, m.format(**contract.CONSTANTS))
+                for i, (s, m) in enumerate(contract.BAD_INPUT)
             ],
         ),
-        ("core_code", [(f"CODE_{_upper(s)}", i, m) for i, (s, m) in enumerate(K.CORE_CODES)]),
-        ("qp_status", [(f"QP_{_upper(s)}", i, "") for i, s in enumerate(K.QP_STATUSES)]),
+        (
+            "core_code",
+            [(f"CODE_{_upper(s)}", i, m) for i, (s, m) in enumerate(contract.CORE_CODES)],
+        ),
+        ("qp_status", [(f"QP_{_upper(s)}", i, "") for i, s in enumerate(contract.QP_STATUSES)]),
         (
             "params_refusal",
-            [(f"PARAMS_BAD_{_upper(s)}", i, m) for i, (s, m) in enumerate(K.PARAMS_REFUSALS)],
+            [
+                (f"PARAMS_BAD_{_upper(s)}", i, m)
+                for i, (s, m) in enumerate(contract.PARAMS_REFUSALS)
+            ],
         ),
         (
             "param_field",
             [
                 (f"FIELD_{_upper(f)}", i, f"{r.doc} {r.text}")
-                for i, (f, r) in enumerate(K.PARAM_RANGES.items())
+                for i, (f, r) in enumerate(contract.PARAM_RANGES.items())
             ],
         ),
     ]
@@ -458,7 +467,7 @@ def _param_entries(robot, hash_: str) -> list[tuple[str, str, str]]:
         ),
         (
             "F_MIN_MAX",
-            _c_num(K.f_min_max(robot.mass)),
+            _c_num(contract.f_min_max(robot.mass)),
             "N, the largest f_min: the weight per sole m g / N_SOLES",
         ),
         (
@@ -486,6 +495,7 @@ def _comment(c: str) -> str:
 
 
 def params_header_text(robot, hash_: str) -> str:
+    """``<m>_params.h``: the default run-time parameters of the model, from its TOML."""
     name, P = robot.name, f"{_upper(robot.name)}_HB"
     guard = f"{_upper(name)}_PARAMS_H"
     lines = [
@@ -559,12 +569,13 @@ def api_prototypes(robot, funcs, specs: list[FunctionSpec]) -> list[str]:
     return out
 
 
-def public_header_text(robot, funcs, specs: list[FunctionSpec], hash_: str, piv, free) -> str:
+def public_header_text(robot, funcs, specs: list[FunctionSpec], piv, free) -> str:
+    """``<m>_hierbal.h``: the public C API of the library, with the contract's constants and enums."""
     name, P = robot.name, f"{_upper(robot.name)}_HB"
     guard = f"{_upper(name)}_HIERBAL_H"
-    defs, enums = _contract_entries(robot, hash_, piv, free)
+    defs, enums = _contract_entries(robot, piv, free)
     lines = [
-        f"/* Generated by hierbal codegen from codegen/contract.py: do not edit. Model: {name}.",
+        f"/* Generated by hierbal codegen from hierbal_cli/base/contract.py: do not edit. Model: {name}.",
         " * The public C API of libhierbal_" + name + ": include this header, link the library. */",
         f"#ifndef {guard}",
         f"#define {guard}",
@@ -601,10 +612,10 @@ def public_header_text(robot, funcs, specs: list[FunctionSpec], hash_: str, piv,
     return "\n".join(lines)
 
 
-def core_header_text(robot, funcs, sz_w: int, sz_iw: int, hash_: str, piv, free) -> str:
+def core_header_text(robot, sz_w: int, sz_iw: int, hash_: str, piv, free) -> str:
     """``hb_model.h``: the contract without the model prefix, for the model-agnostic core."""
     name, P = robot.name, f"{_upper(robot.name)}_HB"
-    defs, enums = _contract_entries(robot, hash_, piv, free)
+    defs, enums = _contract_entries(robot, piv, free)
     lines = [
         f"/* Generated by hierbal codegen: do not edit. Model: {name}.",
         f" * The names of {name}_hierbal.h without the model prefix, for the core (csrc/). */",
@@ -652,7 +663,7 @@ def api_text(robot, specs: list[FunctionSpec]) -> str:
             continue
         fn = f"{name}_{s.name}"
         var = s.name.split("_", 1)[1]
-        vidx = next(v.index for v in K.VARIANTS if v.name == var)
+        vidx = next(v.index for v in contract.VARIANTS if v.name == var)
         outs = [o for o, _ in s.outputs]
         slots = {k: "NULL" for k in ("N2", "N3", "N4", "Z", "Jbar", "Lambda")}
         for i, o in enumerate(outs):
@@ -713,6 +724,7 @@ def manifest_dict(
     cond_AP,
     sources: dict[str, str],
 ) -> dict:
+    """The contents of ``manifest.json``: the model, the hashes, the contract and the functions."""
     n = robot.n
     return {
         "manifest_version": MANIFEST_VERSION,
@@ -725,18 +737,18 @@ def manifest_dict(
         "nq": robot.nq,
         "nv": robot.nv,
         "library": f"libhierbal_{robot.name}.so",
-        "frames": {k: robot.model.frames[robot.frame_ids[k]].name for k in K.FRAME_KEYS},
+        "frames": {k: robot.model.frames[robot.frame_ids[k]].name for k in contract.FRAME_KEYS},
         "joint_names": robot.joint_names,
         "mass": robot.mass,
         "q0": [float(x) for x in robot.q0],
         "params_default": params_vector(robot),
-        "f_min_max": K.f_min_max(robot.mass),
+        "f_min_max": contract.f_min_max(robot.mass),
         "passive_joints": passive_joints(robot),
         "parents": parents(robot),
         "basis_partition": {"pivots": piv, "free": free, "cond_at_stance": round(cond_AP, 6)},
-        "contract": K.manifest_contract(),
-        "layouts": {lay.name: lay.as_dict() for lay in K.layouts(robot.nv)},
-        "params_fields": {name: n_ for name, n_ in K.params_layout(n).fields},
+        "contract": contract.manifest_contract(),
+        "layouts": {lay.name: lay.as_dict() for lay in contract.layouts(robot.nv)},
+        "params_fields": {name: n_ for name, n_ in contract.params_layout(n).fields},
         "functions": [
             {
                 "name": f"{robot.name}_{s.name}",
@@ -771,11 +783,9 @@ def generate(robot, out_dir: Path, root: Path | None = None) -> dict:
     terms = next(f for f in funcs if f.name().endswith("_model_terms"))
     piv, free, cond_AP = basis_partition(robot)
     name = robot.name
-    texts[f"{name}_hierbal.h"] = public_header_text(robot, funcs, specs, hash_, piv, free)
+    texts[f"{name}_hierbal.h"] = public_header_text(robot, funcs, specs, piv, free)
     texts[f"{name}_params.h"] = params_header_text(robot, hash_)
-    texts["hb_model.h"] = core_header_text(
-        robot, funcs, terms.sz_w(), terms.sz_iw(), hash_, piv, free
-    )
+    texts["hb_model.h"] = core_header_text(robot, terms.sz_w(), terms.sz_iw(), hash_, piv, free)
     texts[f"{name}_api.c"] = api_text(robot, specs)
     digests = {
         fname: hashlib.sha256(text.encode()).hexdigest() for fname, text in sorted(texts.items())

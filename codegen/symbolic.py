@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from .errors import BuildError
+from hierbal_cli.base.errors import BuildError
 
 #: Gravity as Pinocchio's default (m/s²).
 GRAVITY = np.array([0.0, 0.0, -9.81])

@@ -2,7 +2,7 @@
 //
 // Model-agnostic: the dimensions, the symbol prefix, the buffer layouts, the contract (status
 // codes, variant table, constants) and the parameter defaults come from the generated header
-// `hb_model.h` of one model (emitted by codegen/generate.py from codegen/contract.py). One model
+// `hb_model.h` of one model (emitted by codegen/generate.py from hierbal_cli/base/contract.py). One model
 // per build; every size below is a compile-time constant, so the step allocates nothing.
 //
 // Stages, one file each:
@@ -51,7 +51,7 @@ using Vec12 = Eigen::Matrix<double, 12, 1>;
 using VecK = Eigen::Matrix<double, Eigen::Dynamic, 1, 0, NA, 1>;
 using MatKV = Eigen::Matrix<double, Eigen::Dynamic, NV, 0, NA, NV>;
 
-// One row of the variant table (generated from codegen/contract.py): rows of level 2 and 3 in
+// One row of the variant table (generated from hierbal_cli/base/contract.py): rows of level 2 and 3 in
 // J_aug, whether the lower levels are projected (false: HRO, Sec. II-F).
 struct VariantRow {
   int interaction_first;  // 1: level 2 = interaction (12 rows), level 3 = CoM frame (6 rows)

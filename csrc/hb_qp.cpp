@@ -1,7 +1,7 @@
 // The wrench-distribution QP of the balancing level, eqs. (11)-(16) with the soft constraints of
 // Sec. II-E, on DAQP (dual active set, hot-started), and the balance-recovery QP.
 //
-// The formulation is the one of the Python reference (hierbal_cli/qp.py, DAQP backend), term by
+// The formulation is the one of the Python reference (hierbal_cli.qp, its DAQP backend), term by
 // term, so that both give the same answers:
 //
 //   min   (F_bal - F_bal^d)^T Q (F_bal - F_bal^d) + sum_k w_k (1 - s_k)^2              eq. (12)

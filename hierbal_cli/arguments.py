@@ -58,7 +58,7 @@ def shown(value) -> str:
     return text if len(text) <= 60 else text[:57] + "..."
 
 
-class NotNumbers(Exception):
+class NotNumbers(Exception):  # noqa: N818 (a signal between checks, never shown as an error)
     """Raised by :func:`float_array` with the reason (the callers word their own message)."""
 
 

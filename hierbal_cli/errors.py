@@ -19,7 +19,7 @@ sweeps (studies, clusters)    :class:`SweepError`
 
 from __future__ import annotations
 
-from codegen.errors import BuildError, HierbalError
+from hierbal_cli.base.errors import BuildError, HierbalError
 
 __all__ = [
     "AnalysisError",
@@ -45,6 +45,8 @@ class ModelError(HierbalError):
 
 
 class UnknownModelError(ModelError):
+    """A model name that is not one of the shipped or given model TOMLs."""
+
     def __init__(self, name: str, known: list[str]):
         self.name, self.known = name, known
         super().__init__(
@@ -54,6 +56,8 @@ class UnknownModelError(ModelError):
 
 
 class UnknownFrameError(ModelError):
+    """A frame named in the model TOML that the URDF does not have."""
+
     def __init__(self, frame: str, key: str, toml: str):
         self.frame, self.key = frame, key
         super().__init__(

@@ -28,8 +28,8 @@ def workspace(robot):
 
 @pytest.fixture(scope="session")
 def lib(robot, workspace):
-    from codegen import run_codegen
     from hierbal_cli.runtime import GeneratedLibrary
+    from hierbal_codegen import run_codegen
 
     run_codegen(robot, workspace.generated, workspace.build, workspace.source_root)
     return GeneratedLibrary(robot, ws=workspace)

@@ -133,16 +133,19 @@ def test_every_entry_point_raises_only_typed_errors(robot, lib, ctrl):
     points, _, _ = _entry_points(robot, lib, ctrl)
     params0 = ctrl.params.copy()
     counted = {}
-    for name, call in points.items():
 
+    def fuzzer(name, call):
         @_settings()
         @given(HOSTILE)
         def run(value):
             counted[name] = counted.get(name, 0) + 1
             _typed_or_fine(call, value)
 
+        return run
+
+    for name, call in points.items():
         try:
-            run()
+            fuzzer(name, call)()
         except Exception as exc:
             raise AssertionError(f"{name}: {type(exc).__name__}: {exc}") from exc
     assert ctrl.params.tolist() == params0.tolist()  # refused gains left the controller as it was

@@ -7,7 +7,8 @@ import ast
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("codegen", "hierbal_cli")
+#: import name -> folder of the checkout (the generator in codegen/ installs as hierbal_codegen)
+PACKAGES = {"hierbal_codegen": "codegen", "hierbal_cli": "hierbal_cli"}
 #: heavy dependencies a caller may not need (the plots, the recordings, the MuJoCo plant, code
 #: generation): a function may import them, or a module of ours that imports them, to defer them
 HEAVY = {"mujoco", "rerun", "matplotlib", "casadi", "cmake"}
@@ -15,9 +16,9 @@ HEAVY = {"mujoco", "rerun", "matplotlib", "casadi", "cmake"}
 
 def _modules() -> dict[str, Path]:
     mods = {}
-    for pkg in PACKAGES:
-        for f in (ROOT / pkg).rglob("*.py"):
-            name = ".".join(f.relative_to(ROOT).with_suffix("").parts)
+    for pkg, folder in PACKAGES.items():
+        for f in (ROOT / folder).rglob("*.py"):
+            name = ".".join((pkg, *f.relative_to(ROOT / folder).with_suffix("").parts))
             mods[name.removesuffix(".__init__")] = f
     return mods
 
@@ -100,21 +101,60 @@ def test_no_module_cycles():
 
 
 def test_no_package_cycles():
-    """Between the top-level packages (codegen must not import hierbal_cli) and between the
-    subpackages of hierbal_cli."""
+    """Between the layers (hierbal_cli.base, below the generator hierbal_codegen, below the rest
+    of hierbal_cli) and between the subpackages of hierbal_cli."""
     _, edges, _ = _graph()
+
+    def unit(m: str, depth: int) -> str:
+        if depth == 1 and m.startswith("hierbal_cli.base"):
+            return "hierbal_base"  # a layer of its own
+        return ".".join(m.split(".")[:depth])
+
     for depth in (1, 2):
         pk = {}
         for m, ds in edges.items():
-            a = ".".join(m.split(".")[:depth])
+            a = unit(m, depth)
             pk.setdefault(a, set())
             for d in ds:
-                b = ".".join(d.split(".")[:depth])
+                b = unit(d, depth)
                 if a != b and b.count(".") == a.count("."):
                     pk[a].add(b)
         for k in list(pk):
             pk[k] = {b for b in pk[k] if b in pk}
         assert _cycles(pk) == [], f"import cycles between packages at depth {depth}"
+
+
+def test_layers():
+    """hierbal_cli.base is the lowest layer: it imports nothing else of hierbal, and the generator
+    imports nothing of the library but it."""
+    _, edges, _ = _graph()
+    for m, ds in edges.items():
+        if m.startswith("hierbal_cli.base"):
+            assert all(d.startswith("hierbal_cli.base") for d in ds), (m, ds)
+        if m.startswith("hierbal_codegen"):
+            bad = {
+                d
+                for d in ds
+                if d.startswith("hierbal_cli") and not d.startswith("hierbal_cli.base")
+            }
+            assert not bad, f"{m} imports {bad}"
+
+
+def test_installed_packages_listed():
+    """pyproject.toml lists every package (and only those), and nothing generic is installed."""
+    try:
+        import tomllib
+    except ModuleNotFoundError:  # Python 3.10
+        import tomli as tomllib
+
+    cfg = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    found = set()
+    for pkg, folder in PACKAGES.items():
+        for init in (ROOT / folder).rglob("__init__.py"):
+            found.add(".".join((pkg, *init.parent.relative_to(ROOT / folder).parts)))
+    assert set(cfg["packages"]) == found
+    assert all(p.split(".")[0].startswith("hierbal") for p in cfg["packages"])
+    assert cfg["package-dir"]["hierbal_codegen"] == "codegen"
 
 
 def _heavy_modules(mods: dict[str, Path]) -> set[str]:

@@ -8,7 +8,7 @@ import click
 
 from ..io.files import OutputPlan, write_json
 from ..model import load_model, workspace
-from ..perf import bench as B
+from ..perf import bench
 from ..perf.sweep_bench import bench_sweep
 from ..runtime import GeneratedLibrary
 from .options import (
@@ -106,14 +106,14 @@ def command(
     ws = workspace(robot, build_dir)
     check_outputs(plan, robot, ws)
     lib = GeneratedLibrary(robot, ws=ws)
-    rows = B.bench_model(robot, lib, n_calls=n_calls, seed=seed)
+    rows = bench.bench_model(robot, lib, n_calls=n_calls, seed=seed)
     if with_controller:
-        rows += B.bench_controller(robot, lib, ws, n_calls=max(n_calls, 2000))
+        rows += bench.bench_controller(robot, lib, ws, n_calls=max(n_calls, 2000))
     if with_sim:
-        rows += B.bench_simulation(robot, lib)
-        rows += B.bench_c_loop(robot, lib, ws)
+        rows += bench.bench_simulation(robot, lib)
+        rows += bench.bench_c_loop(robot, lib, ws)
     if with_build:
-        rows += B.bench_build(robot)
+        rows += bench.bench_build(robot)
     if not ctx.obj.get("quiet") and not (json_t is not None and json_t.stdout):
         click.echo(
             f"{'row':34s} {'median µs':>11s} {'p95 µs':>10s} {'p99 µs':>10s} {'max µs':>10s} "
@@ -144,7 +144,7 @@ def command(
 def _sweep(ctx, plan, json_t, model, build_dir, n, duration, repeats) -> None:
     dask_logging()
     quiet = ctx.obj.get("quiet", False)
-    echo = click.echo if not (json_t is not None and json_t.stdout) else (lambda *a, **k: None)
+    echo = click.echo if not (json_t is not None and json_t.stdout) else (lambda *_a, **_k: None)
     r = bench_sweep(
         model,
         build_dir,

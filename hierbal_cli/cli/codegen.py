@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from codegen import run_codegen
+from hierbal_codegen import run_codegen
 
 from ..io.files import OutputPlan, write_json
 from ..model import load_model, workspace

@@ -51,6 +51,7 @@ except (KeyboardInterrupt, Interrupted) as _exc:  # a signal while the numerics 
 
 
 def main() -> None:
+    """The ``hierbal`` console script: the CLI with the signal handlers and exit codes."""
     install_handlers()
     try:
         cli(obj={})

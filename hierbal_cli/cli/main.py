@@ -48,10 +48,10 @@ def one_line(message: str) -> str:
 class _Group(click.Group):
     """Loads a subcommand's module when it is asked for; turns HierbalError into ``Error:``."""
 
-    def list_commands(self, ctx):
+    def list_commands(self, ctx):  # noqa: ARG002 (Click's signature)
         return list(COMMANDS)
 
-    def get_command(self, ctx, name):
+    def get_command(self, ctx, name):  # noqa: ARG002 (Click's signature)
         if name not in COMMANDS:
             return None
         COMMAND.append(name)
@@ -122,6 +122,7 @@ def cli(ctx, verbose: int, quiet: int):
 
 
 def main():  # the console script is hierbal_cli.cli.entry:main; this one is for python -m
+    """The CLI for ``python -m hierbal_cli.cli.main``."""
     cli(obj={})
 
 

@@ -58,6 +58,7 @@ class _IntRange(click.IntRange):
 
 
 def int_range(lo: int, hi: int) -> click.IntRange:
+    """An integer range option type whose error is one line."""
     return _IntRange(lo, hi)
 
 
@@ -82,7 +83,7 @@ class NonEmptyPath(click.Path):
         return super().convert(value, param, ctx)
 
 
-def _build_dir(ctx, param, value):
+def _build_dir(_ctx, _param, value):
     """Absolute and checked now (a relative folder means the one the command started in, also for
     the sweep's workers)."""
     return None if value is None else chosen_folder(value, "--build-dir")
@@ -242,6 +243,7 @@ def sim_options(
     inject_nan_at=None,
     pushes=(),
 ):
+    """The :class:`~hierbal_cli.sim.SimOptions` of the simulation options shared by the commands."""
     return SimOptions(
         plant=plant,
         backend=backend,

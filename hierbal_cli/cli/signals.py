@@ -18,7 +18,8 @@ class Interrupted(BaseException):
         self.signum = signum
 
 
-def on_signal(signum, frame):
+def on_signal(signum, _frame):
+    """The handler of SIGINT, SIGTERM and SIGHUP: raise :class:`Interrupted`."""
     raise Interrupted(signum)
 
 
@@ -52,6 +53,7 @@ def outputs_written() -> bool:
 
 
 def interrupted_message(signum: int) -> str:
+    """The ``Error: interrupted by ...`` line for ``signum``, saying what was left."""
     done = outputs_written()
     if COMMAND[-1:] == ["codegen"]:
         what = "the generated sources or the build may be incomplete: the next `hierbal codegen` repairs them"

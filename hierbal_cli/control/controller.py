@@ -27,7 +27,7 @@ Backends (one step API, the same ladder and statuses):
   against (its answers agree to round-off);
 * ``"clarabel"``: the same with the exact second-order friction cone (interior point).
 
-The three hierarchies differ only in data (:data:`HIERARCHIES`, from ``codegen/contract.py``): the
+The three hierarchies differ only in data (:data:`HIERARCHIES`, from ``hierbal_cli/base/contract.py``): the
 level order and whether the lower levels are projected. Pinocchio is not called in the step.
 
 Never unsafe: a refused input, a singular hierarchy or a failed QP never give a NaN torque, and
@@ -58,7 +58,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from codegen.contract import CONSTANTS
+from hierbal_cli.base.contract import CONSTANTS
 
 from ..arguments import NotNumbers, choice, float_array, instance, number, robot_model, shown
 from ..errors import ControllerError, LibraryError

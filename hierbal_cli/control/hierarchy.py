@@ -1,11 +1,11 @@
 """The three controllers as data (Table I): the level order and whether the lower levels are
-projected, read from the contract's variant table (``codegen/contract.py``)."""
+projected, read from the contract's variant table (``hierbal_cli/base/contract.py``)."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-from codegen.contract import VARIANTS
+from hierbal_cli.base.contract import VARIANTS
 
 from ..arguments import shown
 from ..errors import ControllerError
@@ -33,6 +33,7 @@ HIERARCHIES: dict[str, Hierarchy] = {
 
 
 def get_hierarchy(name: str) -> Hierarchy:
+    """The hierarchy called ``name`` (``int-over-com`` or ``int_over_com``); refused if unknown."""
     key = name.replace("_", "-").lower() if isinstance(name, str) else None
     if key not in HIERARCHIES:
         raise ControllerError(

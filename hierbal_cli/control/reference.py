@@ -45,6 +45,8 @@ def hro_null_projector(M, J_bal, J_int) -> np.ndarray:
 
 
 class ReferenceController:
+    """The controller step in Pinocchio + NumPy: an independent reference for the generated core."""
+
     def __init__(self, robot, hierarchy: str = "int-over-com", backend: str = "clarabel"):
         self.robot = robot
         self.h = get_hierarchy(hierarchy)

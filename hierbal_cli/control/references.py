@@ -19,7 +19,7 @@ class References:
     equally with no moments).
 
     All fields are views into one flat buffer laid out as the generated core expects
-    (:func:`codegen.contract.ref_layout`), so a step passes it without copying. Write in place
+    (:func:`hierbal_cli.base.contract.ref_layout`), so a step passes it without copying. Write in place
     (``refs.com_pos[2] += 0.05``) or assign (``refs.com_pos = x``, copied into the buffer).
     """
 
@@ -123,7 +123,7 @@ class References:
         else:
             object.__setattr__(self, name, value)
 
-    def copy(self) -> "References":
+    def copy(self) -> References:
         out = References.__new__(References)
         object.__setattr__(out, "n", self.n)
         object.__setattr__(out, "buffer", self.buffer.copy())
@@ -139,10 +139,10 @@ class References:
         object.__setattr__(out, "F_bal_d_default", self.F_bal_d_default)
         return out
 
-    def __copy__(self) -> "References":
+    def __copy__(self) -> References:
         return self.copy()
 
-    def __deepcopy__(self, memo) -> "References":
+    def __deepcopy__(self, _memo) -> References:
         return self.copy()
 
     def __reduce__(self):
@@ -159,5 +159,5 @@ class References:
         return out
 
 
-def _references_from_kwargs(kw: dict) -> "References":
+def _references_from_kwargs(kw: dict) -> References:
     return References(**kw)

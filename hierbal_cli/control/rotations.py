@@ -28,6 +28,7 @@ def rot_to_quat(R) -> np.ndarray:
 
 
 def quat_to_rot(q) -> np.ndarray:
+    """(3, 3) rotation matrix of an (x, y, z, w) quaternion (normalised first)."""
     x, y, z, w = np.asarray(q, dtype=float) / np.linalg.norm(q)
     return np.array(
         [
@@ -38,12 +39,8 @@ def quat_to_rot(q) -> np.ndarray:
     )
 
 
-def rotz(angle: float) -> np.ndarray:
-    c, s = np.cos(angle), np.sin(angle)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
 def axis_angle_to_rot(axis, angle: float) -> np.ndarray:
+    """(3, 3) rotation about ``axis`` by ``angle`` [rad] (Rodrigues)."""
     a = np.asarray(axis, dtype=float)
     a = a / np.linalg.norm(a)
     K = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])

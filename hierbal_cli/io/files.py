@@ -308,7 +308,7 @@ def signals_deferred():
         yield
         return
     pending: list[int] = []
-    old = {s: signal.signal(s, lambda signum, frame: pending.append(signum)) for s in _DEFERRED}
+    old = {s: signal.signal(s, lambda signum, _frame: pending.append(signum)) for s in _DEFERRED}
     try:
         yield
     finally:
@@ -435,6 +435,7 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
 
 
 def json_bytes(obj) -> bytes:
+    """The JSON text of ``obj`` (indented, NumPy values converted), as bytes with a final newline."""
     return (json.dumps(obj, indent=2, sort_keys=False, default=_json_default) + "\n").encode()
 
 

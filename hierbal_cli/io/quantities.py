@@ -93,6 +93,7 @@ def metric_display(key: str, value: float) -> tuple[float, str]:
 
 
 def format_metric(key: str, value: float) -> str:
+    """A metric in its display unit (mm, deg, ...), three decimals."""
     v, unit = metric_display(key, value)
     return f"{v:.3f} {unit}".rstrip()
 

@@ -299,7 +299,7 @@ class LiveRun:
         self._stream = self._sim = None
         self._sent, self._last = 0, 0.0
 
-    def __enter__(self) -> "LiveRun":
+    def __enter__(self) -> LiveRun:
         experiment, hierarchy, options = self._info
         exp = get_experiment(experiment)
         try:

@@ -65,6 +65,7 @@ def findings(results: dict) -> list[dict]:
 
 
 def markdown(rows: list[dict], header: str = "") -> str:
+    """The findings table of the experiments report, in Markdown."""
     lines = [header] if header else []
     lines += [
         "| experiment | the paper's claim | metric | rule | "

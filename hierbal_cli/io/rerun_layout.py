@@ -38,6 +38,7 @@ def recording_name(robot_name: str, tracks, live: bool = False) -> str:
 
 
 def analysis_application_id(robot_name: str, hierarchy: str) -> str:
+    """The Rerun application id of an ``analyze`` recording (one blueprint per robot and hierarchy)."""
     return _app_safe(f"hierbal {robot_name} analyze {hierarchy}".strip())
 
 

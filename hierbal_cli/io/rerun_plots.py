@@ -14,11 +14,10 @@
 from __future__ import annotations
 
 import colorsys
-import re
 
 import numpy as np
 
-from codegen.contract import STATUSES
+from hierbal_cli.base.contract import STATUSES
 
 from .quantities import COUNTERS, QUANTITIES, command_signal, format_metric
 from .rerun_scene import TIMELINE, shade
@@ -42,7 +41,7 @@ _CONTACT_STATES = (
 
 
 def joint_palette(n: int) -> list[tuple[int, int, int]]:
-    """n distinct colours (HSV wheel)."""
+    """N distinct colours (HSV wheel)."""
     return [
         tuple(int(round(255 * c)) for c in colorsys.hsv_to_rgb(k / max(n, 1), 0.75, 0.9))
         for k in range(n)
@@ -237,6 +236,7 @@ def summary_markdown(tracks, robot_name: str) -> str:
 
 
 def log_summary(rec, tracks, robot_name: str) -> None:
+    """Log the run's summary table as a static text document."""
     import rerun as rr
 
     rec.log(
@@ -244,8 +244,3 @@ def log_summary(rec, tracks, robot_name: str) -> None:
         rr.TextDocument(summary_markdown(tracks, robot_name), media_type=rr.MediaType.MARKDOWN),
         static=True,
     )
-
-
-def entity_name(text: str) -> str:
-    """An entity-path-safe version of ``text``."""
-    return re.sub(r"[^A-Za-z0-9_.-]", "_", str(text))

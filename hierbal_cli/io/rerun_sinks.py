@@ -48,7 +48,7 @@ class RerunTargets:
     def __bool__(self) -> bool:
         return self.rrd is not None or self.live
 
-    def with_rrd(self, rrd: Path | None) -> "RerunTargets":
+    def with_rrd(self, rrd: Path | None) -> RerunTargets:
         return replace(self, rrd=rrd)
 
     def urls(self) -> list[str]:

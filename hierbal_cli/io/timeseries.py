@@ -17,7 +17,7 @@ _AXES = ("x", "y", "z")
 
 
 def timeseries_columns(result) -> dict[str, np.ndarray]:
-    """Flat named columns of a :class:`~hierbal_cli.simulation.SimResult` (one row per step)."""
+    """Flat named columns of a :class:`~hierbal_cli.sim.SimResult` (one row per step)."""
     S = result.series
     cols: dict[str, np.ndarray] = {"t": S["t"]}
     for side, h in (("l", 0), ("r", 1)):

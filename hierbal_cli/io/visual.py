@@ -120,6 +120,7 @@ def load_visual(robot) -> RobotVisual:
 
 
 def unique_name(name: str, used: set[str]) -> str:
+    """``name``, or ``name_<i>`` if already in ``used``; added to ``used``."""
     base, i = name, 1
     while name in used:
         name, i = f"{base}_{i}", i + 1

@@ -2,7 +2,7 @@
 refused before anything runs.
 
 - ``f_min`` (eq. 13) per sole against the weight: standing still, the soles together carry
-  ``m g``, so ``2 f_min <= m g`` (:func:`codegen.contract.f_min_max`, which the library and the
+  ``m g``, so ``2 f_min <= m g`` (:func:`hierbal_cli.base.contract.f_min_max`, which the library and the
   controller check too);
 - at the stance, the CoM's ground projection must lie in the support polygon (the convex hull of
   the two sole rectangles ``px × py``, eq. 15): else no sole wrenches hold the robot still.
@@ -17,7 +17,7 @@ import numpy as np
 import pinocchio as pin
 from scipy.spatial import ConvexHull
 
-from codegen.contract import N_SOLES, f_min_max
+from hierbal_cli.base.contract import N_SOLES, f_min_max
 
 from ..errors import ConfigError
 

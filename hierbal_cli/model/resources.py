@@ -8,8 +8,8 @@ import os
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 
-from codegen.errors import BuildError
-from codegen.paths import project_root
+from hierbal_cli.base.errors import BuildError
+from hierbal_cli.base.paths import project_root
 
 from ..arguments import path_like, shown
 from ..errors import ConfigError, ModelError, UnknownModelError

@@ -21,7 +21,7 @@ from xml.etree import ElementTree
 import numpy as np
 import pinocchio as pin
 
-from codegen.contract import PARAM_RANGES
+from hierbal_cli.base.contract import PARAM_RANGES
 
 from ..errors import ConfigError, ModelError, UnknownFrameError
 from .amplitudes import with_amplitudes
@@ -422,7 +422,7 @@ def _stance(model, cfg: ModelConfig, frame_ids: dict[str, int]) -> np.ndarray:
                 f"not flat (tilt {math.degrees(math.acos(min(1.0, R[2, 2]))):.2f} deg): make hip + knee + "
                 f"ankle pitch sum to zero"
             )
-    _check_sides(model, data, cfg, frame_ids)
+    _check_sides(data, cfg, frame_ids)
     z = [data.oMf[frame_ids[k]].translation[2] for k in ("sole_l", "sole_r")]
     if abs(z[0] - z[1]) > 1e-6:
         raise ConfigError(
@@ -432,7 +432,7 @@ def _stance(model, cfg: ModelConfig, frame_ids: dict[str, int]) -> np.ndarray:
     return q
 
 
-def _check_sides(model, data, cfg: ModelConfig, frame_ids: dict[str, int]) -> None:
+def _check_sides(data, cfg: ModelConfig, frame_ids: dict[str, int]) -> None:
     """The left sole is to the left of the right one at the stance: its y in the base frame (x
     forward, y to the left, z up) is the larger. ``[frames] soles`` in the wrong order would give
     each sole the other's contact model and mirror the support polygon's labels, which nothing

@@ -7,7 +7,7 @@ amplitudes. :data:`SCHEMA` lists every key once, with its type, shape, range, un
 :func:`parse_config` walks a TOML against it (:mod:`.spec`) into a :class:`ModelConfig`. Unknown
 sections and keys are refused with the list of the valid ones, so that a typo cannot pass
 silently. The ranges of the run-time parameters (gains, contact model, soft-constraint weights)
-are the contract's (``codegen/contract.py`` PARAM_RANGES), the same the controller and the
+are the contract's (``hierbal_cli/base/contract.py`` PARAM_RANGES), the same the controller and the
 library check.
 
 What needs the robot is checked by the loader (:func:`hierbal_cli.model.load_model`): joint and
@@ -42,7 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
-from codegen.contract import PARAM_RANGES
+from hierbal_cli.base.contract import PARAM_RANGES
 
 from ..arguments import file_problem
 from ..errors import ConfigError, ModelError
@@ -79,7 +79,7 @@ _TAU = 2 * math.pi
 
 def _param(field: str) -> Number:
     """The range of one run-time parameter, the same the library and the controller check
-    (``codegen/contract.py`` PARAM_RANGES)."""
+    (``hierbal_cli/base/contract.py`` PARAM_RANGES)."""
     r = PARAM_RANGES[field]
     return Number(r.lo, r.hi, r.unit, lo_open=r.lo_open)
 
@@ -311,6 +311,8 @@ class CartesianGains:
 
 @dataclass(frozen=True)
 class Gains:
+    """The task gains of the model TOML: hands, CoM frame, posture."""
+
     hands: CartesianGains
     com: CartesianGains
     K_pose: np.ndarray  # (n,) Nm/rad

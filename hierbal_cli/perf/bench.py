@@ -19,8 +19,8 @@ import numpy as np
 import pinocchio as pin
 import scipy.linalg as sla
 
-from codegen import run_codegen
-from codegen.paths import project_root
+from hierbal_cli.base.paths import project_root
+from hierbal_codegen import run_codegen
 
 from ..control import Controller
 from ..control.reference import ReferenceController
@@ -61,6 +61,8 @@ class Row:
 
 @dataclass(frozen=True)
 class Timing:
+    """Statistics of a timed call, µs."""
+
     median: float
     p95: float
     p99: float
@@ -89,6 +91,7 @@ def time_calls(fn, args_seq: list[tuple], n_calls: int, warmup: int = 50) -> Tim
 
 
 def row(name: str, t: Timing, ref: Timing | None = None, note: str = "") -> Row:
+    """A bench row of ``t``, with the reference and the speed-up when ``ref`` is given."""
     return Row(
         name,
         t.median,
@@ -197,7 +200,10 @@ def bench_model(robot, lib, n_calls: int = 2000, seed: int = 0) -> list[Row]:
         )
     )
     for var in ("int_over_com", "com_over_int"):
-        f = lambda q, var=var: lib.hierarchy(q, var, which=("N2", "N3", "N4"))
+
+        def f(q, var=var):
+            return lib.hierarchy(q, var, which=("N2", "N3", "N4"))
+
         rows.append(
             row(
                 f"model_and_projectors_{var}",
@@ -422,7 +428,7 @@ def bench_simulation(
         for plant in ("rigid", "mujoco"):
             for backend in ("clarabel", "daqp", "embedded"):
                 walls = []
-                for k in range(runs):
+                for _ in range(runs):
                     t0 = time.perf_counter()
                     res = run_simulation(
                         robot,

@@ -78,7 +78,7 @@ def scheduler_rate(workers: int = 2, n: int = 2000) -> float:
 
 
 def _cpu_seconds() -> float:
-    """s of CPU (user + system, every thread) this process used so far."""
+    """S of CPU (user + system, every thread) this process used so far."""
     r = resource.getrusage(resource.RUSAGE_SELF)
     return r.ru_utime + r.ru_stime
 

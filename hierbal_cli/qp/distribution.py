@@ -23,7 +23,7 @@ decided here::
   (``N_k J_kᵀ F_k``), columns in the order :data:`TASKS`. A column may be zero (HRO has no posture).
 - ``g ∈ R^nv`` the gravity vector; ``R_ws ∈ R^{2×3×3}`` the world-from-sole rotations (left, right).
 
-Formulation choices (each measured on Talos, see ``benchmark_qp``):
+Formulation choices (each measured on Talos with the QP alone):
 
 - The variables are deviations, ``δ = 1 − s`` and ``y = F_bal − F_bal^d``, so the cost has no
   linear term and no large constant (``Σ w_k`` ≈ 1e8 would make Clarabel's relative gap

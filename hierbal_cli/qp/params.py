@@ -1,6 +1,6 @@
 """What the wrench-distribution QP needs that does not change from step to step: the contact
 model of the soles, the torque limits, the weights of eq. (12) and of the soft constraints, and
-the numerical constants of its certificate (from the contract, ``codegen/contract.py``)."""
+the numerical constants of its certificate (from the contract, ``hierbal_cli/base/contract.py``)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from codegen import contract as _contract
+from hierbal_cli.base import contract as _contract
 
 from ..arguments import NotNumbers, array, float_array, instance, number, robot_model, shown
 from ..errors import QPError
@@ -180,7 +180,7 @@ class QPParams:
         return self.mass * GRAVITY
 
     @classmethod
-    def from_robot(cls, robot, **overrides) -> "QPParams":
+    def from_robot(cls, robot, **overrides) -> QPParams:
         """Parameters of a :class:`hierbal_cli.model.RobotModel` (its TOML's ``[contact]``, ``[qp]``)."""
         c = robot_model(robot, QPError).config.contact
         kw = dict(

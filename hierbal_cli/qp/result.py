@@ -140,7 +140,7 @@ class QPResult:
         lim = (1.0 - ACTIVE_REL_TOL) * self._spec.tau_max
         return tuple(np.flatnonzero(np.abs(self._u[6:]) >= lim).tolist())
 
-    def check(self) -> "QPResult":
+    def check(self) -> QPResult:
         """Return self when ``ok``; otherwise raise :class:`QPError` with the reason."""
         if not self.ok:
             raise QPError(

@@ -9,6 +9,7 @@ from ..errors import ControllerError
 
 
 def as_float(x, what: str) -> np.ndarray:
+    """``x`` as a float array, or a :class:`ControllerError` naming ``what``."""
     try:
         return float_array(x)
     except NotNumbers as why:
@@ -16,6 +17,7 @@ def as_float(x, what: str) -> np.ndarray:
 
 
 def checked(x, shape: tuple, what: str) -> np.ndarray:
+    """``x`` as a float array of ``shape``, or a :class:`ControllerError` naming ``what``."""
     a = as_float(x, what)
     if a.shape != shape:
         raise ControllerError(f"{what} must have shape {shape}, got {a.shape}")

@@ -3,7 +3,7 @@ the whole embedded step. Each owns its context and buffers: none is shared."""
 
 from __future__ import annotations
 
-import ctypes as C
+import ctypes
 
 import numpy as np
 
@@ -27,8 +27,8 @@ class CoreWorkspace:
         self.q = np.zeros(lib.robot.nq)
         self.v = np.zeros(lib.robot.nv)
         self.out = np.zeros(lay["core"]["size"])
-        self._bad = C.c_int(0)
-        self._p_bad = C.byref(self._bad)
+        self._bad = ctypes.c_int(0)
+        self._p_bad = ctypes.byref(self._bad)
         self._p_q, self._p_v, self._p_out = (
             self.q.ctypes.data,
             self.v.ctypes.data,

@@ -22,13 +22,13 @@ codes, variants, constants, default parameters) is read from the manifest.
 
 from __future__ import annotations
 
-import ctypes as C
+import ctypes
 import logging
 from pathlib import Path
 
 import numpy as np
 
-from codegen.files import reading_folders
+from hierbal_cli.base.files import reading_folders
 
 from ..arguments import file_problem, instance, path_like, robot_model, shown
 from ..errors import ControllerError, LibraryError
@@ -46,8 +46,8 @@ from .manifest import (
 )
 
 log = logging.getLogger(__name__)
-_DP = C.POINTER(C.c_double)
-_CASADI_INT = C.c_longlong
+_DP = ctypes.POINTER(ctypes.c_double)
+_CASADI_INT = ctypes.c_longlong
 
 
 def _ptr(a: np.ndarray):
@@ -57,7 +57,7 @@ def _ptr(a: np.ndarray):
 class CasadiFunction:
     """A function of the CasADi generated-C API, called through ctypes with fixed buffers."""
 
-    def __init__(self, lib: C.CDLL, name: str):
+    def __init__(self, lib: ctypes.CDLL, name: str):
         self.name = name
         try:
             self._f = getattr(lib, name)
@@ -72,15 +72,21 @@ class CasadiFunction:
         for suffix, restype, argtypes in (
             ("_n_in", _CASADI_INT, []),
             ("_n_out", _CASADI_INT, []),
-            ("_sparsity_in", C.POINTER(_CASADI_INT), [_CASADI_INT]),
-            ("_sparsity_out", C.POINTER(_CASADI_INT), [_CASADI_INT]),
-            ("_work", C.c_int, [C.POINTER(_CASADI_INT)] * 4),
+            ("_sparsity_in", ctypes.POINTER(_CASADI_INT), [_CASADI_INT]),
+            ("_sparsity_out", ctypes.POINTER(_CASADI_INT), [_CASADI_INT]),
+            ("_work", ctypes.c_int, [ctypes.POINTER(_CASADI_INT)] * 4),
         ):
             fn = syms[suffix]
             fn.restype, fn.argtypes = restype, argtypes
             setattr(self, "_c" + suffix, fn)
-        self._f.restype = C.c_int
-        self._f.argtypes = [C.POINTER(_DP), C.POINTER(_DP), C.POINTER(_CASADI_INT), _DP, C.c_int]
+        self._f.restype = ctypes.c_int
+        self._f.argtypes = [
+            ctypes.POINTER(_DP),
+            ctypes.POINTER(_DP),
+            ctypes.POINTER(_CASADI_INT),
+            _DP,
+            ctypes.c_int,
+        ]
         n_in, n_out = int(self._c_n_in()), int(self._c_n_out())
         self.in_shapes = [
             self._dense_shape(self._c_sparsity_in(i), f"input {i}") for i in range(n_in)
@@ -89,14 +95,14 @@ class CasadiFunction:
             self._dense_shape(self._c_sparsity_out(i), f"output {i}") for i in range(n_out)
         ]
         sz = [_CASADI_INT() for _ in range(4)]
-        self._c_work(*[C.byref(s) for s in sz])
+        self._c_work(*[ctypes.byref(s) for s in sz])
         self._iw = np.zeros(max(1, sz[2].value), dtype=np.int64)
         self._w = np.zeros(max(1, sz[3].value))
         self._in = [np.zeros(s, order="F") for s in self.in_shapes]
         self._out = [np.zeros(s, order="F") for s in self.out_shapes]
         self._arg = (_DP * max(1, n_in))(*[_ptr(a) for a in self._in])
         self._res = (_DP * max(1, n_out))(*[_ptr(a) for a in self._out])
-        self._iw_p = self._iw.ctypes.data_as(C.POINTER(_CASADI_INT))
+        self._iw_p = self._iw.ctypes.data_as(ctypes.POINTER(_CASADI_INT))
         self._w_p = _ptr(self._w)
 
     @staticmethod
@@ -160,7 +166,7 @@ class GeneratedLibrary:
             self.manifest = self._checked_manifest()  # a codegen in progress is waited for
             self._check_file()
             try:
-                self._lib = C.CDLL(str(self.lib_path))
+                self._lib = ctypes.CDLL(str(self.lib_path))
             except OSError as exc:
                 raise LibraryError(
                     f"cannot load {self.lib_path} ({str(exc).splitlines()[0]}): {self._fix}"
@@ -265,35 +271,42 @@ class GeneratedLibrary:
         robot, m, fix, sym = self.robot, self.manifest, self._fix, self._sym
         mpath = self.gen_dir / "manifest.json"
         if (
-            sym("hb_casadi_int_size", C.c_int, [])() != C.sizeof(_CASADI_INT)
+            sym("hb_casadi_int_size", ctypes.c_int, [])() != ctypes.sizeof(_CASADI_INT)
             or m["casadi_int_size"] != 8
         ):
             raise LibraryError(f"library {self.lib_path} uses another casadi_int width: {fix}")
-        if (sym("hb_nq", C.c_int, [])(), sym("hb_nv", C.c_int, [])()) != (robot.nq, robot.nv):
+        if (sym("hb_nq", ctypes.c_int, [])(), sym("hb_nv", ctypes.c_int, [])()) != (
+            robot.nq,
+            robot.nv,
+        ):
             raise LibraryError(f"library {self.lib_path} was compiled for other dimensions: {fix}")
-        lib_hash = sym("hb_hash", C.c_char_p, [])()
+        lib_hash = sym("hb_hash", ctypes.c_char_p, [])()
         if lib_hash is None or lib_hash.decode("ascii", "replace") != m["hash"]:
             raise LibraryError(f"library {self.lib_path} does not match {mpath}: {fix}")
-        size_f = sym("hb_layout_size", C.c_int, [C.c_int])
+        size_f = sym("hb_layout_size", ctypes.c_int, [ctypes.c_int])
         for i, lay in enumerate(("ref", "params", "core", "step")):
             if size_f(i) != m["layouts"][lay]["size"]:
                 raise LibraryError(f"{mpath} disagrees with the library on the {lay} buffer: {fix}")
 
     def _bind(self) -> None:
         """Declare the argument and result types of the hierbal API (CasADi functions: their own)."""
-        sym, vp = self._sym, C.c_void_p
+        sym, vp = self._sym, ctypes.c_void_p
         self._alloc = sym("hb_alloc", vp, [])
         self._free = sym("hb_free", None, [vp])
-        self._set_variant = sym("hb_set_variant", C.c_int, [vp, C.c_int])
-        self._set_params = sym("hb_set_params", C.c_int, [vp, vp])
-        self._check_params = sym("hb_check_params", C.c_int, [vp, C.POINTER(C.c_int)])
-        self._reset = sym("hb_reset", None, [vp])
-        self._step = sym("hb_step", C.c_int, [vp] * 5)
-        self._hier = sym("hb_hierarchy", C.c_int, [vp, _DP, C.c_int] + [_DP] * 6)
-        self._core = sym(
-            "hb_controller_core", C.c_int, [vp] * 5 + [C.c_int, vp, C.POINTER(C.c_int)]
+        self._set_variant = sym("hb_set_variant", ctypes.c_int, [vp, ctypes.c_int])
+        self._set_params = sym("hb_set_params", ctypes.c_int, [vp, vp])
+        self._check_params = sym(
+            "hb_check_params", ctypes.c_int, [vp, ctypes.POINTER(ctypes.c_int)]
         )
-        self._refs_at = sym("hb_references_at", C.c_int, [vp, _DP, _DP])
+        self._reset = sym("hb_reset", None, [vp])
+        self._step = sym("hb_step", ctypes.c_int, [vp] * 5)
+        self._hier = sym("hb_hierarchy", ctypes.c_int, [vp, _DP, ctypes.c_int] + [_DP] * 6)
+        self._core = sym(
+            "hb_controller_core",
+            ctypes.c_int,
+            [vp] * 5 + [ctypes.c_int, vp, ctypes.POINTER(ctypes.c_int)],
+        )
+        self._refs_at = sym("hb_references_at", ctypes.c_int, [vp, _DP, _DP])
 
     def __del__(self):
         ctx = getattr(self, "_ctx", None)
@@ -388,17 +401,17 @@ class GeneratedLibrary:
         of the contract's ``params_refusals``, the field refused or None). The Python check of the
         same (:func:`hierbal_cli.runtime.params.params_refusal`) gives the same answer."""
         p = np.ascontiguousarray(checked(params, (self.layouts["params"]["size"],), "params"))
-        field = C.c_int(-1)
-        code = int(self._check_params(p.ctypes.data, C.byref(field)))
+        field = ctypes.c_int(-1)
+        code = int(self._check_params(p.ctypes.data, ctypes.byref(field)))
         names = list(self.contract.param_ranges)
         return code, names[field.value] if 0 <= field.value < len(names) else None
 
-    def workspace(self) -> "CoreWorkspace":
+    def workspace(self) -> CoreWorkspace:
         """A private workspace (C context and buffers) for the controller core: one per
-        :class:`~hierbal_cli.controller.Controller`, so that controllers sharing this library
+        :class:`~hierbal_cli.control.Controller`, so that controllers sharing this library
         never see each other's outputs. Not thread-safe: one workspace per thread."""
         return CoreWorkspace(self)
 
-    def step_context(self, variant: str, params: np.ndarray | None = None) -> "StepContext":
+    def step_context(self, variant: str, params: np.ndarray | None = None) -> StepContext:
         """A context of the whole embedded step (``<m>_hb_step``) for one variant."""
         return StepContext(self, variant, params)

@@ -7,9 +7,9 @@ import json
 import math
 from pathlib import Path
 
-from codegen import contract as _contract
-from codegen.contract import MANIFEST_VERSION
-from codegen.stamp import (  # noqa: F401 (re-exported)
+from hierbal_cli.base import contract as _contract
+from hierbal_cli.base.contract import MANIFEST_VERSION
+from hierbal_cli.base.stamp import (  # noqa: F401 (re-exported)
     MAX_MANIFEST_BYTES,
     STAMP,
     JsonFileError,
@@ -95,7 +95,7 @@ def _numbers(val, n: int) -> bool:
 
 def check_manifest_values(data: dict, robot, path: Path, fix: str) -> None:
     """The manifest's contract, layouts and model values against this hierbal's contract
-    (``codegen/contract.py``, imported) and the model: a manifest that passes carries nothing the
+    (``hierbal_cli/base/contract.py``, imported) and the model: a manifest that passes carries nothing the
     runtime would misread. Called once its hash, dimensions and model hash are known to match."""
     nq, nv, n = robot.nq, robot.nv, robot.n
     expected = {
@@ -158,7 +158,7 @@ def check_manifest_values(data: dict, robot, path: Path, fix: str) -> None:
 
 
 class Contract:
-    """The contract of a library as read from its manifest (see ``codegen/contract.py``)."""
+    """The contract of a library as read from its manifest (see ``hierbal_cli/base/contract.py``)."""
 
     def __init__(self, manifest: dict):
         c = manifest["contract"]

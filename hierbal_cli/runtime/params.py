@@ -1,6 +1,6 @@
 """The checks of a run-time parameter vector (layout ``params``), the same as the library's
 ``<m>_hb_check_params`` and in the same order, with the ranges read from the manifest (declared in
-``codegen/contract.py``: the TOML schema's ranges).
+``hierbal_cli/base/contract.py``: the TOML schema's ranges).
 
 In order: every entry finite and in its field's range, field by field in the layout's order; the
 CoP intervals ``px``, ``py`` with min < max (eq. 15); ``f_min`` at most the weight per sole

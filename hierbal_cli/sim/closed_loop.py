@@ -14,7 +14,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from codegen.contract import STATUS_CODES  # the step's status codes (one source)
+from hierbal_cli.base.contract import STATUS_CODES  # the step's status codes (one source)
 
 from ..arguments import array, choice, instance, integer, number, robot_model, shown
 from ..control import BACKENDS, Controller, get_hierarchy
@@ -159,6 +159,7 @@ class SimResult:
 
 
 def make_plant(robot, opts: SimOptions):
+    """The plant of ``opts.plant`` for ``robot``, with the options' friction, mass error and sub-steps."""
     kw = dict(
         dt=opts.dt,
         substeps=opts.substeps,
@@ -414,13 +415,13 @@ def run_simulation(
         description=profile.description(),
         joint_names=list(robot.joint_names),
     )
-    out.metrics = metrics(S, exp.t_start * profile.scale, opts.dt)
+    out.metrics = metrics(S, exp.t_start * profile.scale)
     if progress is not None:
         progress(N, N)
     return out
 
 
-def metrics(S: dict, t_start: float, dt: float) -> dict[str, float]:
+def metrics(S: dict, t_start: float) -> dict[str, float]:
     """Error metrics of a run, from the command start on. Right hand = the evaluated hand.
 
     ``*_max`` the largest norm, ``*_rms`` its RMS, ``*_steady`` the mean over the last second

@@ -223,6 +223,7 @@ ALL_EXPERIMENTS: dict[str, Experiment] = {**EXPERIMENTS, STAND.name: STAND}
 
 
 def get_experiment(name: str) -> Experiment:
+    """The experiment called ``name``; refused if unknown."""
     if not isinstance(name, str) or name not in ALL_EXPERIMENTS:
         raise ExperimentError(
             f"unknown experiment {shown(name)}: use one of {', '.join(ALL_EXPERIMENTS)}"

@@ -1,6 +1,6 @@
 """What the two simulation plants share: input checks, the mass mismatch, contact bookkeeping.
 
-:class:`~hierbal_cli.plant.RigidContactPlant` (Pinocchio, rigid 6D sole contacts) and
+:class:`~hierbal_cli.sim.RigidContactPlant` (Pinocchio, rigid 6D sole contacts) and
 :class:`~hierbal_cli.mujoco_plant.MujocoPlant` (MuJoCo, soft unilateral contacts) simulate the
 same robot behind the same interface; this module holds the logic that is the same in both, so
 that both validate their input with the same rules and the same error messages.
@@ -23,7 +23,7 @@ from collections.abc import Callable, Mapping
 import numpy as np
 import pinocchio as pin
 
-from codegen.contract import CONSTANTS
+from hierbal_cli.base.contract import CONSTANTS
 
 from ..arguments import NotNumbers, float_array, integer, number, shown
 from ..errors import PlantError
@@ -171,7 +171,7 @@ def scale_inertias(model, factors: dict) -> None:
         model.inertias[j] = pin.Inertia(s * Y.mass, Y.lever.copy(), s * Y.inertia)
 
 
-def com_shift(model, com_offset, q0) -> tuple[int, np.ndarray]:
+def com_shift(model, com_offset) -> tuple[int, np.ndarray]:
     """The CoM offset ``δ`` (3,) [m, world axes] of the whole robot as a shift of one body.
 
     Returns ``(j, d_j)``: the heaviest body (Pinocchio joint ``j``, after any mass scaling) moved
@@ -198,7 +198,7 @@ def com_shift(model, com_offset, q0) -> tuple[int, np.ndarray]:
 def offset_com(model, com_offset, q0) -> tuple[int, np.ndarray]:
     """Move the whole-body CoM of ``model`` at ``q0`` by ``com_offset`` (in place, see
     :func:`com_shift`); returns :func:`com_shift`'s ``(j, d_j)``."""
-    j, d = com_shift(model, com_offset, q0)
+    j, d = com_shift(model, com_offset)
     if j:
         data = model.createData()
         pin.forwardKinematics(model, data, q0)

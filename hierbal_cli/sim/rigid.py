@@ -139,7 +139,7 @@ class PlantStep:
         self._raw = None
 
     @classmethod
-    def _deferred(cls, t, F_sole, F_world, cop_world, violated, ddq, raw) -> "PlantStep":
+    def _deferred(cls, t, F_sole, F_world, cop_world, violated, ddq, raw) -> PlantStep:
         """The rigid plant's constructor: the rarely read fields come from ``raw`` on demand.
 
         ``raw = (cops, flags, H, oMc_ref, tau_f, n, lim)``: per contact ``(p_x, p_y)`` (NaN pair

@@ -28,7 +28,7 @@ from pathlib import Path
 import dask
 from distributed import Client, LocalCluster, WorkerPlugin, as_completed, get_worker
 
-from codegen.stamp import MAX_MANIFEST_BYTES, JsonFileError, read_json_file
+from hierbal_cli.base.stamp import MAX_MANIFEST_BYTES, JsonFileError, read_json_file
 
 from .. import __version__
 from ..arguments import shown

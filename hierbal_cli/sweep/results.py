@@ -32,7 +32,7 @@ import pyarrow as pa
 import pyarrow.dataset as pads
 import pyarrow.parquet as pq
 
-from codegen.contract import STATUS_CODES
+from hierbal_cli.base.contract import STATUS_CODES
 
 from ..errors import SweepError
 from ..io.files import atomic_write_bytes

@@ -19,7 +19,7 @@ import time
 import numpy as np
 import pinocchio as pin
 
-from codegen.contract import STATUS_CODES
+from hierbal_cli.base.contract import STATUS_CODES
 
 from .. import __version__
 from ..control import Controller

@@ -56,7 +56,7 @@ class Task:
             }
         )
 
-    def with_value(self, name: str, value, **kw) -> "Task":
+    def with_value(self, name: str, value, **kw) -> Task:
         return replace(
             self, params=tuple((n, value if n == name else v) for n, v in self.params), **kw
         )
@@ -110,7 +110,7 @@ class BisectState:
         """The value run ``step`` tries: the midpoint of the bracket."""
         return 0.5 * (self.survives + self.falls)
 
-    def after(self, fell: bool) -> "BisectState":
+    def after(self, fell: bool) -> BisectState:
         x = self.value
         if fell:
             return BisectState(self.survives, x, self.step + 1, True, self.any_survived)

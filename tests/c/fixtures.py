@@ -2,7 +2,7 @@
 
 ``python tests/c/fixtures.py replay OUT.bin`` records the inputs of the embedded step (variant,
 parameters, then per step q, v, ref) and the answers of the Python DAQP path (the same formulation
-term by term, :class:`hierbal_cli.controller.Controller` with ``backend="daqp"``): tau, F_bal, s
+term by term, :class:`hierbal_cli.control.Controller` with ``backend="daqp"``): tau, F_bal, s
 and the status. The C replay (``csrc/examples/hb_replay.c``) runs ``<m>_hb_step`` on the same
 sequence, one fresh context per segment, and compares.
 

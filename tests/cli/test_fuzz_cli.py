@@ -23,7 +23,7 @@ from click.testing import CliRunner
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from codegen.paths import project_root
+from hierbal_cli.base.paths import project_root
 from hierbal_cli.cli.main import COMMANDS, cli
 from hierbal_cli.cli.options import FiniteFloat
 from hierbal_cli.model import known_models

@@ -4,7 +4,7 @@ kept through a failed or interrupted build (the library is then stale, not unkno
 foreign ``CMakeCache.txt`` is removed and the configure retried; two codegens at once serialize.
 
 Most tests build a one-file stand-in project (a ``CMakeLists.txt`` making
-``libhierbal_<model>.so`` from one C file, a second or two) through :func:`codegen.build.build`;
+``libhierbal_<model>.so`` from one C file, a second or two) through :func:`hierbal_codegen.build.build`;
 the concurrency test runs two real ``hierbal codegen`` into a temporary workspace.
 """
 
@@ -19,11 +19,11 @@ from pathlib import Path
 
 import pytest
 
-from codegen import build as B
-from codegen.errors import BuildError
-from codegen.files import locked_folders, write_atomic, write_if_changed
-from codegen.paths import project_root
-from codegen.stamp import STAMP, read_stamp
+from hierbal_cli.base.errors import BuildError
+from hierbal_cli.base.files import locked_folders, write_atomic, write_if_changed
+from hierbal_cli.base.paths import project_root
+from hierbal_cli.base.stamp import STAMP, read_stamp
+from hierbal_codegen import build as cg_build
 
 MODEL = "fake"
 HASH, NEW_HASH = "a" * 64, "b" * 64
@@ -55,7 +55,7 @@ def project(tmp_path):
 
 def build(project, h=HASH):
     root, gen, bdir = project
-    return B.build(MODEL, h, root, gen, bdir, jobs=1)
+    return cg_build.build(MODEL, h, root, gen, bdir, jobs=1)
 
 
 def one_line(exc: BuildError) -> str:
@@ -71,25 +71,27 @@ def test_failed_compile_is_one_line_with_the_log_and_keeps_the_stamp(project):
     root, _, bdir = project
     build(project)
     stamp = (bdir / STAMP).read_bytes()
-    lib = B.library_path(MODEL, bdir)
-    assert B.is_up_to_date(MODEL, HASH, bdir)
+    lib = cg_build.library_path(MODEL, bdir)
+    assert cg_build.is_up_to_date(MODEL, HASH, bdir)
     (root / "lib.c").write_text(BAD_C)
     with pytest.raises(BuildError) as info:
         build(project, NEW_HASH)
     msg = one_line(info.value)
-    log = bdir / B.BUILD_LOG
+    log = bdir / cg_build.BUILD_LOG
     assert msg.startswith("CMake build failed for model 'fake': lib.c:1:"), msg
     assert "error:" in msg and msg.endswith(f": full log in {log}"), msg
     assert "lib.c" in log.read_text() and "exit code" in log.read_text()
     # the previous stamp is kept: it still describes the untouched library, which is stale for the new hash
     assert (bdir / STAMP).read_bytes() == stamp and read_stamp(bdir) is not None
-    assert B.is_up_to_date(MODEL, HASH, bdir) and not B.is_up_to_date(MODEL, NEW_HASH, bdir)
+    assert cg_build.is_up_to_date(MODEL, HASH, bdir) and not cg_build.is_up_to_date(
+        MODEL, NEW_HASH, bdir
+    )
     # a library the build left truncated is stale even for the old hash, and rebuilt without --force
     lib.write_bytes(b"")
-    assert not B.is_up_to_date(MODEL, HASH, bdir)
+    assert not cg_build.is_up_to_date(MODEL, HASH, bdir)
     (root / "lib.c").write_text(GOOD_C)
     build(project, NEW_HASH)
-    assert B.is_up_to_date(MODEL, NEW_HASH, bdir) and lib.stat().st_size > 0
+    assert cg_build.is_up_to_date(MODEL, NEW_HASH, bdir) and lib.stat().st_size > 0
 
 
 def test_failed_configure_is_one_line_with_cmakes_message(project):
@@ -103,7 +105,7 @@ def test_failed_configure_is_one_line_with_cmakes_message(project):
         "CMake configure failed for model 'fake': CMake Error at CMakeLists.txt:5: "
         "fail_configure is present: remove it: full log in "
     ), msg
-    text = (bdir / B.BUILD_LOG).read_text()
+    text = (bdir / cg_build.BUILD_LOG).read_text()
     assert text.count("-S") == 2 and "once more" in text
     assert read_stamp(bdir)["hash"] == HASH
 
@@ -112,19 +114,19 @@ def test_interrupted_build_keeps_the_previous_stamp(project, monkeypatch):
     _, _, bdir = project
     build(project)
     before = (bdir / STAMP).read_bytes()
-    run = B._run
+    run = cg_build._run
 
     def interrupted(label, *args):
         if label == "build":
             raise KeyboardInterrupt
         return run(label, *args)
 
-    monkeypatch.setattr(B, "_run", interrupted)
+    monkeypatch.setattr(cg_build, "_run", interrupted)
     with pytest.raises(KeyboardInterrupt):
         build(project, NEW_HASH)
     assert (bdir / STAMP).read_bytes() == before
-    assert not B.is_up_to_date(MODEL, NEW_HASH, bdir)
-    assert (bdir / B.BUILD_LOG).is_file()  # what ran before the interruption
+    assert not cg_build.is_up_to_date(MODEL, NEW_HASH, bdir)
+    assert (bdir / cg_build.BUILD_LOG).is_file()  # what ran before the interruption
     assert not [p for p in os.listdir(bdir) if p.endswith(".tmp")]
 
 
@@ -162,14 +164,14 @@ def _corrupt(cache: Path, how: str, tmp: Path) -> None:
 def test_corrupt_cmake_cache_is_repaired(project, tmp_path, how):
     root, _, bdir = project
     build(project)
-    cache = bdir / B.CACHE
+    cache = bdir / cg_build.CACHE
     _corrupt(cache, how, tmp_path)
-    B.build(MODEL, NEW_HASH, root, project[1], bdir, jobs=1)
-    assert B.is_up_to_date(MODEL, NEW_HASH, bdir)
+    cg_build.build(MODEL, NEW_HASH, root, project[1], bdir, jobs=1)
+    assert cg_build.is_up_to_date(MODEL, NEW_HASH, bdir)
     home = [ln for ln in cache.read_text().splitlines() if ln.startswith("CMAKE_HOME_DIRECTORY:")]
     assert home == [f"CMAKE_HOME_DIRECTORY:INTERNAL={root}"]
     if how == "other-generator":
-        assert "once more" in (bdir / B.BUILD_LOG).read_text()
+        assert "once more" in (bdir / cg_build.BUILD_LOG).read_text()
 
 
 # --------------------------------------------------------------------------- files and locks
@@ -252,7 +254,7 @@ def test_two_codegens_at_once_serialize(tmp_path):
         for i in range(2)
     ]
     outs = [p.communicate(timeout=900) for p in procs]
-    for p, (out, err) in zip(procs, outs):
+    for p, (_out, err) in zip(procs, outs):
         assert p.returncode == 0, err
         assert "Traceback" not in err
     reports = [json.loads((tmp_path / f"r{i}.json").read_text()) for i in range(2)]

@@ -7,11 +7,11 @@ import shutil
 
 import pytest
 
-from codegen import contract
-from codegen.build import STAMP, is_up_to_date
-from codegen.generate import formulation_hash, generate, params_vector
-from codegen.paths import project_root
+from hierbal_cli.base import contract
+from hierbal_cli.base.paths import project_root
 from hierbal_cli.model import known_models, load_model
+from hierbal_codegen.build import STAMP, is_up_to_date
+from hierbal_codegen.generate import formulation_hash, generate, params_vector
 
 
 @pytest.mark.parametrize("name", known_models())
@@ -90,7 +90,7 @@ def test_codegen_rebuilds_an_empty_library(robot, lib, workspace, tmp_path):
 
 
 def test_codegen_repairs_a_corrupt_manifest_without_force(robot, lib, tmp_path):
-    from codegen import run_codegen
+    from hierbal_codegen import run_codegen
 
     root = tmp_path / "root"
     root.mkdir()
@@ -115,7 +115,7 @@ def test_codegen_repairs_a_corrupt_manifest_without_force(robot, lib, tmp_path):
 
 
 def test_warm_codegen_does_nothing(robot, lib, workspace):
-    from codegen import run_codegen
+    from hierbal_codegen import run_codegen
 
     report = run_codegen(robot, workspace.generated, workspace.build, workspace.source_root)
     assert not report["generated"] and not report["built"]

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from codegen.contract import FRAME_KEYS
+from hierbal_cli.base.contract import FRAME_KEYS
 
 RTOL = 1e-9
 

@@ -171,7 +171,6 @@ def test_infeasible_balance_is_recovered(robot, lib):
     """A stance no contact wrench can hold (soles tilted by 0.9 rad under the base): no distribution
     satisfies eq. (11) inside the contact model; the recovery QP keeps the contact model and the
     torque limits and reports how much it misses eq. (11)."""
-
     ctrl = Controller(robot, "int-over-com", lib=lib)
     q = robot.q0.copy()
     for side in ("left", "right"):
@@ -283,15 +282,15 @@ def test_task_wrenches_are_gradients_of_their_potentials(robot, lib):
     """F^K of each level equals ∂V/∂x: Jᵀ F^K against central differences of V on the manifold,
     with anisotropic gains and large orientation errors (2 rad) to catch frame and sign errors.
     Tolerance 1e-6 relative: truncation O(eps²) and round-off O(1e-16/eps) at eps = 1e-6."""
-    from types import SimpleNamespace as NS
+    from types import SimpleNamespace
 
     from hierbal_cli.control.rotations import axis_angle_to_rot, quat_to_rot, rot_to_quat
 
     ctrl = Controller(robot, "int-over-com", lib=lib)
-    hg = NS(
+    hg = SimpleNamespace(
         K=np.array([600.0, 300.0, 100.0]), D=np.ones(3), L=np.array([10.0, 4.0, 1.0]), B=np.ones(3)
     )
-    cg = NS(
+    cg = SimpleNamespace(
         K=np.array([1000.0, 500.0, 200.0]),
         D=np.ones(3),
         L=np.array([300.0, 100.0, 30.0]),

@@ -124,7 +124,8 @@ def test_casadi_external_api(robot, lib):
     f_N = ca.external("talos_projectors_int_over_com", path)
     N2, N3, N4 = (np.array(x) for x in f_N(robot.q0))
     H = lib.hierarchy(robot.q0, "int_over_com")
-    assert np.allclose(N4, H["N4"], atol=1e-12)
+    for name, N in (("N2", N2), ("N3", N3), ("N4", N4)):
+        assert np.allclose(N, H[name], atol=1e-12), name
     f_L = ca.external("talos_lambda_com_over_int", path)
     Lam = np.array(f_L(robot.q0))
     assert np.allclose(Lam, lib.hierarchy(robot.q0, "com_over_int")["Lambda"], atol=1e-9)

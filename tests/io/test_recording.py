@@ -15,7 +15,7 @@ import os
 import numpy as np
 import pytest
 
-from codegen.contract import STATUSES
+from hierbal_cli.base.contract import STATUSES
 from hierbal_cli.errors import OutputError
 from hierbal_cli.io import recording, rerun_scene
 from hierbal_cli.io.visual import compose, joint_placements, mesh_assets, quat_xyzw_from_rot

@@ -33,7 +33,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from toml_text import emit
 
-from codegen.paths import project_root
+from hierbal_cli.base.paths import project_root
 from hierbal_cli.cli.main import cli
 from hierbal_cli.errors import ModelError
 from hierbal_cli.model import SCHEMA, is_identifier, load_model, models_dir

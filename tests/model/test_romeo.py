@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from codegen import run_codegen
 from hierbal_cli.cli.main import cli
 from hierbal_cli.model import load_model, workspace
 from hierbal_cli.runtime import GeneratedLibrary
 from hierbal_cli.sim import SimOptions, run_simulation
+from hierbal_codegen import run_codegen
 
 pytestmark = pytest.mark.slow
 

@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from codegen.files import locked_folders
-from codegen.paths import project_root
+from hierbal_cli.base.files import locked_folders
+from hierbal_cli.base.paths import project_root
 from hierbal_cli.errors import LibraryError
 from hierbal_cli.model import workspace
 from hierbal_cli.runtime import STAMP, GeneratedLibrary, file_sha256
@@ -155,7 +155,7 @@ lib = GeneratedLibrary(robot, gen_dir={str(lib.gen_dir)!r}, lib_path={str(lib.li
 c = Controller(robot, 'int-over-com', lib=lib)
 r = c.step(robot.q0, np.zeros(robot.nv), c.references_at(robot.q0))
 assert r.status == 'ok', r.message
-bad = [m for m in ('codegen.generate', 'codegen.symbolic', 'codegen.build') if m in sys.modules]
+bad = [m for m in ('hierbal_codegen.generate', 'hierbal_codegen.symbolic', 'hierbal_codegen.build') if m in sys.modules]
 assert not bad, bad
 print('ok')
 """

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 import tomllib
 
-from codegen.contract import PARAM_RANGES, f_min_max
+from hierbal_cli.base.contract import PARAM_RANGES, f_min_max
 from hierbal_cli.control import Controller
 from hierbal_cli.errors import ConfigError, ControllerError
 from hierbal_cli.model import SCHEMA, models_dir, parse_config

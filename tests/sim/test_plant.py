@@ -346,7 +346,7 @@ def test_viscous_and_coulomb_friction_match_linearly_implicit_reference(robot):
 
 
 def test_stiff_coulomb_friction_is_stable_and_brings_joints_to_rest(robot):
-    """c = 5 Nm with v_s = 0.01 rad/s on 0.1 kg m² of armature: h c / (v_s I) = 5 > 2, so an
+    """C = 5 Nm with v_s = 0.01 rad/s on 0.1 kg m² of armature: h c / (v_s I) = 5 > 2, so an
     explicit Euler step would chatter around θ̇ = 0 (at ≈ h c / I ≈ 0.05 rad/s, measured 0.025);
     the linearly implicit step brings the joints to rest (measured 0.003 rad/s after 0.3 s)."""
     plant = RigidContactPlant(robot, coulomb_friction=5.0)

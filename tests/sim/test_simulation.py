@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from codegen.paths import project_root
+from hierbal_cli.base.paths import project_root
 from hierbal_cli.cli.main import cli
 from hierbal_cli.errors import ModelError, SimulationError
 from hierbal_cli.sim import SimOptions, run_simulation

@@ -98,7 +98,7 @@ def test_killed_worker_loses_no_row_and_duplicates_none(tmp_path, robot, client2
     client2.wait_for_workers(2, timeout=60)  # the nanny restarted it
 
 
-class _Stop(Exception):
+class _StopError(Exception):
     pass
 
 
@@ -110,9 +110,9 @@ def test_resume_after_an_interrupted_run(tmp_path, robot, client2):
     def stop_after_seven(row):
         seen.append(row["key"])
         if len(seen) == 7:
-            raise _Stop
+            raise _StopError
 
-    with pytest.raises(_Stop):
+    with pytest.raises(_StopError):
         run_plan(
             plan,
             tmp_path,

@@ -247,7 +247,7 @@ class ClarabelBackend:
         rs.can_update = bool(rs.solver.is_data_update_allowed())
         rs.cost_dirty = False
 
-    def retry(self, status: str) -> bool:
+    def retry(self, status: str) -> bool:  # noqa: ARG002 (the backends' one signature)
         """After a failed step (``status``): is another attempt worth it? Then prepare it (→ re-solve once).
 
         - ``Xi_bal`` left the pattern: set up again with the grown pattern. Checked only here, not
@@ -268,7 +268,7 @@ class ClarabelBackend:
         return again
 
     def _fill(self, rs: ClarabelRows):
-        """This step's ``A.data`` and ``b`` of the row set (b rows 6..8: −δ ≤ 0, see solve)."""
+        """The step's ``A.data`` and ``b`` of the row set (b rows 6..8: −δ ≤ 0, see solve)."""
         qp = self.qp
         np.take(qp._Dflat, rs.idx, out=rs.Adata, mode="clip")  # "clip": no buffering of out
         rs.Adata *= rs.sign
@@ -286,7 +286,7 @@ class ClarabelBackend:
         tau -= self.p_tmax
         return np.maximum.reduce(tau, axis=None) <= 0.0  # False on NaN
 
-    def solve(self, rE, h_c):
+    def solve(self, rE, h_c):  # noqa: ARG002 (the backends' one signature)
         qp = self.qp
         # An all-zero column of W leaves its δ_k decoupled at the bound δ_k ≥ 0 with a zero
         # multiplier — degenerate, slow for an interior point (9 vs 7 iterations for HRO, which has

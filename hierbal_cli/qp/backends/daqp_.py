@@ -99,7 +99,7 @@ class DaqpBackend:
     def after_failure(self):
         self.cold = True
 
-    def retry(self, status: str) -> bool:
+    def retry(self, status: str) -> bool:  # noqa: ARG002 (the backends' one signature)
         return False
 
     def solve(self, rE, h_c):

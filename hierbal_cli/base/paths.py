@@ -14,7 +14,7 @@ from pathlib import Path
 
 def project_root() -> Path:
     """The folder holding ``CMakeLists.txt``, ``csrc/``, ``models/`` and ``generated/``."""
-    checkout = Path(__file__).resolve().parent.parent
+    checkout = Path(__file__).resolve().parents[2]  # hierbal_cli/base/paths.py
     if (checkout / "CMakeLists.txt").is_file() and (checkout / "models").is_dir():
         return checkout
     for prefix in (sys.prefix, sys.base_prefix):

@@ -6,7 +6,7 @@ status codes of a step and their meaning, the reasons for refusing an input, the
 layouts, the run-time parameters with their TOML sources and their ranges (the one set of ranges
 the TOML schema, the Python controller and the C library check), the reasons for refusing a
 parameter vector, and the numerical constants of the QP
-certificate and of the degradation ladder. :mod:`codegen.generate` emits all of it into the
+certificate and of the degradation ladder. :mod:`hierbal_codegen.generate` emits all of it into the
 generated headers (``<m>_hierbal.h`` for C users, ``hb_model.h`` for the core) and into
 ``manifest.json``; the Python runtime reads it back from the manifest. This module imports
 nothing but the standard library.
@@ -35,8 +35,6 @@ FRAME_KEYS: tuple[str, ...] = ("sole_l", "sole_r", "hand_l", "hand_r", "hip")
 
 #: The four levels of the hierarchy (Sec. II-C) by name; level 1 is always the balance.
 LEVELS: tuple[str, ...] = ("balance", "interaction", "com", "posture")
-#: Rows of each level's task Jacobian (posture: the n joints, ``J_pose = [0 I]``).
-LEVEL_ROWS: dict[str, int] = {"balance": 12, "interaction": 12, "com": 6}
 
 #: The lower task wrenches the QP may scale (columns of ``W``, entries of ``s``), in this order.
 TASKS: tuple[str, ...] = ("interaction", "com", "posture")

@@ -28,6 +28,7 @@ STAMP_KEYS = {
 
 
 def file_sha256(path: Path) -> str:
+    """SHA-256 of a file's bytes (read in 1 MiB chunks)."""
     h = hashlib.sha256()
     with open(path, "rb") as fh:
         for chunk in iter(lambda: fh.read(1 << 20), b""):
@@ -107,6 +108,7 @@ def read_stamp(path: Path) -> dict | None:
 def stamp_text(
     formulation_hash: str, library: Path, manifest_sha256: str | None, native: bool
 ) -> str:
+    """The build stamp: formulation hash, library digest, manifest digest and CPU signature."""
     return (
         json.dumps(
             {
