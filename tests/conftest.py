@@ -11,12 +11,73 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+#: Markers of whole test modules (pyproject.toml declares them; CONTRIBUTING.md has the inner loop
+#: that leaves the slow classes out). Single tests carry their own ``@pytest.mark.<name>``.
+MODULE_MARKS: dict[str, tuple[str, ...]] = {
+    "test_fuzz_api.py": ("fuzz",),
+    "test_fuzz_cli.py": ("fuzz",),
+    "test_fuzz_toml.py": ("fuzz",),
+    "test_fuzz_library.py": ("fuzz", "subprocess"),
+    "test_mujoco_plant.py": ("mujoco", "closed_loop"),
+    "test_mujoco_integration.py": ("mujoco", "closed_loop"),
+    "test_interrupts.py": ("subprocess",),
+    "test_streaming.py": ("subprocess", "closed_loop"),
+    "test_viewer.py": ("subprocess", "closed_loop"),
+    "test_build.py": ("subprocess",),
+    "test_execute.py": ("subprocess", "closed_loop"),
+    "test_simulation.py": ("closed_loop",),
+    "test_pushes.py": ("closed_loop",),
+    "test_recording.py": ("closed_loop",),
+    "test_romeo.py": ("slow", "closed_loop"),
+}
+
+
+def pytest_collection_modifyitems(config, items):
+    """Apply :data:`MODULE_MARKS`."""
+    for item in items:
+        for name in MODULE_MARKS.get(item.path.name, ()):
+            item.add_marker(getattr(pytest.mark, name))
+
 
 @pytest.fixture(scope="session")
 def robot():
     from hierbal_cli.model import load_model
 
     return load_model("talos")
+
+
+def robot_fingerprint(robot) -> str:
+    """What a test could change of the shared robot: its parsed values (formulation, parameters,
+    experiment amplitudes), the stance and the Pinocchio model's inertias, limits and armature."""
+    import hashlib
+    import json
+
+    m = robot.model
+    h = hashlib.sha256()
+    doc = {
+        "formulation": robot.formulation_values(),
+        "params": robot.params_values(),
+        "experiments": dict(robot.config.experiments),
+    }
+    h.update(json.dumps(doc, sort_keys=True, default=str).encode())
+    for a in (robot.q0, m.lowerPositionLimit, m.upperPositionLimit, m.effortLimit, m.armature):
+        h.update(np.ascontiguousarray(a, dtype=float).tobytes())
+    for inertia in m.inertias:
+        h.update(np.ascontiguousarray(inertia.toDynamicParameters()).tobytes())
+    return h.hexdigest()
+
+
+@pytest.fixture(autouse=True)
+def _shared_robot_unchanged(request):
+    """Every test that takes the session's ``robot`` leaves it as it found it (a test that needs
+    another robot loads or copies its own)."""
+    if "robot" not in request.fixturenames:
+        yield
+        return
+    robot = request.getfixturevalue("robot")
+    before = robot_fingerprint(robot)
+    yield
+    assert robot_fingerprint(robot) == before, "the test changed the session-scoped robot"
 
 
 @pytest.fixture(scope="session")

@@ -11,7 +11,7 @@ from pathlib import Path
 import click
 
 from ..arguments import INTEGER_TEXT, NUMBER_TEXT
-from ..control import BACKENDS, HIERARCHIES
+from ..control import CONTROLLER_BACKENDS, HIERARCHIES
 from ..io.files import OutputPlan
 from ..io.plots import FORMATS
 from ..io.rerun_sinks import DEFAULT_URL, RerunTargets
@@ -192,8 +192,8 @@ def plant_options(f):
         ),
         click.option(
             "--backend",
-            type=click.Choice(list(BACKENDS)),
-            default=BACKENDS[0],
+            type=click.Choice(list(CONTROLLER_BACKENDS)),
+            default=CONTROLLER_BACKENDS[0],
             show_default=True,
             help="embedded: the whole step in C (DAQP, friction pyramid); daqp: the same formulation "
             "in Python (reference); clarabel: exact friction cone (Python).",

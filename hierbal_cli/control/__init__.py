@@ -6,13 +6,13 @@ reference implementation it is tested against.
     from hierbal_cli.control import Controller
 """
 
-from .controller import BACKENDS, Controller
+from .controller import CONTROLLER_BACKENDS, Controller
 from .hierarchy import HIERARCHIES, Hierarchy, get_hierarchy
 from .references import References
 from .result import StepResult
 
 __all__ = [
-    "BACKENDS",
+    "CONTROLLER_BACKENDS",
     "Controller",
     "HIERARCHIES",
     "Hierarchy",

@@ -81,8 +81,10 @@ from .references import References
 from .result import StepResult
 from .rotations import rot_to_quat
 
-#: Controller backends; the first is the default.
-BACKENDS: tuple[str, ...] = ("embedded", "daqp", "clarabel")
+#: How the controller's step is computed; the first is the default: ``embedded`` (the whole step in
+#: the generated library), ``daqp`` and ``clarabel`` (the core in the library, the QP in Python on
+#: that solver, :data:`hierbal_cli.qp.QP_SOLVERS`).
+CONTROLLER_BACKENDS: tuple[str, ...] = ("embedded", "daqp", "clarabel")
 
 
 _SATURATED_MSG = (
@@ -115,7 +117,7 @@ def _cartesian_gains(g, what: str) -> tuple:
 def _check_arguments(robot, backend, friction, lib, qp_params, qp_settings) -> None:
     """The types and combinations of :class:`Controller`'s arguments (each refusal names the fix)."""
     robot_model(robot, ControllerError)
-    choice(backend, BACKENDS, "backend", ControllerError)
+    choice(backend, CONTROLLER_BACKENDS, "backend", ControllerError)
     if friction is not None:
         choice(friction, ("cone", "pyramid"), "friction", ControllerError)
     if lib is not None:

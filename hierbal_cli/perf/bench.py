@@ -318,7 +318,7 @@ def bench_embedded_c(robot, lib, ws, states, n_calls: int = 20000) -> list[Row]:
 
 
 def bench_controller(robot, lib, ws, n_calls: int = 2000) -> list[Row]:
-    """Rows ``controller_core``, ``qp_clarabel``, ``qp_daqp``, ``controller_step`` (Clarabel),
+    """Rows ``controller_core``, ``qp_clarabel``, ``qp_daqp``, ``controller_step_clarabel``,
     ``controller_step_daqp``, ``controller_step_embedded`` (one ctypes call) and the C loop, on a
     closed-loop moving state, beside the Pinocchio + NumPy reference where there is one."""
     states = moving_states(robot, lib)
@@ -355,7 +355,7 @@ def bench_controller(robot, lib, ws, n_calls: int = 2000) -> list[Row]:
     qp_dq = WrenchDistributionQP(c_cl.qp_params, backend="daqp")
     rows.append(
         row(
-            "controller_step",
+            "controller_step_clarabel",
             time_calls(c_cl.step, states, n_calls),
             time_calls(ref_impl.step, states, n_ref),
             "whole step, clarabel (reference: Pinocchio+NumPy+clarabel)",

@@ -7,7 +7,7 @@ certifies one step; :class:`RecoveryQP` is the last resort when eqs. (11)-(16) a
 from .distribution import WrenchDistributionQP
 from .params import (
     ACTIVE_REL_TOL,
-    BACKENDS,
+    QP_SOLVERS,
     CERT_REL_TOL,
     DAQP_SETTINGS,
     DEFAULT_RELAX_WEIGHTS,
@@ -26,7 +26,7 @@ from .result import ContactMargins, QPResult, certificate_spec
 
 __all__ = [
     "ACTIVE_REL_TOL",
-    "BACKENDS",
+    "QP_SOLVERS",
     "CERT_REL_TOL",
     "DAQP_SETTINGS",
     "DEFAULT_RELAX_WEIGHTS",

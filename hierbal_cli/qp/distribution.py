@@ -66,7 +66,7 @@ from ..arguments import NotNumbers, float_array, instance, shown
 from ..errors import QPError
 from .backends import make_backend
 from .params import (
-    BACKENDS,
+    QP_SOLVERS,
     CERT_REL_TOL,
     FRICTION_MODELS,
     RELAXED_TOL,
@@ -84,7 +84,7 @@ from .result import QPResult, _describe, _readonly, certificate_spec
 class WrenchDistributionQP:
     """Solves eqs. (11)-(16) once per control step with a preallocated workspace.
 
-    ``backend``: one of :data:`BACKENDS`. ``friction``: ``"cone"`` (Clarabel's default) or
+    ``backend``: one of :data:`QP_SOLVERS`. ``friction``: ``"cone"`` (Clarabel's default) or
     ``"pyramid"`` (the only choice of DAQP). ``settings``: solver settings — Clarabel
     ``DefaultSettings`` attributes plus ``objective_scale`` and ``rebuild`` (see
     :class:`~hierbal_cli.qp.backends.clarabel_.ClarabelBackend`), or DAQP ``Model.settings`` keys. The solver workspace is created
@@ -105,8 +105,8 @@ class WrenchDistributionQP:
         instance(params, QPParams, "params", QPError, "build them with QPParams.from_robot(robot)")
         if settings is not None:
             instance(settings, Mapping, "settings", QPError, "a dict of the backend's settings")
-        if not isinstance(backend, str) or backend not in BACKENDS:
-            raise QPError(f"unknown QP backend {shown(backend)}: use one of {', '.join(BACKENDS)}")
+        if not isinstance(backend, str) or backend not in QP_SOLVERS:
+            raise QPError(f"unknown QP backend {shown(backend)}: use one of {', '.join(QP_SOLVERS)}")
         if friction is None:
             friction = "cone" if backend == "clarabel" else "pyramid"
         if not isinstance(friction, str) or friction not in FRICTION_MODELS:

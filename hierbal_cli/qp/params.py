@@ -18,7 +18,8 @@ from ..errors import QPError
 TASKS: tuple[str, ...] = _contract.TASKS
 #: Default soft-constraint weights (the lowest weight is given up first).
 DEFAULT_RELAX_WEIGHTS: dict[str, float] = {"posture": 1e4, "interaction": 1e6, "com": 1e8}
-BACKENDS: tuple[str, ...] = ("clarabel", "daqp")
+#: The solvers of the Python wrench-distribution QP (one module each in :mod:`.backends`).
+QP_SOLVERS: tuple[str, ...] = ("clarabel", "daqp")
 FRICTION_MODELS: tuple[str, ...] = ("cone", "pyramid")
 _C = _contract.CONSTANTS
 GRAVITY = _C["gravity"]  # m/s², for F_bal^d and the certification scales

@@ -14,7 +14,7 @@ from ..arguments import shown
 from ..errors import QPError
 from .backends.daqp_ import DAQP_EXIT, DAQP_STATUS, SENSE_EQ
 from .distribution import WrenchDistributionQP
-from .params import _C, BACKENDS, DAQP_SETTINGS, TASKS, QPParams, default_F_bal_d
+from .params import _C, QP_SOLVERS, DAQP_SETTINGS, TASKS, QPParams, default_F_bal_d
 from .problem import WrenchProblem, sole_rows
 
 
@@ -62,9 +62,9 @@ class RecoveryQP:
         backend: str = "clarabel",
         task_scale: float = _C["recovery_task_scale"],
     ):
-        if backend not in BACKENDS:
+        if backend not in QP_SOLVERS:
             raise QPError(
-                f"unknown recovery backend {shown(backend)}: use one of {', '.join(BACKENDS)}"
+                f"unknown recovery backend {shown(backend)}: use one of {', '.join(QP_SOLVERS)}"
             )
         self.params = params
         self.w_e = float(w_e)

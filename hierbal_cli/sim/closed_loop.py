@@ -17,7 +17,7 @@ import numpy as np
 from hierbal_cli.base.contract import STATUS_CODES  # the step's status codes (one source)
 
 from ..arguments import array, choice, instance, integer, number, robot_model, shown
-from ..control import BACKENDS, Controller, get_hierarchy
+from ..control import CONTROLLER_BACKENDS, Controller, get_hierarchy
 from ..errors import HierbalError, SimulationError
 from .experiments import Profile, get_experiment
 from .plant_base import MASS_SCALE_RANGE, MAX_COM_OFFSET
@@ -80,7 +80,7 @@ class SimOptions:
         options, the friction and mass values, when they are built; push frames are checked
         against the model by :class:`~hierbal_cli.sim.pushes.PushSchedule`)."""
         choice(self.plant, PLANTS, "plant", SimulationError)
-        choice(self.backend, BACKENDS, "backend", SimulationError)
+        choice(self.backend, CONTROLLER_BACKENDS, "backend", SimulationError)
         if self.duration is not None:
             number(
                 self.duration, "duration", SimulationError, 0.0, MAX_DURATION, " s", open_lo=True

@@ -45,7 +45,7 @@ from pathlib import Path
 import numpy as np
 
 from ..arguments import file_problem, shown
-from ..control import BACKENDS, HIERARCHIES
+from ..control import CONTROLLER_BACKENDS, HIERARCHIES
 from ..errors import SweepError
 from ..sim import ALL_EXPERIMENTS, PLANTS
 from ..sim.plant_base import MASS_SCALE_RANGE, MAX_COM_OFFSET
@@ -112,7 +112,7 @@ AXES: dict[str, AxisDef] = {
     for a in (
         AxisDef("hierarchy", "choice", "int-over-com", "controller variant", tuple(HIERARCHIES)),
         AxisDef("plant", "choice", "rigid", "simulation plant", tuple(PLANTS)),
-        AxisDef("backend", "choice", "embedded", "controller backend", tuple(BACKENDS)),
+        AxisDef("backend", "choice", "embedded", "controller backend", tuple(CONTROLLER_BACKENDS)),
         AxisDef(
             "experiment",
             "choice",

@@ -228,11 +228,27 @@ def test_cli_refuses_corrupt_generated_files_in_one_line(lib, tmp_path, which, k
 
 @pytest.mark.parametrize("which", ["manifest", "stamp"])
 @pytest.mark.parametrize("kind", ["fifo", "dev_zero", "huge", "deep", "folder"])
-def test_special_files_are_refused_at_once(robot, pristine, tmp_path, which, kind):
+def test_special_files_are_refused_at_once(robot, pristine, tmp_path, which, kind, monkeypatch):
     """A FIFO (would block), ``/dev/zero`` (would never end), a 20 MB sparse file (would fill the
     memory) or JSON nested 200 000 deep (would overflow the parser) in place of the manifest or
-    the stamp: refused in well under a second, without reading them whole."""
-    import time
+    the stamp: refused without reading them whole. Every file the reader opens is recorded with
+    the bytes it asked for: a special file is never opened, the deep one is read once, bounded."""
+    import builtins
+
+    from hierbal_cli.base import stamp as stamp_module
+
+    opened = []
+
+    def spy_open(file, mode="r", *args, **kwargs):
+        fh = builtins.open(file, mode, *args, **kwargs)
+        read = fh.read
+
+        def bounded_read(n=-1):
+            opened.append((str(file), n))
+            return read(n)
+
+        fh.read = bounded_read
+        return fh
 
     root, lib_name = pristine
     paths = _layout(tmp_path, root, lib_name)
@@ -249,7 +265,12 @@ def test_special_files_are_refused_at_once(robot, pristine, tmp_path, which, kin
         target.write_text("[" * 200_000 + "]" * 200_000)
     else:
         target.mkdir()
-    t0 = time.monotonic()
+    monkeypatch.setattr(stamp_module, "open", spy_open, raising=False)
     with pytest.raises(LibraryError, match="hierbal codegen --model talos"):
         GeneratedLibrary(robot, gen_dir=paths["manifest"].parent, lib_path=paths["library"])
-    assert time.monotonic() - t0 < 2.0
+    mine = [n for f, n in opened if f == str(target)]
+    if kind == "deep" and which == "manifest":  # within the manifest's size: read once, bounded
+        assert mine == [stamp_module.MAX_MANIFEST_BYTES + 1], mine
+    else:  # refused by its type or size before it is opened
+        assert mine == [], f"{kind}: read {mine}"
+    assert all(n >= 0 for _, n in opened), opened  # no read without a bound

@@ -12,7 +12,7 @@ from .base import Backend, BackendAnswer
 from .clarabel_ import ClarabelBackend
 from .daqp_ import DaqpBackend
 
-#: backend name -> class (the names of :data:`hierbal_cli.qp.params.BACKENDS`)
+#: backend name -> class (the names of :data:`hierbal_cli.qp.params.QP_SOLVERS`)
 BACKEND_CLASSES = {"clarabel": ClarabelBackend, "daqp": DaqpBackend}
 
 __all__ = [
