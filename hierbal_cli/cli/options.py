@@ -11,7 +11,7 @@ from pathlib import Path
 import click
 
 from ..arguments import INTEGER_TEXT, NUMBER_TEXT
-from ..control import BACKENDS, HIERARCHIES
+from ..control import CONTROLLER_BACKENDS, HIERARCHIES
 from ..io.files import OutputPlan
 from ..io.plots import FORMATS
 from ..io.rerun_sinks import DEFAULT_URL, RerunTargets
@@ -58,6 +58,7 @@ class _IntRange(click.IntRange):
 
 
 def int_range(lo: int, hi: int) -> click.IntRange:
+    """An integer range option type whose error is one line."""
     return _IntRange(lo, hi)
 
 
@@ -82,7 +83,7 @@ class NonEmptyPath(click.Path):
         return super().convert(value, param, ctx)
 
 
-def _build_dir(ctx, param, value):
+def _build_dir(_ctx, _param, value):
     """Absolute and checked now (a relative folder means the one the command started in, also for
     the sweep's workers)."""
     return None if value is None else chosen_folder(value, "--build-dir")
@@ -191,8 +192,8 @@ def plant_options(f):
         ),
         click.option(
             "--backend",
-            type=click.Choice(list(BACKENDS)),
-            default=BACKENDS[0],
+            type=click.Choice(list(CONTROLLER_BACKENDS)),
+            default=CONTROLLER_BACKENDS[0],
             show_default=True,
             help="embedded: the whole step in C (DAQP, friction pyramid); daqp: the same formulation "
             "in Python (reference); clarabel: exact friction cone (Python).",
@@ -242,6 +243,7 @@ def sim_options(
     inject_nan_at=None,
     pushes=(),
 ):
+    """The :class:`~hierbal_cli.sim.SimOptions` of the simulation options shared by the commands."""
     return SimOptions(
         plant=plant,
         backend=backend,

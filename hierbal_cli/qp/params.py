@@ -1,6 +1,6 @@
 """What the wrench-distribution QP needs that does not change from step to step: the contact
 model of the soles, the torque limits, the weights of eq. (12) and of the soft constraints, and
-the numerical constants of its certificate (from the contract, ``codegen/contract.py``)."""
+the numerical constants of its certificate (from the contract, ``hierbal_cli/base/contract.py``)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from codegen import contract as _contract
+from hierbal_cli.base import contract as _contract
 
 from ..arguments import NotNumbers, array, float_array, instance, number, robot_model, shown
 from ..errors import QPError
@@ -18,7 +18,8 @@ from ..errors import QPError
 TASKS: tuple[str, ...] = _contract.TASKS
 #: Default soft-constraint weights (the lowest weight is given up first).
 DEFAULT_RELAX_WEIGHTS: dict[str, float] = {"posture": 1e4, "interaction": 1e6, "com": 1e8}
-BACKENDS: tuple[str, ...] = ("clarabel", "daqp")
+#: The solvers of the Python wrench-distribution QP (one module each in :mod:`.backends`).
+QP_SOLVERS: tuple[str, ...] = ("clarabel", "daqp")
 FRICTION_MODELS: tuple[str, ...] = ("cone", "pyramid")
 _C = _contract.CONSTANTS
 GRAVITY = _C["gravity"]  # m/s², for F_bal^d and the certification scales
@@ -180,7 +181,7 @@ class QPParams:
         return self.mass * GRAVITY
 
     @classmethod
-    def from_robot(cls, robot, **overrides) -> "QPParams":
+    def from_robot(cls, robot, **overrides) -> QPParams:
         """Parameters of a :class:`hierbal_cli.model.RobotModel` (its TOML's ``[contact]``, ``[qp]``)."""
         c = robot_model(robot, QPError).config.contact
         kw = dict(
