@@ -13,6 +13,8 @@
 //                up the CoM wrench: solved again with those limits released, the actuators saturate;
 //   recovered    eqs. (11)-(16) infeasible: the recovery QP misses eq. (11) by the least amount;
 //   qp_fallback  that failed too: the last torque is held.
+//   watchdog     more than params[watchdog_steps] steps in a row were held (bad_input or
+//                qp_fallback): pure joint damping -D_pose theta_dot within tau_max instead.
 //
 // Memory: everything is sized at compile time from the model's dimensions; m_hb_alloc is the only
 // allocation (the context and DAQP's workspaces). Contexts are independent: no static state, one
@@ -61,6 +63,7 @@ struct Ctx {
   Problem prob;
   double q[NQ];  // the configuration with its base quaternion normalised
   double last_tau[NJ];
+  long long held = 0;  // steps in a row that held the last torque (the watchdog's count)
   bool has_passive = false;
   QpOut r_main, r_rel, r_rec;
 };
@@ -159,7 +162,7 @@ void write_answer(const QpOut& r, double* out) {
   std::memcpy(out + HB_STEP_RC, r.rc, sizeof(double) * NC);
 }
 
-int step(Ctx& c, const double* q, const double* v, const double* ref, double* out) {
+int ladder(Ctx& c, const double* q, const double* v, const double* ref, double* out) {
   const double t0 = now_us();
   double* core = out + HB_STEP_CORE;
   double* tau = out + HB_STEP_TAU;
@@ -258,6 +261,30 @@ int step(Ctx& c, const double* q, const double* v, const double* ref, double* ou
   return status;
 }
 
+// The watchdog. A step that holds the last torque (bad_input, qp_fallback) counts; any other
+// resets the count. Once more than params[watchdog_steps] steps in a row were held (0: never),
+// the held torque is replaced by the safe output, pure joint damping tau = -D_pose theta_dot
+// clipped to tau_max (zero torque where v itself is refused: NULL, NaN/Inf or out of range), and
+// the status is watchdog; out's other fields (the reason in bad_input, the QP's status) stay.
+// The held torque itself is kept: a later fault holds the last torque a step really returned.
+int step(Ctx& c, const double* q, const double* v, const double* ref, double* out) {
+  const int status = ladder(c, q, v, ref, out);
+  const bool held = status == HB_STATUS_BAD_INPUT || status == HB_STATUS_QP_FALLBACK;
+  c.held = held ? (c.held < (1LL << 62) ? c.held + 1 : c.held) : 0;
+  const double limit = c.params[HB_PARAMS_WATCHDOG_STEPS];
+  if (!held || limit <= 0.0 || static_cast<double>(c.held) <= limit) return status;
+  double* tau = out + HB_STEP_TAU;
+  const bool v_ok = v && all_finite(v, NV) && within(v, NV, HB_CONST_MAX_VELOCITY);
+  const double* d_pose = c.params + HB_PARAMS_D_POSE;
+  const double* tau_max = c.params + HB_PARAMS_TAU_MAX;
+  for (int j = 0; j < NJ; ++j) {
+    const double t = v_ok ? -d_pose[j] * v[6 + j] : 0.0;
+    tau[j] = std::fmin(tau_max[j], std::fmax(-tau_max[j], t));
+  }
+  out[HB_STEP_STATUS] = HB_STATUS_WATCHDOG;
+  return HB_STATUS_WATCHDOG;
+}
+
 Ctx* ctx_of(HB_CTX* p) {
   Ctx* c = reinterpret_cast<Ctx*>(p);
   return c && c->magic == kCtxMagic ? c : nullptr;
@@ -289,10 +316,21 @@ HB_EXPORT int HB_SYM(hb_layout_size)(int which) {
   }
 }
 
-HB_EXPORT const char* HB_SYM(hb_status_name)(int status) {
-  static const char* const names[] = HB_STATUS_NAMES;
-  return (status >= 0 && status < HB_N_STATUSES) ? names[status] : "unknown";
-}
+// The contract's name of every code of every enum (tables generated from the contract).
+#define HB_NAME_FUNCTION(fn, ...)                                               \
+  HB_EXPORT const char* HB_SYM(fn)(int code) {                                  \
+    static const char* const names[] = __VA_ARGS__;                             \
+    constexpr int n = static_cast<int>(sizeof(names) / sizeof(names[0]));       \
+    return (code >= 0 && code < n) ? names[code] : "unknown";                   \
+  }
+HB_NAME_FUNCTION(hb_status_name, HB_STATUS_NAMES)
+HB_NAME_FUNCTION(hb_variant_name, HB_VARIANT_NAMES)
+HB_NAME_FUNCTION(hb_bad_input_name, HB_BAD_INPUT_NAMES)
+HB_NAME_FUNCTION(hb_core_code_name, HB_CORE_CODE_NAMES)
+HB_NAME_FUNCTION(hb_qp_status_name, HB_QP_STATUS_NAMES)
+HB_NAME_FUNCTION(hb_params_refusal_name, HB_PARAMS_REFUSAL_NAMES)
+HB_NAME_FUNCTION(hb_param_field_name, HB_PARAM_FIELD_NAMES)
+#undef HB_NAME_FUNCTION
 
 HB_EXPORT void HB_SYM(hb_free)(HB_CTX* p) {
   Ctx* c = ctx_of(p);
@@ -364,6 +402,7 @@ HB_EXPORT void HB_SYM(hb_reset)(HB_CTX* p) {
   if (!ctx_of(p)) return;
   Ctx& c = *ctx_of(p);
   std::memset(c.last_tau, 0, sizeof(c.last_tau));
+  c.held = 0;
   for (hb::Wdqp* w : {&c.main, &c.released}) {
     w->has_last = false;
     w->failures = 0;

@@ -47,6 +47,7 @@ def version_number() -> int:
     major, minor, patch = LIBRARY_VERSION
     return major * 10000 + minor * 100 + patch
 
+
 #: Operational frames in the order the generated ``frames`` function returns them.
 FRAME_KEYS: tuple[str, ...] = ("sole_l", "sole_r", "hand_l", "hand_r", "hip")
 
@@ -97,6 +98,12 @@ STATUSES: tuple[tuple[str, str], ...] = (
     (
         "saturated",
         "the torque limits of joints F_bal cannot reach were released; the actuators saturate",
+    ),
+    (
+        "watchdog",
+        "more than watchdog_steps steps in a row held the last torque (bad_input, qp_fallback): "
+        "the safe output, pure joint damping -D_pose theta_dot within tau_max (zero torque where "
+        "v is refused), until a step is not held",
     ),
 )
 STATUS_CODES: dict[str, int] = {name: i for i, (name, _) in enumerate(STATUSES)}
@@ -285,7 +292,10 @@ def params_layout(n: int) -> Layout:
     ``Q_sole`` (6) the per-sole weight of (f, m); ``f_min`` [N], ``mu``, ``px``, ``py`` [m] the
     contact model of each sole; ``tau_max`` (n) [Nm]; ``relax_w`` (3) the soft-constraint weight
     of each task of :data:`TASKS` (the lowest is given up first); ``relax_linear`` an optional
-    exact-penalty term (0 by default, see :class:`hierbal_cli.qp.QPParams`).
+    exact-penalty term (0 by default, see :class:`hierbal_cli.qp.QPParams`); ``watchdog_steps``
+    the steps in a row that may hold the last torque (``bad_input``, ``qp_fallback``) before the
+    watchdog gives the safe output (status ``watchdog``, see :data:`STATUSES`); 0 (the default):
+    no watchdog, the torque is held as long as the faults last.
     """
     return Layout(
         "params",
@@ -310,6 +320,7 @@ def params_layout(n: int) -> Layout:
             ("tau_max", n),
             ("relax_w", 3),
             ("relax_linear", 1),
+            ("watchdog_steps", 1),
         ),
     )
 
@@ -417,6 +428,14 @@ PARAM_RANGES: dict[str, ParamRange] = {
     "relax_linear": ParamRange(
         0.0, 1e3, False, "", (), "exact-penalty factor of the soft constraints"
     ),
+    "watchdog_steps": ParamRange(
+        0.0,
+        1e9,
+        False,
+        "steps",
+        (),
+        "held steps in a row before the watchdog's safe output (0: off)",
+    ),
 }
 
 #: Why a params vector was refused (``hb_set_params``, ``hb_check_params``), by code; 0 = accepted.
@@ -513,6 +532,82 @@ def step_layout(nv: int) -> Layout:
             ("core", core_layout(nv).size),
         ),
     )
+
+
+#: What every buffer means, for the generated header (above the layout macros).
+BUFFER_CONVENTIONS: tuple[str, ...] = (
+    "Buffers: flat arrays of double; a field is at <BUFFER>_<FIELD> (offset) with the size given;",
+    "matrices are dense and column-major. q (NQ) = (p_base [m], quat_base (x, y, z, w), theta",
+    "[rad]), Pinocchio's free flyer, the base pose in the world frame; v (NV) = (v_base [m/s],",
+    "omega_base [rad/s], theta_dot [rad/s]) with the base twist in the BASE frame; joints in the",
+    "order of JOINT_NAMES. Frames: sole_l, sole_r, hand_l, hand_r, hip; world axes, z up, gravity",
+    "-z. Task quantities are LOCAL_WORLD_ALIGNED (at the frame, world axes), left then right,",
+    "linear then angular; a wrench is (force [N], moment [Nm]), a twist (linear [m/s], angular",
+    "[rad/s]). Quaternions are (x, y, z, w).",
+)
+
+#: Meaning, frame and unit of every field of the ref, core and step buffers (the params fields
+#: are described by :data:`PARAM_RANGES`), emitted beside each layout macro of the header.
+FIELD_DOCS: dict[str, dict[str, str]] = {
+    "ref": {
+        "hand_pos": "desired hand positions [m], world: left (x, y, z), right",
+        "hand_quat": "desired hand orientations, world: left (x, y, z, w), right",
+        "hand_twist": "desired hand twists, LOCAL_WORLD_ALIGNED: left (lin, ang), right",
+        "com_pos": "desired CoM position [m], world",
+        "com_vel": "desired CoM velocity [m/s], world",
+        "hip_quat": "desired hip (CoM frame C) orientation, world (x, y, z, w)",
+        "hip_omega": "desired hip angular velocity [rad/s], world axes",
+        "theta_d": "desired joint angles of the posture level [rad]",
+        "ff_int": "feed-forward interaction wrenches: left (f, m), right; added to eq. (7)",
+        "ff_c": "feed-forward CoM-frame wrench (f, m); added to eq. (7)",
+        "F_bal_d": "desired sole wrenches of eq. (12), world axes at the soles: left (f, m), right",
+    },
+    "core": {
+        "Xi_bal": "Xi_bal = J_bal^T (NV x 12), column-major",
+        "W": "projected lower task wrenches N_k J_k^T F_k (NV x 3): interaction, com, posture",
+        "g": "gravity torques g(q) (NV) [N, Nm]",
+        "u_null": "HRO posture term of eq. (21) (NJ) [Nm]; zero for the hierarchical variants",
+        "F_bal_d": "F_bal^d made consistent with eq. (11) at s = 1: left (f, m), right",
+        "p_frames": "frame positions (3 x 5) [m], world: sole_l, sole_r, hand_l, hand_r, hip",
+        "R_frames": "frame rotations (3 x 15, one 3 x 3 block per frame, same order), world",
+        "x_com": "CoM position [m], world",
+        "xdot_int": "hand twists, LOCAL_WORLD_ALIGNED: left (lin, ang), right",
+        "xdot_c": "CoM velocity [m/s] and hip angular velocity [rad/s], world axes",
+        "F_int": "interaction task wrenches of eq. (7): left (f, m), right",
+        "F_c": "CoM-frame task wrench of eq. (7) (f, m)",
+        "tau_pose": "posture torque of eq. (7) (NJ) [Nm]",
+        "e_int": "hand errors: left pos [m], left rot [rad], right pos, right rot",
+        "e_c": "CoM position error [m], hip rotation error [rad]",
+        "V": "potentials of the springs [J]: interaction, com, posture",
+        "cond": "conditioning of J_aug M^-1 J_aug^T; 1 if accepted (else singular)",
+    },
+    "step": {
+        "tau": "joint torques (NJ) [Nm], always finite",
+        "F_bal": "sole wrenches, world axes at the soles: left (f, m), right",
+        "s": "task-wrench scales in [0, 1]: interaction, com, posture",
+        "status": "the step's status (status_t)",
+        "bad_input": "why the input was refused (bad_input_t), 0 if it was not",
+        "core_status": "the core's code (core_code_t)",
+        "qp_status": "the main QP's status (qp_status_t)",
+        "qp_iterations": "DAQP iterations of the main solve",
+        "released": "1 if the answer with the passive joints' limits released was taken",
+        "saturated": "1 if the torque was clipped to tau_max",
+        "recovery_miss": "how far the recovery QP missed eq. (11) [N, Nm]",
+        "u": "g - Xi F of the certified answer (NV): base rows eq. (11)'s residual",
+        "rc": "sole rows C w of the answer (2 x SOLE_ROWS): left, right",
+        "t_us": "time [us]: core, QP, whole step",
+        "core": "the core block of this step (CORE_* offsets within it)",
+    },
+}
+
+
+def field_doc(layout: str, field: str) -> str:
+    """What a field of a buffer means (:data:`FIELD_DOCS`; a params field: its
+    :data:`PARAM_RANGES` entry with its range and unit)."""
+    if layout == "params":
+        r = PARAM_RANGES[field]
+        return f"{r.doc} {r.text}"
+    return FIELD_DOCS[layout][field]
 
 
 def layouts(nv: int) -> tuple[Layout, ...]:

@@ -48,7 +48,12 @@ Never unsafe: a refused input, a singular hierarchy or a failed QP never give a 
   (:class:`hierbal_cli.qp.RecoveryQP`) keeps the contact model and the torque limits and misses
   eq. (11) by the least amount (reported);
 * ``"qp_fallback"``: that failed too, or the answer failed certification; the last certified
-  torque is held (see :meth:`hierbal_cli.qp.WrenchDistributionQP.solve`).
+  torque is held (see :meth:`hierbal_cli.qp.WrenchDistributionQP.solve`);
+* ``"watchdog"``: more than the params field ``watchdog_steps`` steps in a row held the last
+  torque (``bad_input``, ``qp_fallback``; 0, the default: never): the safe output, pure joint
+  damping ``τ = −D_pose θ̇`` within ``tau_max`` (zero torque where ``v`` is refused), until a step
+  is not held. The library's watchdog (``<m>_hb_step``), mirrored here for the Python backends;
+  with the embedded backend the library counts the steps it is called for.
 """
 
 from __future__ import annotations
@@ -220,6 +225,7 @@ class Controller:
         # and the torque saturated afterwards.
         self.passive_rows = self.lib.passive_joints
         self._last_tau = np.zeros(self.n)
+        self._held = 0  # steps in a row that held the last torque (the watchdog's count)
         self._ctx = None
         self._core_ws = None
         if backend == "embedded":
@@ -306,6 +312,22 @@ class Controller:
         v = self._params.view()
         v.flags.writeable = False
         return v
+
+    def set_watchdog(self, steps) -> None:
+        """Set the watchdog (the params field ``watchdog_steps``): after more than ``steps`` steps
+        in a row that held the last torque, the safe output (status ``watchdog``, see the module
+        docstring); 0 turns it off. Checked against the field's range like every parameter; a
+        refused value raises :class:`ControllerError` and nothing changes."""
+        r = self.lib.contract.param_ranges["watchdog_steps"]
+        n = number(steps, "watchdog_steps", ControllerError, r.lo, r.hi, open_lo=r.lo_open)
+        params = self._params.copy()
+        params[self._param_off["watchdog_steps"][0]] = n
+        why = params_refusal(self.lib.contract, params)
+        if why is not None:
+            raise ControllerError(why.message)
+        self._params[:] = params
+        if self._ctx is not None:
+            self._ctx.set_params(self._params)
 
     def set_gains(self, hand, com, K_pose, D_pose) -> None:
         """Write the diagonal gains of eq. (7) and the QP parameters into the parameter buffer,
@@ -424,8 +446,10 @@ class Controller:
         return self._core_ws.controller_core(q, v, ref, self._params, self.hierarchy.core_variant)
 
     def reset(self) -> None:
-        """Forget the held torque and the QP's working sets and last answers."""
+        """Forget the held torque, the watchdog's count and the QP's working sets and last
+        answers."""
         self._last_tau = np.zeros(self.n)
+        self._held = 0
         if self._ctx is not None:
             self._ctx.reset()
         else:
@@ -455,7 +479,8 @@ class Controller:
             q, v = self._state(q, v)
             self.pack_references(refs)
         except ControllerError as exc:
-            return self._refused(str(exc), t0)
+            r = self._refused(str(exc), t0)
+            return r if self._ctx is not None else self._watchdog(r, None)
         addr = refs._address
         if self._ctx is not None:
             self._ctx.step_raw(q, v, addr)
@@ -463,7 +488,7 @@ class Controller:
         st, bad = self.ws.core_raw(q, v, addr, self._params_addr, self.hierarchy.core_variant)
         t1 = time.perf_counter()
         if bad:
-            return self._bad_input_result(bad, t0, t1)
+            return self._watchdog(self._bad_input_result(bad, t0, t1), v)
         status, message = "ok", ""
         if st != 0:
             # Singular hierarchy: the core mapped the task wrenches without projection (HRO).
@@ -471,7 +496,34 @@ class Controller:
                 "singular",
                 self.lib.core_status_message(st) + "; non-projected (HRO) mapping used",
             )
-        return self._python_ladder(st, status, message, t0, t1)
+        return self._watchdog(self._python_ladder(st, status, message, t0, t1), v)
+
+    def _watchdog(self, r: StepResult, v: np.ndarray | None) -> StepResult:
+        """The watchdog of the embedded step (``csrc/hb_step.cpp``), for the Python backends: once
+        more than ``watchdog_steps`` steps in a row held the last torque, ``τ = −D_pose θ̇``
+        clipped to ``tau_max`` (zero where ``v`` is refused) and the status ``watchdog``. The held
+        torque itself is kept for the next fault."""
+        held = r.status in ("bad_input", "qp_fallback")
+        self._held = self._held + 1 if held else 0
+        off = self._param_off
+        limit = float(self._params[off["watchdog_steps"][0]])
+        if not held or limit <= 0.0 or self._held <= limit:
+            return r
+        d_pose = self._params[off["D_pose"][0] : off["D_pose"][0] + self.n]
+        tmax = self._params[off["tau_max"][0] : off["tau_max"][0] + self.n]
+        v_ok = (
+            v is not None
+            and bool(np.isfinite(v).all())
+            and bool((np.abs(v) <= CONSTANTS["max_velocity"]).all())
+        )
+        tau = -d_pose * v[6:] if v_ok else np.zeros(self.n)
+        r.tau = np.minimum(tmax, np.maximum(-tmax, tau))
+        r.message = (
+            f"watchdog: {self._held} steps in a row held the last torque ({r.message}); "
+            f"{'joint damping' if v_ok else 'zero torque (v refused)'}"
+        )
+        r.status = "watchdog"
+        return r
 
     def _python_ladder(
         self, st: int, status: str, message: str, t0: float, t1: float

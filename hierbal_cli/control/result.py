@@ -10,7 +10,7 @@ class StepResult:
 
     ``tau`` (n,) joint torques [Nm], always finite; ``F_bal`` (12,) sole wrenches (world axes, at
     the soles); ``s`` (3,) task-wrench scale factors (interaction, com, posture); ``status`` one of
-    ``ok``, ``relaxed``, ``saturated``, ``recovered``, ``qp_fallback``, ``singular``,
+    ``ok``, ``relaxed``, ``saturated``, ``recovered``, ``qp_fallback``, ``watchdog``, ``singular``,
     ``bad_input``; ``qp`` the certified QP result (None when no QP was solved); task wrenches
     ``F_int`` (12,), ``F_c`` (6,), ``tau_pose`` (n,); errors ``e_int`` (12: left pos, left rot,
     right pos, right rot), ``e_c`` (6: CoM pos, hip rot); potentials ``V`` (interaction, com,

@@ -33,6 +33,7 @@ STATUS_COLORS = {
     "bad_input": (150, 0, 0),
     "recovered": (170, 80, 200),
     "saturated": (240, 110, 20),
+    "watchdog": (90, 90, 90),
 }
 _CONTACT_STATES = (
     ("inside", "contact wrench inside the contact model", (60, 160, 60)),

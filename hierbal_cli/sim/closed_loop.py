@@ -268,7 +268,7 @@ class _Recorder:
         c["qp_relaxed_steps"] += int(
             st in ("relaxed", "recovered", "saturated") or bool(res.relaxed)
         )
-        c["qp_failures"] += int(st == "qp_fallback")
+        c["qp_failures"] += int(st in ("qp_fallback", "watchdog"))
         c["nan_steps"] += int(st == "bad_input")
         c["singular_steps"] += int(st == "singular")
         c["torque_saturated_steps"] += int(res.saturated)
