@@ -73,7 +73,7 @@ if(HB_NATIVE)
 endif()
 
 # The version of the library and of its C API: declared once, in the generated header (from
-# codegen/contract.py); the shared library's SONAME carries major.minor (0.x: a minor release may
+# hierbal_cli/base/contract.py); the shared library's SONAME carries major.minor (0.x: a minor release may
 # change the API).
 file(STRINGS "${HB_GEN_DIR}/${HB_MODEL}_hierbal.h" HB_VERSION_LINE REGEX "_HB_VERSION \"[0-9.]+\"")
 string(REGEX MATCH "[0-9]+\\.[0-9]+\\.[0-9]+" HB_VERSION "${HB_VERSION_LINE}")
@@ -124,7 +124,7 @@ include(CMakePackageConfigHelpers)
 install(TARGETS ${HB_LIB} ${HB_LIB}_static EXPORT ${HB_LIB}Targets
   LIBRARY DESTINATION lib ARCHIVE DESTINATION lib)
 install(FILES "${HB_GEN_DIR}/${HB_MODEL}_hierbal.h" "${HB_GEN_DIR}/${HB_MODEL}_params.h"
-  DESTINATION include/hierbal)
+  "${HB_GEN_DIR}/${HB_MODEL}_hierbal.hpp" DESTINATION include/hierbal)
 # hb_model.h (the unprefixed names, for model-generic programs such as the examples) and the
 # manifest under the model's own folder
 install(FILES "${HB_GEN_DIR}/hb_model.h" DESTINATION include/hierbal/${HB_MODEL})

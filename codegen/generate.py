@@ -16,6 +16,7 @@ Generated files (all but ``hb_model.h`` prefixed with the model name):
   parameters (gains, contact model, torque limits, soft-constraint weights, from the TOML), the
   largest ``f_min`` (the weight per sole), the joints ``F_bal`` cannot reach, the joint names, the
   formulation hash and the mark of a live context derived from it;
+* ``<m>_hierbal.hpp``: a header-only C++17 wrapper of the C API (:func:`cpp_header_text`);
 * ``hb_model.h``: the same names without the model prefix, for the model-agnostic core
   (``csrc/``), plus the null-space basis partition;
 * ``manifest.json``: everything above for the Python runtime (which never re-declares it), the
@@ -41,7 +42,6 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 import pinocchio as pin
-import scipy.linalg
 
 from hierbal_cli.base import contract
 from hierbal_cli.base.files import write_if_changed as _write_if_changed
@@ -340,6 +340,7 @@ def params_vector(robot) -> list[float]:
         "tau_max": robot.tau_max,
         "relax_w": [weights[t] for t in contract.TASKS],
         "relax_linear": [0.0],
+        "watchdog_steps": [0.0],
     }
     out: list[float] = []
     for name, size in contract.params_layout(n).fields:
@@ -374,13 +375,13 @@ def _contract_entries(
     enums as (type suffix, [(NAME, value, comment)]). Emitted with the prefix ``<M>_HB_`` in the
     public header and as ``HB_`` aliases for the core."""
     nv, nq = robot.nv, robot.nq
-    major, minor, patch = K.LIBRARY_VERSION
+    major, minor, patch = contract.LIBRARY_VERSION
     defs: list[tuple[str, str, str]] = [
-        ("VERSION", f'"{K.version_string()}"', "version of the library and its C API"),
+        ("VERSION", f'"{contract.version_string()}"', "version of the library and its C API"),
         ("VERSION_MAJOR", str(major), ""),
         ("VERSION_MINOR", str(minor), ""),
         ("VERSION_PATCH", str(patch), ""),
-        ("VERSION_NUMBER", str(K.version_number()), "major * 10000 + minor * 100 + patch"),
+        ("VERSION_NUMBER", str(contract.version_number()), "major * 10000 + minor * 100 + patch"),
         ("NQ", str(nq), "configuration size (p, quat_xyzw, theta)"),
         ("NV", str(nv), "velocity size (v_base, omega_base, theta_dot)"),
         ("NJ", str(nv - 6), "actuated joints"),
@@ -391,7 +392,13 @@ def _contract_entries(
     for lay in contract.layouts(nv):
         up = _upper(lay.name)
         for fname, (off, size) in lay.offsets.items():
-            defs.append((f"{up}_{_upper(fname)}", str(off), f"size {size}"))
+            defs.append(
+                (
+                    f"{up}_{_upper(fname)}",
+                    str(off),
+                    f"size {size}: {contract.field_doc(lay.name, fname)}",
+                )
+            )
         defs.append((f"{up}_SIZE", str(lay.size), f"doubles in the {lay.name} buffer"))
     for name, val in contract.CONSTANTS.items():
         defs.append((f"CONST_{_upper(name)}", _c_num(val), ""))
@@ -442,7 +449,14 @@ def _contract_entries(
     defs.append(
         ("N_SOLES", str(contract.N_SOLES), "soles sharing the weight (f_min <= m g / N_SOLES)")
     )
-    defs.append(("STATUS_NAMES", "{" + ", ".join(f'"{s}"' for s, _ in contract.STATUSES) + "}", ""))
+    for tname, names in enum_names():
+        defs.append(
+            (
+                f"{_upper(tname)}_NAMES",
+                "{" + ", ".join(f'"{n}"' for n in names) + "}",
+                f"by code: {tname}_name()" if tname != "status" else "by code: status_name()",
+            )
+        )
     defs.append(
         (
             "PARENTS",
@@ -485,6 +499,20 @@ def _contract_entries(
         ),
     ]
     return defs, enums
+
+
+def enum_names() -> list[tuple[str, list[str]]]:
+    """The contract's name of every code of every enum, by code, as (enum, names): the tables of
+    ``<m>_hb_status_name()``, ``<m>_hb_variant_name()``, ...."""
+    return [
+        ("status", [s for s, _ in contract.STATUSES]),
+        ("variant", [v.name for v in sorted(contract.VARIANTS, key=lambda v: v.index)]),
+        ("bad_input", [s for s, _ in contract.BAD_INPUT]),
+        ("core_code", [s for s, _ in contract.CORE_CODES]),
+        ("qp_status", list(contract.QP_STATUSES)),
+        ("params_refusal", [s for s, _ in contract.PARAMS_REFUSALS]),
+        ("param_field", list(contract.PARAM_RANGES)),
+    ]
 
 
 def _param_entries(robot, hash_: str) -> list[tuple[str, str, str]]:
@@ -600,7 +628,15 @@ def api_prototypes(robot, funcs, specs: list[FunctionSpec]) -> list[str]:
         f" * {_upper(name)}_HB_VERSION_NUMBER. */",
         f"HB_API const char* {name}_hb_version(void);",
         f"HB_API int {name}_hb_version_number(void);",
+        '/* The contract\'s name of a code ("unknown" for any other value): a step status, a',
+        " * variant, an input refusal (out[STEP_BAD_INPUT]), a core code, a QP status, a parameter",
+        " * refusal, a parameter field (hb_check_params' *field). */",
         f"HB_API const char* {name}_hb_status_name(int status);",
+        *[
+            f"HB_API const char* {name}_hb_{t}_name(int code);"
+            for t, _ in enum_names()
+            if t != "status"
+        ],
         f"HB_API int {name}_hb_layout_size(int which);  /* 0 ref, 1 params, 2 core, 3 step */",
         f"HB_API int {name}_hb_nq(void);",
         f"HB_API int {name}_hb_nv(void);",
@@ -640,6 +676,9 @@ def public_header_text(robot, funcs, specs: list[FunctionSpec], piv, free) -> st
         "#endif",
         "#endif",
         "",
+        *[("/* " if i == 0 else " * ") + t for i, t in enumerate(contract.BUFFER_CONVENTIONS)],
+        " * The layouts of the four buffers (REF, PARAMS, CORE, STEP) follow, each field with",
+        " * its meaning. */",
     ]
     for nm, val, c in defs:
         lines.append(f"#define {P}_{nm} {val}{_comment(c)}")
@@ -756,6 +795,201 @@ def api_text(robot, specs: list[FunctionSpec]) -> str:
     return "\n".join(out)
 
 
+#: The C++ name of each enum of the contract (:func:`enum_names`) in ``<m>_hierbal.hpp``, its C
+#: constants' prefix and its C typedef suffix.
+CPP_ENUMS: tuple[tuple[str, str, str, str], ...] = (
+    ("status", "Status", "STATUS_", "status"),
+    ("variant", "Variant", "VARIANT_", "variant"),
+    ("bad_input", "BadInput", "BAD_", "bad_input"),
+    ("core_code", "CoreCode", "CODE_", "core_code"),
+    ("qp_status", "QpStatus", "QP_", "qp_status"),
+    ("params_refusal", "ParamsRefusal", "PARAMS_BAD_", "params_refusal"),
+    ("param_field", "ParamField", "FIELD_", "param_field"),
+)
+#: Typed accessors of the step buffer's one-double fields in the C++ wrapper.
+_CPP_STEP_TYPED = {
+    "status": "Status",
+    "bad_input": "BadInput",
+    "core_status": "CoreCode",
+    "qp_status": "QpStatus",
+    "qp_iterations": "int",
+    "released": "bool",
+    "saturated": "bool",
+}
+
+
+def cpp_header_text(robot) -> str:
+    """``<m>_hierbal.hpp``: a header-only C++17 wrapper of ``<m>_hierbal.h`` in the namespace
+    ``hierbal::<m>``: the enums as ``enum class`` with :func:`name` overloads (the library's name
+    functions), the buffers as fixed-size arrays with a view per field (:class:`Span`, pointer and
+    size; ``.eigen()`` an ``Eigen::Map`` where Eigen is included first), and the context as a
+    move-only RAII :class:`Controller`. Everything is inline: the library's symbols stay the C
+    ones."""
+    name = robot.name
+    P = f"{_upper(name)}_HB"
+    guard = f"{_upper(name)}_HIERBAL_HPP"
+    names = dict(enum_names())
+    out = [
+        f"/* Generated by hierbal codegen from hierbal_cli/base/contract.py: do not edit. Model: {name}.",
+        f" * Header-only C++17 wrapper of {name}_hierbal.h: enum classes, named views of the",
+        " * buffers, an RAII controller. Link libhierbal_" + name + " as for the C API. */",
+        f"#ifndef {guard}",
+        f"#define {guard}",
+        "",
+        "#include <array>",
+        "#include <cstddef>",
+        "#include <new>",
+        "#include <type_traits>",
+        "",
+        f'#include "{name}_hierbal.h"',
+        "",
+        "namespace hierbal {",
+        f"namespace {name} {{",
+        "",
+        f"constexpr int nq = {P}_NQ;",
+        f"constexpr int nv = {P}_NV;",
+        f"constexpr int nj = {P}_NJ;",
+        f'constexpr const char* model_name = "{name}";',
+        "",
+    ]
+    for enum, cls, cprefix, _ in CPP_ENUMS:
+        out.append(f"enum class {cls} : int {{")
+        for n in names[enum]:
+            const = f"{P}_{cprefix}{_upper(n)}"
+            out.append(f"  {n} = {const},")
+        out.append("};")
+        out.append(
+            f"inline const char* name({cls} c) noexcept {{ return {name}_hb_{enum}_name(static_cast<int>(c)); }}"
+        )
+        out.append("")
+    out += [
+        "/* A view of one field of a buffer: pointer and size (std::span before C++20). */",
+        "template <typename T>",
+        "struct Span {",
+        "  T* data;",
+        "  std::size_t size;",
+        "  T& operator[](std::size_t i) const noexcept { return data[i]; }",
+        "  T* begin() const noexcept { return data; }",
+        "  T* end() const noexcept { return data + size; }",
+        "#ifdef EIGEN_CORE_H",
+        "  /* an Eigen map of the field as a vector (include Eigen before this header) */",
+        "  auto eigen() const {",
+        "    using V = Eigen::Matrix<typename std::remove_const<T>::type, Eigen::Dynamic, 1>;",
+        "    return Eigen::Map<typename std::conditional<std::is_const<T>::value, const V, V>::type>(",
+        "        data, static_cast<Eigen::Index>(size));",
+        "  }",
+        "#endif",
+        "};",
+        "",
+    ]
+    lays = {lay.name: lay for lay in contract.layouts(robot.nv)}
+    for lname, cls in (("ref", "References"), ("params", "Params"), ("step", "StepOutput")):
+        lay = lays[lname]
+        up = _upper(lname)
+        out.append(
+            f"/* The {lname} buffer ({P}_{up}_*): one view per field, see {name}_hierbal.h. */"
+        )
+        out.append(f"struct {cls} {{")
+        out.append(f"  std::array<double, {P}_{up}_SIZE> buffer{{}};")
+        for field, (_off, size) in lay.offsets.items():
+            macro = f"{P}_{up}_{_upper(field)}"
+            doc = contract.field_doc(lname, field)
+            if lname == "step" and field in _CPP_STEP_TYPED:
+                t = _CPP_STEP_TYPED[field]
+                conv = (
+                    f"buffer[{macro}] != 0.0"
+                    if t == "bool"
+                    else f"static_cast<{t}>(static_cast<int>(buffer[{macro}]))"
+                )
+                out.append(f"  {t} {field}() const noexcept {{ return {conv}; }}  /* {doc} */")
+            elif size == 1:
+                out.append(
+                    f"  double {field}() const noexcept {{ return buffer[{macro}]; }}  /* {doc} */"
+                )
+                if lname != "step":
+                    out.append(f"  double& {field}() noexcept {{ return buffer[{macro}]; }}")
+            else:
+                out.append(
+                    f"  Span<const double> {field}() const noexcept {{ return {{buffer.data() + {macro}, {size}}}; }}  /* {doc} */"
+                )
+                if lname != "step":
+                    out.append(
+                        f"  Span<double> {field}() noexcept {{ return {{buffer.data() + {macro}, {size}}}; }}"
+                    )
+        out.append("};")
+        out.append("")
+    out += [
+        "/* One controller: a context of the library, freed with the object (move-only). The",
+        " * constructor throws std::bad_alloc if the context cannot be allocated; nothing else",
+        " * throws, and step never does. */",
+        "class Controller {",
+        " public:",
+        f"  Controller() : ctx_({name}_hb_alloc()) {{",
+        "    if (!ctx_) throw std::bad_alloc();",
+        "  }",
+        f"  ~Controller() {{ {name}_hb_free(ctx_); }}",
+        "  Controller(const Controller&) = delete;",
+        "  Controller& operator=(const Controller&) = delete;",
+        "  Controller(Controller&& o) noexcept : ctx_(o.ctx_) { o.ctx_ = nullptr; }",
+        "  Controller& operator=(Controller&& o) noexcept {",
+        "    if (this != &o) {",
+        f"      {name}_hb_free(ctx_);",
+        "      ctx_ = o.ctx_;",
+        "      o.ctx_ = nullptr;",
+        "    }",
+        "    return *this;",
+        "  }",
+        "  /* false for an unknown variant (nothing changes) */",
+        "  bool set_variant(Variant v) noexcept {",
+        f"    return {name}_hb_set_variant(ctx_, static_cast<int>(v)) == 0;",
+        "  }",
+        f"  Variant variant() const noexcept {{ return static_cast<Variant>({name}_hb_variant(ctx_)); }}",
+        "  /* none, or why the vector was refused (nothing changes then) */",
+        "  ParamsRefusal set_params(const Params& p) noexcept {",
+        f"    return static_cast<ParamsRefusal>({name}_hb_set_params(ctx_, p.buffer.data()));",
+        "  }",
+        "  Params params() const noexcept {",
+        "    Params p;",
+        f"    {name}_hb_get_params(ctx_, p.buffer.data());",
+        "    return p;",
+        "  }",
+        f"  void reset() noexcept {{ {name}_hb_reset(ctx_); }}",
+        "  /* references holding the pose at q (nq); bad_input codes as BadInput */",
+        "  BadInput references_at(const double* q, References& ref) noexcept {",
+        f"    return static_cast<BadInput>({name}_hb_references_at(ctx_, q, ref.buffer.data()));",
+        "  }",
+        "  /* one step: q (nq), v (nv) */",
+        "  Status step(const double* q, const double* v, const References& ref, StepOutput& out) noexcept {",
+        f"    return static_cast<Status>({name}_hb_step(ctx_, q, v, ref.buffer.data(), out.buffer.data()));",
+        "  }",
+        f"  {name}_hb_ctx* get() const noexcept {{ return ctx_; }}",
+        "",
+        " private:",
+        f"  {name}_hb_ctx* ctx_;",
+        "};",
+        "",
+        "inline Params default_params() noexcept {",
+        "  Params p;",
+        f"  {name}_hb_default_params(p.buffer.data());",
+        "  return p;",
+        "}",
+        "inline std::array<double, nq> q0() noexcept {",
+        "  std::array<double, nq> q{};",
+        f"  {name}_hb_q0(q.data());",
+        "  return q;",
+        "}",
+        f"inline const char* version() noexcept {{ return {name}_hb_version(); }}",
+        f"inline const char* hash() noexcept {{ return {name}_hb_hash(); }}",
+        "",
+        f"}}  // namespace {name}",
+        "}  // namespace hierbal",
+        "",
+        f"#endif /* {guard} */",
+        "",
+    ]
+    return "\n".join(out)
+
+
 # =========================================================================== the manifest
 
 
@@ -774,7 +1008,7 @@ def manifest_dict(
     n = robot.n
     return {
         "manifest_version": MANIFEST_VERSION,
-        "library_version": K.version_string(),
+        "library_version": contract.version_string(),
         "model": robot.name,
         "hash": hash_,
         "model_hash": model_hash,
@@ -834,6 +1068,7 @@ def generate(robot, out_dir: Path, root: Path | None = None) -> dict:
     texts[f"{name}_params.h"] = params_header_text(robot, hash_)
     texts["hb_model.h"] = core_header_text(robot, terms.sz_w(), terms.sz_iw(), hash_, piv, free)
     texts[f"{name}_api.c"] = api_text(robot, specs)
+    texts[f"{name}_hierbal.hpp"] = cpp_header_text(robot)
     digests = {
         fname: hashlib.sha256(text.encode()).hexdigest() for fname, text in sorted(texts.items())
     }
@@ -841,7 +1076,7 @@ def generate(robot, out_dir: Path, root: Path | None = None) -> dict:
     texts[MANIFEST] = json.dumps(manifest, indent=2, sort_keys=True) + "\n"
     stale = {p.name for p in out_dir.iterdir() if p.is_file()} - set(texts)
     for fname in stale:
-        if fname.endswith((".c", ".h", ".json")):
+        if fname.endswith((".c", ".h", ".hpp", ".json")):
             (out_dir / fname).unlink()
     for fname, text in texts.items():
         _write_if_changed(out_dir / fname, text)
@@ -865,7 +1100,9 @@ def sources_intact(out_dir: Path, manifest: dict) -> bool:
     if not isinstance(sources, dict) or not sources:
         return False
     out_dir = Path(out_dir)
-    present = {p.name for p in out_dir.iterdir() if p.is_file() and p.suffix in (".c", ".h")}
+    present = {
+        p.name for p in out_dir.iterdir() if p.is_file() and p.suffix in (".c", ".h", ".hpp")
+    }
     if present != set(sources):
         return False
     for fname, digest in sources.items():

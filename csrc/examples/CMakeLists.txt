@@ -9,6 +9,19 @@ add_executable(hb_hostile hb_hostile.c)
 target_link_libraries(hb_hostile PRIVATE ${HB_LIB} m)
 add_test(NAME hostile_calls COMMAND hb_hostile)
 
+# the C++ wrapper (<model>_hierbal.hpp), strict C++17, against the C API
+add_executable(hb_example_cpp hb_example.cpp)
+target_compile_definitions(hb_example_cpp PRIVATE HB_MODEL_ID=${HB_MODEL})
+target_include_directories(hb_example_cpp PRIVATE "${EIGEN3_INCLUDE_DIR}")
+target_compile_features(hb_example_cpp PRIVATE cxx_std_17)
+set_target_properties(hb_example_cpp PROPERTIES CXX_EXTENSIONS OFF)
+target_compile_options(hb_example_cpp PRIVATE -Wall -Wextra -Werror -pedantic)
+target_link_libraries(hb_example_cpp PRIVATE ${HB_LIB})
+add_test(NAME cpp_wrapper COMMAND hb_example_cpp)
+# the watchdog: held steps, then the safe output (pure joint damping), its end and its range
+add_executable(hb_watchdog hb_watchdog.c)
+target_link_libraries(hb_watchdog PRIVATE ${HB_LIB} m)
+add_test(NAME watchdog COMMAND hb_watchdog)
 # an application with its own get_time and add_constraint (names of DAQP's) links the static library
 add_executable(hb_symbol_clash hb_symbol_clash.c)
 target_link_libraries(hb_symbol_clash PRIVATE ${HB_LIB}_static m)

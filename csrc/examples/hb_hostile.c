@@ -244,6 +244,37 @@ int main(void) {
            "CasADi wrapper: zero quaternion");
   }
 
+  /* the name of every code of every enum: the contract's names, "unknown" for any other value */
+  {
+    typedef const char* (*name_fn)(int);
+    const struct {
+      name_fn fn;
+      int n, code;
+      const char* name;
+    } named[] = {
+        {HB_SYM(hb_status_name), HB_N_STATUSES, HB_STATUS_QP_FALLBACK, "qp_fallback"},
+        {HB_SYM(hb_variant_name), HB_N_VARIANTS, HB_VARIANT_HRO, "hro"},
+        {HB_SYM(hb_bad_input_name), HB_BAD_PARAMS + 1, HB_BAD_REF_QUAT_NORM, "ref_quat_norm"},
+        {HB_SYM(hb_core_code_name), HB_CODE_NO_MEMORY + 1, HB_CODE_SINGULAR, "singular"},
+        {HB_SYM(hb_qp_status_name), HB_QP_NOT_RUN + 1, HB_QP_INFEASIBLE, "infeasible"},
+        {HB_SYM(hb_params_refusal_name), HB_PARAMS_BAD_RELAX_WEIGHTS + 1, HB_PARAMS_BAD_COP_INTERVAL, "cop_interval"},
+        {HB_SYM(hb_param_field_name), HB_FIELD_WATCHDOG_STEPS + 1, HB_FIELD_TAU_MAX, "tau_max"},
+    };
+    for (size_t e = 0; e < sizeof(named) / sizeof(named[0]); ++e) {
+      EXPECT(strcmp(named[e].fn(named[e].code), named[e].name) == 0, named[e].name);
+      EXPECT(strcmp(named[e].fn(-1), "unknown") == 0 && strcmp(named[e].fn(named[e].n), "unknown") == 0 &&
+                 strcmp(named[e].fn(1 << 30), "unknown") == 0,
+             "name of a code out of range");
+      for (int i = 0; i < named[e].n; ++i) {
+        EXPECT(strcmp(named[e].fn(i), "unknown") != 0, "every code has a name");
+        for (int j = 0; j < i; ++j) EXPECT(strcmp(named[e].fn(i), named[e].fn(j)) != 0, "names are distinct");
+      }
+    }
+    EXPECT(strcmp(HB_SYM(hb_version)(), HB_VERSION) == 0 && HB_SYM(hb_version_number)() == HB_VERSION_NUMBER &&
+               HB_VERSION_NUMBER == HB_VERSION_MAJOR * 10000 + HB_VERSION_MINOR * 100 + HB_VERSION_PATCH,
+           "version of the library is its header's");
+  }
+
   HB_SYM(hb_free)(ctx);
   printf("hostile C API calls: %d failures\n", failures);
   return failures ? 1 : 0;

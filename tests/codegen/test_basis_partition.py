@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from codegen.generate import basis_partition, pivot_columns
-from codegen.paths import project_root
+from hierbal_cli.base.paths import project_root
 from hierbal_cli.model import known_models, load_model
+from hierbal_codegen.generate import basis_partition, pivot_columns
 
 
 def test_agrees_with_lapack_without_ties():
