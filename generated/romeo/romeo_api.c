@@ -9,7 +9,7 @@ static const casadi_int romeo_api_sp_nv[3] = {33, 33, 1};
 /* dynamically consistent projectors N_2..N_4 of eq. (3), int_over_com */
 HB_API int romeo_projectors_int_over_com(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   int st;
-  void* ctx;
+  romeo_hb_ctx* ctx;
   (void)iw; (void)w; (void)mem;
   if (!arg || !res || !arg[0]) return ROMEO_HB_CODE_NULL_POINTER;  /* q is required */
   ctx = romeo_hb_alloc();
@@ -47,7 +47,7 @@ HB_API int romeo_projectors_int_over_com_work(casadi_int* sz_arg, casadi_int* sz
 /* decoupled inertia Lambda = Jbar^-T M Jbar^-1 of eq. (8), int_over_com */
 HB_API int romeo_lambda_int_over_com(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   int st;
-  void* ctx;
+  romeo_hb_ctx* ctx;
   (void)iw; (void)w; (void)mem;
   if (!arg || !res || !arg[0]) return ROMEO_HB_CODE_NULL_POINTER;  /* q is required */
   ctx = romeo_hb_alloc();
@@ -83,7 +83,7 @@ HB_API int romeo_lambda_int_over_com_work(casadi_int* sz_arg, casadi_int* sz_res
 /* N_2..N_4, stacked Z_1..Z_4 (eq. 22), stacked Jbar (eqs. 23-24), Lambda; int_over_com */
 HB_API int romeo_hierarchy_int_over_com(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   int st;
-  void* ctx;
+  romeo_hb_ctx* ctx;
   (void)iw; (void)w; (void)mem;
   if (!arg || !res || !arg[0]) return ROMEO_HB_CODE_NULL_POINTER;  /* q is required */
   ctx = romeo_hb_alloc();
@@ -124,7 +124,7 @@ HB_API int romeo_hierarchy_int_over_com_work(casadi_int* sz_arg, casadi_int* sz_
 /* dynamically consistent projectors N_2..N_4 of eq. (3), com_over_int */
 HB_API int romeo_projectors_com_over_int(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   int st;
-  void* ctx;
+  romeo_hb_ctx* ctx;
   (void)iw; (void)w; (void)mem;
   if (!arg || !res || !arg[0]) return ROMEO_HB_CODE_NULL_POINTER;  /* q is required */
   ctx = romeo_hb_alloc();
@@ -162,7 +162,7 @@ HB_API int romeo_projectors_com_over_int_work(casadi_int* sz_arg, casadi_int* sz
 /* decoupled inertia Lambda = Jbar^-T M Jbar^-1 of eq. (8), com_over_int */
 HB_API int romeo_lambda_com_over_int(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   int st;
-  void* ctx;
+  romeo_hb_ctx* ctx;
   (void)iw; (void)w; (void)mem;
   if (!arg || !res || !arg[0]) return ROMEO_HB_CODE_NULL_POINTER;  /* q is required */
   ctx = romeo_hb_alloc();
@@ -198,7 +198,7 @@ HB_API int romeo_lambda_com_over_int_work(casadi_int* sz_arg, casadi_int* sz_res
 /* N_2..N_4, stacked Z_1..Z_4 (eq. 22), stacked Jbar (eqs. 23-24), Lambda; com_over_int */
 HB_API int romeo_hierarchy_com_over_int(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   int st;
-  void* ctx;
+  romeo_hb_ctx* ctx;
   (void)iw; (void)w; (void)mem;
   if (!arg || !res || !arg[0]) return ROMEO_HB_CODE_NULL_POINTER;  /* q is required */
   ctx = romeo_hb_alloc();

@@ -11,6 +11,10 @@
 #ifndef casadi_int
 #define casadi_int long long int
 #endif
+/* The library is built with an 8-byte casadi_int (CasADi's default): a casadi_int defined
+ * narrower before this header (by other generated code) is refused here, at compile time. */
+typedef char romeo_hb_casadi_int_is_8_bytes[sizeof(casadi_int) == 8 ? 1 : -1];
+typedef char romeo_hb_casadi_real_is_double[sizeof(casadi_real) == sizeof(double) ? 1 : -1];
 #ifndef HB_API
 #if defined(__GNUC__)
 #define HB_API __attribute__((visibility("default")))
@@ -19,78 +23,94 @@
 #endif
 #endif
 
+/* Buffers: flat arrays of double; a field is at <BUFFER>_<FIELD> (offset) with the size given;
+ * matrices are dense and column-major. q (NQ) = (p_base [m], quat_base (x, y, z, w), theta
+ * [rad]), Pinocchio's free flyer, the base pose in the world frame; v (NV) = (v_base [m/s],
+ * omega_base [rad/s], theta_dot [rad/s]) with the base twist in the BASE frame; joints in the
+ * order of JOINT_NAMES. Frames: sole_l, sole_r, hand_l, hand_r, hip; world axes, z up, gravity
+ * -z. Task quantities are LOCAL_WORLD_ALIGNED (at the frame, world axes), left then right,
+ * linear then angular; a wrench is (force [N], moment [Nm]), a twist (linear [m/s], angular
+ * [rad/s]). Quaternions are (x, y, z, w).
+ * The layouts of the four buffers (REF, PARAMS, CORE, STEP) follow, each field with
+ * its meaning. */
+#define ROMEO_HB_VERSION "0.1.0"  /* version of the library and its C API */
+#define ROMEO_HB_VERSION_MAJOR 0
+#define ROMEO_HB_VERSION_MINOR 1
+#define ROMEO_HB_VERSION_PATCH 0
+#define ROMEO_HB_VERSION_NUMBER 100  /* major * 10000 + minor * 100 + patch */
 #define ROMEO_HB_NQ 34  /* configuration size (p, quat_xyzw, theta) */
 #define ROMEO_HB_NV 33  /* velocity size (v_base, omega_base, theta_dot) */
 #define ROMEO_HB_NJ 27  /* actuated joints */
 #define ROMEO_HB_N_VARIANTS 3  /* hierarchy variants */
-#define ROMEO_HB_N_STATUSES 7  /* step statuses */
+#define ROMEO_HB_N_STATUSES 8  /* step statuses */
 #define ROMEO_HB_SOLE_ROWS 9  /* QP rows per sole (pyramid) */
-#define ROMEO_HB_REF_HAND_POS 0  /* size 6 */
-#define ROMEO_HB_REF_HAND_QUAT 6  /* size 8 */
-#define ROMEO_HB_REF_HAND_TWIST 14  /* size 12 */
-#define ROMEO_HB_REF_COM_POS 26  /* size 3 */
-#define ROMEO_HB_REF_COM_VEL 29  /* size 3 */
-#define ROMEO_HB_REF_HIP_QUAT 32  /* size 4 */
-#define ROMEO_HB_REF_HIP_OMEGA 36  /* size 3 */
-#define ROMEO_HB_REF_THETA_D 39  /* size 27 */
-#define ROMEO_HB_REF_FF_INT 66  /* size 12 */
-#define ROMEO_HB_REF_FF_C 78  /* size 6 */
-#define ROMEO_HB_REF_F_BAL_D 84  /* size 12 */
+#define ROMEO_HB_REF_HAND_POS 0  /* size 6: desired hand positions [m], world: left (x, y, z), right */
+#define ROMEO_HB_REF_HAND_QUAT 6  /* size 8: desired hand orientations, world: left (x, y, z, w), right */
+#define ROMEO_HB_REF_HAND_TWIST 14  /* size 12: desired hand twists, LOCAL_WORLD_ALIGNED: left (lin, ang), right */
+#define ROMEO_HB_REF_COM_POS 26  /* size 3: desired CoM position [m], world */
+#define ROMEO_HB_REF_COM_VEL 29  /* size 3: desired CoM velocity [m/s], world */
+#define ROMEO_HB_REF_HIP_QUAT 32  /* size 4: desired hip (CoM frame C) orientation, world (x, y, z, w) */
+#define ROMEO_HB_REF_HIP_OMEGA 36  /* size 3: desired hip angular velocity [rad/s], world axes */
+#define ROMEO_HB_REF_THETA_D 39  /* size 27: desired joint angles of the posture level [rad] */
+#define ROMEO_HB_REF_FF_INT 66  /* size 12: feed-forward interaction wrenches: left (f, m), right; added to eq. (7) */
+#define ROMEO_HB_REF_FF_C 78  /* size 6: feed-forward CoM-frame wrench (f, m); added to eq. (7) */
+#define ROMEO_HB_REF_F_BAL_D 84  /* size 12: desired sole wrenches of eq. (12), world axes at the soles: left (f, m), right */
 #define ROMEO_HB_REF_SIZE 96  /* doubles in the ref buffer */
-#define ROMEO_HB_PARAMS_K_H 0  /* size 6 */
-#define ROMEO_HB_PARAMS_D_H 6  /* size 6 */
-#define ROMEO_HB_PARAMS_L_H 12  /* size 6 */
-#define ROMEO_HB_PARAMS_B_H 18  /* size 6 */
-#define ROMEO_HB_PARAMS_K_C 24  /* size 3 */
-#define ROMEO_HB_PARAMS_D_C 27  /* size 3 */
-#define ROMEO_HB_PARAMS_L_C 30  /* size 3 */
-#define ROMEO_HB_PARAMS_B_C 33  /* size 3 */
-#define ROMEO_HB_PARAMS_K_POSE 36  /* size 27 */
-#define ROMEO_HB_PARAMS_D_POSE 63  /* size 27 */
-#define ROMEO_HB_PARAMS_E_MAX 90  /* size 2 */
-#define ROMEO_HB_PARAMS_COND_MIN 92  /* size 1 */
-#define ROMEO_HB_PARAMS_Q_SOLE 93  /* size 6 */
-#define ROMEO_HB_PARAMS_F_MIN 99  /* size 1 */
-#define ROMEO_HB_PARAMS_MU 100  /* size 1 */
-#define ROMEO_HB_PARAMS_PX 101  /* size 2 */
-#define ROMEO_HB_PARAMS_PY 103  /* size 2 */
-#define ROMEO_HB_PARAMS_TAU_MAX 105  /* size 27 */
-#define ROMEO_HB_PARAMS_RELAX_W 132  /* size 3 */
-#define ROMEO_HB_PARAMS_RELAX_LINEAR 135  /* size 1 */
-#define ROMEO_HB_PARAMS_SIZE 136  /* doubles in the params buffer */
-#define ROMEO_HB_CORE_XI_BAL 0  /* size 396 */
-#define ROMEO_HB_CORE_W 396  /* size 99 */
-#define ROMEO_HB_CORE_G 495  /* size 33 */
-#define ROMEO_HB_CORE_U_NULL 528  /* size 27 */
-#define ROMEO_HB_CORE_F_BAL_D 555  /* size 12 */
-#define ROMEO_HB_CORE_P_FRAMES 567  /* size 15 */
-#define ROMEO_HB_CORE_R_FRAMES 582  /* size 45 */
-#define ROMEO_HB_CORE_X_COM 627  /* size 3 */
-#define ROMEO_HB_CORE_XDOT_INT 630  /* size 12 */
-#define ROMEO_HB_CORE_XDOT_C 642  /* size 6 */
-#define ROMEO_HB_CORE_F_INT 648  /* size 12 */
-#define ROMEO_HB_CORE_F_C 660  /* size 6 */
-#define ROMEO_HB_CORE_TAU_POSE 666  /* size 27 */
-#define ROMEO_HB_CORE_E_INT 693  /* size 12 */
-#define ROMEO_HB_CORE_E_C 705  /* size 6 */
-#define ROMEO_HB_CORE_V 711  /* size 3 */
-#define ROMEO_HB_CORE_COND 714  /* size 2 */
+#define ROMEO_HB_PARAMS_K_H 0  /* size 6: hand translational stiffness (0, 1e+06] N/m */
+#define ROMEO_HB_PARAMS_D_H 6  /* size 6: hand translational damping (0, 1e+06] Ns/m */
+#define ROMEO_HB_PARAMS_L_H 12  /* size 6: hand rotational stiffness (0, 1e+06] Nm/rad */
+#define ROMEO_HB_PARAMS_B_H 18  /* size 6: hand rotational damping (0, 1e+06] Nms/rad */
+#define ROMEO_HB_PARAMS_K_C 24  /* size 3: CoM translational stiffness (0, 1e+06] N/m */
+#define ROMEO_HB_PARAMS_D_C 27  /* size 3: CoM translational damping (0, 1e+06] Ns/m */
+#define ROMEO_HB_PARAMS_L_C 30  /* size 3: hip rotational stiffness (0, 1e+06] Nm/rad */
+#define ROMEO_HB_PARAMS_B_C 33  /* size 3: hip rotational damping (0, 1e+06] Nms/rad */
+#define ROMEO_HB_PARAMS_K_POSE 36  /* size 27: joint stiffness (0, 1e+06] Nm/rad */
+#define ROMEO_HB_PARAMS_D_POSE 63  /* size 27: joint damping (0, 1e+06] Nms/rad */
+#define ROMEO_HB_PARAMS_E_MAX 90  /* size 2: spring saturation error (hands, CoM; 0: never) [0, 10] m */
+#define ROMEO_HB_PARAMS_COND_MIN 92  /* size 1: least accepted conditioning of the hierarchy (0, 1] */
+#define ROMEO_HB_PARAMS_Q_SOLE 93  /* size 6: sole weight of (f, m), eq. (12) [1e-06, 1e+06] */
+#define ROMEO_HB_PARAMS_F_MIN 99  /* size 1: least normal force per sole, eq. (13) [0, 100000] N */
+#define ROMEO_HB_PARAMS_MU 100  /* size 1: friction coefficient, eq. (14) (0, 10] */
+#define ROMEO_HB_PARAMS_PX 101  /* size 2: CoP limits (min, max) along the sole x axis, eq. (15) [-1, 1] m */
+#define ROMEO_HB_PARAMS_PY 103  /* size 2: CoP limits (min, max) along the sole y axis, eq. (15) [-1, 1] m */
+#define ROMEO_HB_PARAMS_TAU_MAX 105  /* size 27: joint torque limits, eq. (16) (the URDF's effort limits) (0, 100000] Nm */
+#define ROMEO_HB_PARAMS_RELAX_W 132  /* size 3: soft-constraint weights of interaction, com, posture (Sec. II-E) (0, 1e+12] */
+#define ROMEO_HB_PARAMS_RELAX_LINEAR 135  /* size 1: exact-penalty factor of the soft constraints [0, 1000] */
+#define ROMEO_HB_PARAMS_WATCHDOG_STEPS 136  /* size 1: held steps in a row before the watchdog's safe output (0: off) [0, 1e+09] steps */
+#define ROMEO_HB_PARAMS_SIZE 137  /* doubles in the params buffer */
+#define ROMEO_HB_CORE_XI_BAL 0  /* size 396: Xi_bal = J_bal^T (NV x 12), column-major */
+#define ROMEO_HB_CORE_W 396  /* size 99: projected lower task wrenches N_k J_k^T F_k (NV x 3): interaction, com, posture */
+#define ROMEO_HB_CORE_G 495  /* size 33: gravity torques g(q) (NV) [N, Nm] */
+#define ROMEO_HB_CORE_U_NULL 528  /* size 27: HRO posture term of eq. (21) (NJ) [Nm]; zero for the hierarchical variants */
+#define ROMEO_HB_CORE_F_BAL_D 555  /* size 12: F_bal^d made consistent with eq. (11) at s = 1: left (f, m), right */
+#define ROMEO_HB_CORE_P_FRAMES 567  /* size 15: frame positions (3 x 5) [m], world: sole_l, sole_r, hand_l, hand_r, hip */
+#define ROMEO_HB_CORE_R_FRAMES 582  /* size 45: frame rotations (3 x 15, one 3 x 3 block per frame, same order), world */
+#define ROMEO_HB_CORE_X_COM 627  /* size 3: CoM position [m], world */
+#define ROMEO_HB_CORE_XDOT_INT 630  /* size 12: hand twists, LOCAL_WORLD_ALIGNED: left (lin, ang), right */
+#define ROMEO_HB_CORE_XDOT_C 642  /* size 6: CoM velocity [m/s] and hip angular velocity [rad/s], world axes */
+#define ROMEO_HB_CORE_F_INT 648  /* size 12: interaction task wrenches of eq. (7): left (f, m), right */
+#define ROMEO_HB_CORE_F_C 660  /* size 6: CoM-frame task wrench of eq. (7) (f, m) */
+#define ROMEO_HB_CORE_TAU_POSE 666  /* size 27: posture torque of eq. (7) (NJ) [Nm] */
+#define ROMEO_HB_CORE_E_INT 693  /* size 12: hand errors: left pos [m], left rot [rad], right pos, right rot */
+#define ROMEO_HB_CORE_E_C 705  /* size 6: CoM position error [m], hip rotation error [rad] */
+#define ROMEO_HB_CORE_V 711  /* size 3: potentials of the springs [J]: interaction, com, posture */
+#define ROMEO_HB_CORE_COND 714  /* size 2: conditioning of J_aug M^-1 J_aug^T; 1 if accepted (else singular) */
 #define ROMEO_HB_CORE_SIZE 716  /* doubles in the core buffer */
-#define ROMEO_HB_STEP_TAU 0  /* size 27 */
-#define ROMEO_HB_STEP_F_BAL 27  /* size 12 */
-#define ROMEO_HB_STEP_S 39  /* size 3 */
-#define ROMEO_HB_STEP_STATUS 42  /* size 1 */
-#define ROMEO_HB_STEP_BAD_INPUT 43  /* size 1 */
-#define ROMEO_HB_STEP_CORE_STATUS 44  /* size 1 */
-#define ROMEO_HB_STEP_QP_STATUS 45  /* size 1 */
-#define ROMEO_HB_STEP_QP_ITERATIONS 46  /* size 1 */
-#define ROMEO_HB_STEP_RELEASED 47  /* size 1 */
-#define ROMEO_HB_STEP_SATURATED 48  /* size 1 */
-#define ROMEO_HB_STEP_RECOVERY_MISS 49  /* size 1 */
-#define ROMEO_HB_STEP_U 50  /* size 33 */
-#define ROMEO_HB_STEP_RC 83  /* size 18 */
-#define ROMEO_HB_STEP_T_US 101  /* size 3 */
-#define ROMEO_HB_STEP_CORE 104  /* size 716 */
+#define ROMEO_HB_STEP_TAU 0  /* size 27: joint torques (NJ) [Nm], always finite */
+#define ROMEO_HB_STEP_F_BAL 27  /* size 12: sole wrenches, world axes at the soles: left (f, m), right */
+#define ROMEO_HB_STEP_S 39  /* size 3: task-wrench scales in [0, 1]: interaction, com, posture */
+#define ROMEO_HB_STEP_STATUS 42  /* size 1: the step's status (status_t) */
+#define ROMEO_HB_STEP_BAD_INPUT 43  /* size 1: why the input was refused (bad_input_t), 0 if it was not */
+#define ROMEO_HB_STEP_CORE_STATUS 44  /* size 1: the core's code (core_code_t) */
+#define ROMEO_HB_STEP_QP_STATUS 45  /* size 1: the main QP's status (qp_status_t) */
+#define ROMEO_HB_STEP_QP_ITERATIONS 46  /* size 1: DAQP iterations of the main solve */
+#define ROMEO_HB_STEP_RELEASED 47  /* size 1: 1 if the answer with the passive joints' limits released was taken */
+#define ROMEO_HB_STEP_SATURATED 48  /* size 1: 1 if the torque was clipped to tau_max */
+#define ROMEO_HB_STEP_RECOVERY_MISS 49  /* size 1: how far the recovery QP missed eq. (11) [N, Nm] */
+#define ROMEO_HB_STEP_U 50  /* size 33: g - Xi F of the certified answer (NV): base rows eq. (11)'s residual */
+#define ROMEO_HB_STEP_RC 83  /* size 18: sole rows C w of the answer (2 x SOLE_ROWS): left, right */
+#define ROMEO_HB_STEP_T_US 101  /* size 3: time [us]: core, QP, whole step */
+#define ROMEO_HB_STEP_CORE 104  /* size 716: the core block of this step (CORE_* offsets within it) */
 #define ROMEO_HB_STEP_SIZE 820  /* doubles in the step buffer */
 #define ROMEO_HB_CONST_GRAVITY 9.81
 #define ROMEO_HB_CONST_CERT_REL_TOL 1e-06
@@ -118,9 +138,15 @@
 #define ROMEO_HB_DAQP_ITER_LIMIT 1000  /* DAQP setting */
 #define ROMEO_HB_VARIANT_TABLE {{1, 1}, {0, 1}, {1, 0}}  /* per variant: {interaction is level 2, projected} */
 #define ROMEO_HB_REF_RANGES {{0, 6, 1000.0}, {6, 8, 0.0}, {14, 12, 1000.0}, {26, 3, 1000.0}, {29, 3, 1000.0}, {32, 4, 0.0}, {36, 3, 1000.0}, {39, 27, 100.0}, {66, 12, 1000000.0}, {78, 6, 1000000.0}, {84, 12, 1000000.0}}  /* ref fields: {offset, size, max |x| (0: quaternion)} */
-#define ROMEO_HB_PARAM_RANGES {{0, 6, 0.0, 1000000.0, 1}, {6, 6, 0.0, 1000000.0, 1}, {12, 6, 0.0, 1000000.0, 1}, {18, 6, 0.0, 1000000.0, 1}, {24, 3, 0.0, 1000000.0, 1}, {27, 3, 0.0, 1000000.0, 1}, {30, 3, 0.0, 1000000.0, 1}, {33, 3, 0.0, 1000000.0, 1}, {36, 27, 0.0, 1000000.0, 1}, {63, 27, 0.0, 1000000.0, 1}, {90, 2, 0.0, 10.0, 0}, {92, 1, 0.0, 1.0, 1}, {93, 6, 1e-06, 1000000.0, 0}, {99, 1, 0.0, 100000.0, 0}, {100, 1, 0.0, 10.0, 1}, {101, 2, -1.0, 1.0, 0}, {103, 2, -1.0, 1.0, 0}, {105, 27, 0.0, 100000.0, 1}, {132, 3, 0.0, 1000000000000.0, 1}, {135, 1, 0.0, 1000.0, 0}}  /* params fields: {offset, size, lo, hi, lo open}; the TOML schema's ranges */
+#define ROMEO_HB_PARAM_RANGES {{0, 6, 0.0, 1000000.0, 1}, {6, 6, 0.0, 1000000.0, 1}, {12, 6, 0.0, 1000000.0, 1}, {18, 6, 0.0, 1000000.0, 1}, {24, 3, 0.0, 1000000.0, 1}, {27, 3, 0.0, 1000000.0, 1}, {30, 3, 0.0, 1000000.0, 1}, {33, 3, 0.0, 1000000.0, 1}, {36, 27, 0.0, 1000000.0, 1}, {63, 27, 0.0, 1000000.0, 1}, {90, 2, 0.0, 10.0, 0}, {92, 1, 0.0, 1.0, 1}, {93, 6, 1e-06, 1000000.0, 0}, {99, 1, 0.0, 100000.0, 0}, {100, 1, 0.0, 10.0, 1}, {101, 2, -1.0, 1.0, 0}, {103, 2, -1.0, 1.0, 0}, {105, 27, 0.0, 100000.0, 1}, {132, 3, 0.0, 1000000000000.0, 1}, {135, 1, 0.0, 1000.0, 0}, {136, 1, 0.0, 1000000000.0, 0}}  /* params fields: {offset, size, lo, hi, lo open}; the TOML schema's ranges */
 #define ROMEO_HB_N_SOLES 2  /* soles sharing the weight (f_min <= m g / N_SOLES) */
-#define ROMEO_HB_STATUS_NAMES {"ok", "relaxed", "singular", "qp_fallback", "bad_input", "recovered", "saturated"}
+#define ROMEO_HB_STATUS_NAMES {"ok", "relaxed", "singular", "qp_fallback", "bad_input", "recovered", "saturated", "watchdog"}  /* by code: status_name() */
+#define ROMEO_HB_VARIANT_NAMES {"int_over_com", "com_over_int", "hro"}  /* by code: variant_name() */
+#define ROMEO_HB_BAD_INPUT_NAMES {"none", "q_nonfinite", "v_nonfinite", "ref_nonfinite", "q_range", "v_range", "ref_range", "base_quat_zero", "base_quat_norm", "ref_quat_zero", "ref_quat_norm", "null_pointer", "params"}  /* by code: bad_input_name() */
+#define ROMEO_HB_CORE_CODE_NAMES {"ok", "mass_matrix", "singular", "bad_input", "basis", "null_pointer", "no_memory"}  /* by code: core_code_name() */
+#define ROMEO_HB_QP_STATUS_NAMES {"solved", "almost_solved", "inaccurate", "infeasible", "max_iter", "failed", "not_run"}  /* by code: qp_status_name() */
+#define ROMEO_HB_PARAMS_REFUSAL_NAMES {"none", "null_pointer", "nonfinite", "range", "cop_interval", "f_min_weight", "relax_weights"}  /* by code: params_refusal_name() */
+#define ROMEO_HB_PARAM_FIELD_NAMES {"K_h", "D_h", "L_h", "B_h", "K_c", "D_c", "L_c", "B_c", "K_pose", "D_pose", "e_max", "cond_min", "Q_sole", "f_min", "mu", "px", "py", "tau_max", "relax_w", "relax_linear", "watchdog_steps"}  /* by code: param_field_name() */
 #define ROMEO_HB_PARENTS {-1, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 5, 12, 13, 14, 15, 16, 5, 18, 19, 20, 21, 22, 23, 24, 18, 26, 27, 28, 29, 30, 31}  /* parent dof of each velocity coordinate (-1: root), for the LtL factorisation of M */
 #define ROMEO_HB_BASIS_PIVOTS {0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 23, 24, 25, 27, 28, 29, 30, 31, 32}  /* column partition of J_aug (pivoted QR at the stance) */
 #define ROMEO_HB_BASIS_FREE {21, 22, 26}
@@ -133,6 +159,7 @@ typedef enum {
   ROMEO_HB_STATUS_BAD_INPUT = 4,  /* the input was refused: the last torque is held */
   ROMEO_HB_STATUS_RECOVERED = 5,  /* eqs. (11)-(16) infeasible: the recovery QP missed eq. (11) by the least amount */
   ROMEO_HB_STATUS_SATURATED = 6,  /* the torque limits of joints F_bal cannot reach were released; the actuators saturate */
+  ROMEO_HB_STATUS_WATCHDOG = 7,  /* more than watchdog_steps steps in a row held the last torque (bad_input, qp_fallback): the safe output, pure joint damping -D_pose theta_dot within tau_max (zero torque where v is refused), until a step is not held */
 } romeo_hb_status_t;
 
 typedef enum {
@@ -208,6 +235,7 @@ typedef enum {
   ROMEO_HB_FIELD_TAU_MAX = 17,  /* joint torque limits, eq. (16) (the URDF's effort limits) (0, 100000] Nm */
   ROMEO_HB_FIELD_RELAX_W = 18,  /* soft-constraint weights of interaction, com, posture (Sec. II-E) (0, 1e+12] */
   ROMEO_HB_FIELD_RELAX_LINEAR = 19,  /* exact-penalty factor of the soft constraints [0, 1000] */
+  ROMEO_HB_FIELD_WATCHDOG_STEPS = 20,  /* held steps in a row before the watchdog's safe output (0: off) [0, 1e+09] steps */
 } romeo_hb_param_field_t;
 
 #ifdef __cplusplus
@@ -242,27 +270,42 @@ HB_API int romeo_hierarchy_com_over_int(const casadi_real** arg, casadi_real** r
  * vector hb_check_params refuses (ROMEO_HB_PARAMS_BAD_*: NaN/Inf, outside
  * ROMEO_HB_PARAM_RANGES (the TOML schema's), CoP min >= max, f_min above
  * ROMEO_HB_F_MIN_MAX, soft-constraint weights not distinct or not above Q_sole). */
-HB_API void* romeo_hb_alloc(void);
-HB_API void romeo_hb_free(void* ctx);
-HB_API int romeo_hb_set_variant(void* ctx, int variant);  /* 0 ok, 1 unknown variant */
-HB_API int romeo_hb_variant(void* ctx);
-HB_API int romeo_hb_set_params(void* ctx, const double* params);  /* 0 ok, else a PARAMS_BAD_* */
+typedef struct romeo_hb_ctx romeo_hb_ctx;  /* opaque: one controller */
+HB_API romeo_hb_ctx* romeo_hb_alloc(void);
+HB_API void romeo_hb_free(romeo_hb_ctx* ctx);
+HB_API int romeo_hb_set_variant(romeo_hb_ctx* ctx, int variant);  /* 0 ok, 1 unknown variant */
+HB_API int romeo_hb_variant(romeo_hb_ctx* ctx);
+HB_API int romeo_hb_set_params(romeo_hb_ctx* ctx, const double* params);  /* 0 ok, else a PARAMS_BAD_* */
 /* The checks of hb_set_params: 0 or a PARAMS_BAD_* reason; *field (if not NULL) the FIELD_*
  * refused, -1 if none or no field. */
 HB_API int romeo_hb_check_params(const double* params, int* field);
-HB_API void romeo_hb_get_params(void* ctx, double* params);
+HB_API void romeo_hb_get_params(romeo_hb_ctx* ctx, double* params);
 HB_API void romeo_hb_default_params(double* params);
 HB_API void romeo_hb_q0(double* q);
-HB_API void romeo_hb_reset(void* ctx);
+HB_API void romeo_hb_reset(romeo_hb_ctx* ctx);
 /* One 1 kHz step: q (nq), v (nv), ref (REF_SIZE) -> out (STEP_SIZE); returns the status. */
-HB_API int romeo_hb_step(void* ctx, const double* q, const double* v, const double* ref, double* out);
-HB_API int romeo_hb_references_at(void* ctx, const double* q, double* ref);
-HB_API int romeo_hb_controller_core(void* ctx, const double* q, const double* v, const double* ref,
+HB_API int romeo_hb_step(romeo_hb_ctx* ctx, const double* q, const double* v, const double* ref, double* out);
+HB_API int romeo_hb_references_at(romeo_hb_ctx* ctx, const double* q, double* ref);
+HB_API int romeo_hb_controller_core(romeo_hb_ctx* ctx, const double* q, const double* v, const double* ref,
                                    const double* params, int variant, double* out, int* bad_input);
-HB_API int romeo_hb_hierarchy(void* ctx, const double* q, int variant, double* N2, double* N3,
+HB_API int romeo_hb_hierarchy(romeo_hb_ctx* ctx, const double* q, int variant, double* N2, double* N3,
                              double* N4, double* Z, double* Jbar, double* Lambda);
 HB_API const char* romeo_hb_hash(void);
+/* The version the library was built as (ROMEO_HB_VERSION of its header): a
+ * program compares it with the header's macro, romeo_hb_version_number() with
+ * ROMEO_HB_VERSION_NUMBER. */
+HB_API const char* romeo_hb_version(void);
+HB_API int romeo_hb_version_number(void);
+/* The contract's name of a code ("unknown" for any other value): a step status, a
+ * variant, an input refusal (out[STEP_BAD_INPUT]), a core code, a QP status, a parameter
+ * refusal, a parameter field (hb_check_params' *field). */
 HB_API const char* romeo_hb_status_name(int status);
+HB_API const char* romeo_hb_variant_name(int code);
+HB_API const char* romeo_hb_bad_input_name(int code);
+HB_API const char* romeo_hb_core_code_name(int code);
+HB_API const char* romeo_hb_qp_status_name(int code);
+HB_API const char* romeo_hb_params_refusal_name(int code);
+HB_API const char* romeo_hb_param_field_name(int code);
 HB_API int romeo_hb_layout_size(int which);  /* 0 ref, 1 params, 2 core, 3 step */
 HB_API int romeo_hb_nq(void);
 HB_API int romeo_hb_nv(void);
