@@ -511,16 +511,17 @@ class Controller:
             return r
         d_pose = self._params[off["D_pose"][0] : off["D_pose"][0] + self.n]
         tmax = self._params[off["tau_max"][0] : off["tau_max"][0] + self.n]
-        v_ok = (
+        if (
             v is not None
-            and bool(np.isfinite(v).all())
-            and bool((np.abs(v) <= CONSTANTS["max_velocity"]).all())
-        )
-        tau = -d_pose * v[6:] if v_ok else np.zeros(self.n)
+            and np.isfinite(v).all()
+            and (np.abs(v) <= CONSTANTS["max_velocity"]).all()
+        ):
+            tau, what = -d_pose * v[6:], "joint damping"
+        else:
+            tau, what = np.zeros(self.n), "zero torque (v refused)"
         r.tau = np.minimum(tmax, np.maximum(-tmax, tau))
         r.message = (
-            f"watchdog: {self._held} steps in a row held the last torque ({r.message}); "
-            f"{'joint damping' if v_ok else 'zero torque (v refused)'}"
+            f"watchdog: {self._held} steps in a row held the last torque ({r.message}); {what}"
         )
         r.status = "watchdog"
         return r
