@@ -4,6 +4,7 @@ importing Click, and function-level imports only for the heavy optional dependen
 from __future__ import annotations
 
 import ast
+import functools
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -14,6 +15,7 @@ PACKAGES = {"hierbal_codegen": "codegen", "hierbal_cli": "hierbal_cli"}
 HEAVY = {"mujoco", "rerun", "matplotlib", "casadi", "cmake"}
 
 
+@functools.cache
 def _modules() -> dict[str, Path]:
     mods = {}
     for pkg, folder in PACKAGES.items():
@@ -35,6 +37,7 @@ def _targets(mod: str, path: Path, node) -> list[str]:
     return [target] + [f"{target}.{a.name}" for a in node.names]
 
 
+@functools.cache
 def _graph():
     mods = _modules()
     edges, fn_imports = {}, []

@@ -16,6 +16,8 @@ def run(*args):
     return CliRunner().invoke(cli, list(args), catch_exceptions=False)
 
 
+@pytest.mark.slow
+@pytest.mark.closed_loop
 @pytest.mark.parametrize("hierarchy", ["int-over-com", "com-over-int"])
 def test_all_checks_pass(robot, lib, hierarchy):
     rep = analyze(robot, lib, hierarchy, n_samples=10, seed=1)
@@ -46,6 +48,8 @@ def test_all_checks_pass(robot, lib, hierarchy):
     assert np.max(rep.eigenvalues.real) < 0
 
 
+@pytest.mark.slow
+@pytest.mark.closed_loop
 def test_hro_couples(robot, lib):
     rep = analyze(robot, lib, "hro", n_samples=3, seed=1)
     assert rep.passed
@@ -120,6 +124,8 @@ def test_bad_inputs(tmp_path):
     assert r.exit_code == 2 and "--no-closed-loop leaves out" in r.output
 
 
+@pytest.mark.slow
+@pytest.mark.closed_loop
 def test_rrd_of_the_analysis(lib, tmp_path):
     """``--rrd`` writes the coupling matrix and the energy curves; read back with RrdReader."""
     out = tmp_path / "an.rrd"

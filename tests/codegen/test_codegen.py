@@ -89,6 +89,7 @@ def test_codegen_rebuilds_an_empty_library(robot, lib, workspace, tmp_path):
         assert not is_up_to_date(robot.name, h, bdir)
 
 
+@pytest.mark.slow
 def test_codegen_repairs_a_corrupt_manifest_without_force(robot, lib, tmp_path):
     from hierbal_codegen import run_codegen
 

@@ -34,6 +34,8 @@ def segments(robot, lib):
     return list(_fixtures().replay_segments(robot, lib))
 
 
+@pytest.mark.slow
+@pytest.mark.closed_loop
 def test_embedded_step_equals_the_python_daqp_path(robot, lib, segments):
     """Every segment of the replay fixture (closed loops, refused inputs, a singular hierarchy, an
     infeasible contact model, torque limits below gravity, hostile states): the same status, tau

@@ -83,6 +83,7 @@ def test_chain_limits_and_censoring(tmp_path, runner):
     assert "≥60" in (tmp_path / "report.md").read_text()
 
 
+@pytest.mark.slow
 def test_report_of_random_axes(tmp_path, runner):
     study = parse_study(
         {
