@@ -86,6 +86,8 @@ class RecoveryQP:
 
     def _solve_daqp(self, problem: WrenchProblem) -> RecoveryResult:
         p, a = self.params, self._asm
+        if a is None:  # built for the DAQP backend only
+            raise QPError(f"the recovery QP uses backend {self.backend!r}, not 'daqp'")
         nv, nc = a.nv, a.nc
         F_d0 = (
             default_F_bal_d(p.mass)

@@ -35,7 +35,7 @@ class _CertSpec:
     c_sole: np.ndarray  # (n_lin,) right-hand sides of the linear sole rows
     n_lin: int
     cone: bool
-    pyr: slice | None  # pyramid rows among the linear rows
+    pyr: slice | None  # pyramid rows among the linear rows; None for the cone
     scale_E: np.ndarray  # (nv,) scales of u: m g on the base rows, τ_max on the joints
     scale_c: np.ndarray  # (2 rows,) scales of the contact rows (inf on SOC rows)
     mg: float
@@ -82,12 +82,21 @@ class QPResult:
     )  # (2, rows) sole rows C̃ w̃ of the answer
     _spec: _CertSpec | None = field(default=None, repr=False)
 
+    def _cert(self) -> _CertSpec:
+        """The certificate's constants (every solve passes them; a hand-built result may not)."""
+        if self._spec is None:
+            raise QPError(
+                "this QPResult has no certificate constants: read the certificate of a result "
+                "returned by WrenchDistributionQP.solve or Controller.step"
+            )
+        return self._spec
+
     @property
     def max_violation(self) -> float:
         """Worst residual of the answer divided by its scale (passes when ≤ CERT_REL_TOL); inf without one."""
         if self._u is None:
             return math.inf
-        sp = self._spec
+        sp = self._cert()
         rel = np.abs(self._u) / sp.scale_E
         e = max(float(rel[:6].max()), float(rel[6:].max()) - 1.0)  # eq. (11) | |τ|/τ_max − 1
         return max(e, _contact_scaled(self._rc, sp))
@@ -102,14 +111,14 @@ class QPResult:
         """max_j (|τ_j| − τ_max,j), at least 0 [Nm], eq. (16)."""
         if self._u is None:
             return math.inf
-        return max(0.0, float((np.abs(self._u[6:]) - self._spec.tau_max).max()))
+        return max(0.0, float((np.abs(self._u[6:]) - self._cert().tau_max).max()))
 
     @property
     def contact_violation(self) -> float:
         """Worst violation of eqs. (13)-(15) over both soles, at least 0 [N or Nm]."""
         if self._rc is None:
             return math.inf
-        sp, rc = self._spec, self._rc
+        sp, rc = self._cert(), self._rc
         worst = float((rc[:, : sp.n_lin] - sp.c_sole).max())
         if sp.cone:
             worst = max(worst, float((np.hypot(rc[:, -2], rc[:, -1]) - rc[:, -3]).max()))
@@ -119,10 +128,10 @@ class QPResult:
     def margins(self) -> ContactMargins | None:
         if self._rc is None:
             return None
-        sp, rc = self._spec, self._rc
+        sp, rc = self._cert(), self._rc
         lin = sp.c_sole - rc[:, : sp.n_lin]  # (2, n_lin) ≥ 0 inside
         fz = -rc[:, 0]  # row 0 is −f̃_z
-        if sp.cone:
+        if sp.pyr is None:  # the cone
             fric = rc[:, -3] - np.hypot(rc[:, -2], rc[:, -1])  # μ f̃_z − ‖f̃_t‖
         else:
             pr = lin[:, sp.pyr]
@@ -137,7 +146,7 @@ class QPResult:
         """Joints (0..n−1) at their torque limit in the answer."""
         if self._u is None:
             return ()
-        lim = (1.0 - ACTIVE_REL_TOL) * self._spec.tau_max
+        lim = (1.0 - ACTIVE_REL_TOL) * self._cert().tau_max
         return tuple(np.flatnonzero(np.abs(self._u[6:]) >= lim).tolist())
 
     def check(self) -> QPResult:

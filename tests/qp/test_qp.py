@@ -636,6 +636,9 @@ def test_bad_configuration_is_refused(robot, params):
         WrenchDistributionQP(params, "clarabel", "ellipse")
     with pytest.raises(QPError, match="unknown Clarabel setting 'tol'"):
         WrenchDistributionQP(params, "clarabel", settings={"tol": 1e-9})
+    for scale in ("fast", None, [100.0], -1.0, "nan"):  # a non-number is refused like a bad one
+        with pytest.raises(QPError, match="objective_scale must be 'auto' or > 0"):
+            WrenchDistributionQP(params, "clarabel", settings={"objective_scale": scale})
     with pytest.raises(QPError, match=r"mu must be a finite number in \(0, 10\], got -0.1"):
         ContactModel(mu=-0.1)
     with pytest.raises(QPError, match="px"):
@@ -649,6 +652,16 @@ def test_bad_configuration_is_refused(robot, params):
     with pytest.raises(QPError) as info:
         WrenchDistributionQP(params, "osqp")
     assert "\n" not in str(info.value)
+
+
+def test_a_result_without_certificate_constants_says_so(solved):
+    """A QPResult built by hand without the certificate constants refuses its numbers with a
+    QPError that names the cause (not an AttributeError of None)."""
+    res = dataclasses.replace(solved[("daqp", "pyramid")][0], _spec=None)
+    for name in ("max_violation", "torque_violation", "contact_violation", "margins", "tau_active"):
+        with pytest.raises(QPError, match="no certificate constants"):
+            getattr(res, name)
+    assert res.eq_residual < 1e-3  # needs no constants
 
 
 # --------------------------------------------------------------------------- helpers

@@ -8,12 +8,21 @@ QP's, the same for every backend. Adding a backend touches one new module and :d
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import TYPE_CHECKING
+
 from .base import Backend, BackendAnswer
 from .clarabel_ import ClarabelBackend
 from .daqp_ import DaqpBackend
 
+if TYPE_CHECKING:
+    from ..distribution import WrenchDistributionQP
+
 #: backend name -> class (the names of :data:`hierbal_cli.qp.params.BACKENDS`)
-BACKEND_CLASSES = {"clarabel": ClarabelBackend, "daqp": DaqpBackend}
+BACKEND_CLASSES: dict[str, Callable[[WrenchDistributionQP], Backend]] = {
+    "clarabel": ClarabelBackend,
+    "daqp": DaqpBackend,
+}
 
 __all__ = [
     "BACKEND_CLASSES",
@@ -25,6 +34,6 @@ __all__ = [
 ]
 
 
-def make_backend(name: str, qp) -> Backend:
+def make_backend(name: str, qp: WrenchDistributionQP) -> Backend:
     """The backend ``name`` for the distribution QP ``qp``."""
     return BACKEND_CLASSES[name](qp)

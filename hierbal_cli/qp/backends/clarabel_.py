@@ -6,7 +6,7 @@ from __future__ import annotations
 import itertools
 import math
 import time
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import clarabel
 import numpy as np
@@ -42,9 +42,20 @@ class ClarabelRows:
     assembly's right-hand sides).
     """
 
+    # set by ClarabelBackend._setup: the gather maps, the CSC data and b, the cones
+    idx: np.ndarray  # entries of D (flat) gathered into A.data
+    sign: np.ndarray
+    b0: np.ndarray
+    b_sign: np.ndarray
+    b_idx: np.ndarray  # rows of h gathered into b
+    b: np.ndarray
+    Adata: np.ndarray
+    A: Any  # scipy.sparse.csc_matrix (no type information)
+    cones: list[Any]
+
     def __init__(self, jt: np.ndarray):
         self.jt = jt
-        self.solver = None
+        self.solver: Any = None  # clarabel.DefaultSolver (no type information), None before _setup
         self.can_update = False
         self.cost_dirty = False
 
@@ -99,7 +110,14 @@ class ClarabelBackend:
         self.rebuild = bool(user.pop("rebuild", False))
         scale = user.pop("objective_scale", "auto")
         self.auto_scale = scale == "auto"
-        self.objective_scale = 1.0 if self.auto_scale else float(scale)
+        self.objective_scale = 1.0
+        if not self.auto_scale:
+            try:
+                self.objective_scale = (
+                    float(scale) if isinstance(scale, (int, float, str)) else -1.0
+                )
+            except ValueError:  # a string that is not a number
+                self.objective_scale = -1.0
         if not (math.isfinite(self.objective_scale) and self.objective_scale > 0):
             raise QPError(f"Clarabel objective_scale must be 'auto' or > 0, got {shown(scale)}")
         st = clarabel.DefaultSettings()
@@ -127,10 +145,13 @@ class ClarabelBackend:
                     f"clarabel.DefaultSettings().{k}"
                 ) from None
         self.settings = st
-        self.support = None  # (n, 2) bool: joint j is in the chain of sole i
-        self.rows_full = self.rows_reduced = self.active = None
+        self.support: np.ndarray | None = None  # (n, 2) bool: joint j is in the chain of sole i
+        self.rows_full: ClarabelRows | None = None
+        self.rows_reduced: ClarabelRows | None = None
+        self.active: ClarabelRows | None = None
         self.unused = np.zeros(3, dtype=bool)
-        self.unused_columns = None  # this step's all-zero columns of W (list of 3 bools)
+        # this step's all-zero columns of W (list of 3 bools)
+        self.unused_columns: list[bool] | None = None
         self.cost_changed()
 
     @property

@@ -46,7 +46,7 @@ class DaqpBackend:
     """
 
     # An all-zero column of W gives δ_k = 0 exactly here (zero gradient, active set): nothing to fix.
-    unused_columns = None
+    unused_columns: list[bool] | None = None
 
     def __init__(self, qp: WrenchDistributionQP):
         self.daqp, self.qp = daqp, qp
