@@ -17,7 +17,7 @@ from pathlib import Path
 
 STAMP = "hierbal_build.json"
 #: The stamp's keys and their types.
-STAMP_KEYS = {
+STAMP_KEYS: dict[str, type | tuple[type, ...]] = {
     "hash": str,
     "library": str,
     "sha256": str,

@@ -83,7 +83,7 @@ def locate_package_data(package: str, relpath: str) -> tuple[Path, Path]:
             continue
         inside = s[s.index(marker) + len(marker) :]
         if inside == rel:
-            path = Path(dist.locate_file(f)).resolve()
+            path = Path(str(dist.locate_file(f))).resolve()
             if path.is_file():
                 share = Path(str(path)[: str(path).rindex(f"/{package}/")])
                 return path, share

@@ -16,6 +16,7 @@ import sys
 import tempfile
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Any
 from xml.etree import ElementTree
 
 import numpy as np
@@ -28,6 +29,7 @@ from .amplitudes import with_amplitudes
 from .feasibility import check_feasible
 from .resources import resolve_toml
 from .schema import CartesianGains, ModelConfig, operational_frames, parse_config
+from .spec import JointValues
 
 log = logging.getLogger(__name__)
 
@@ -44,7 +46,7 @@ class RobotModel:
     """
 
     config: ModelConfig
-    model: object  # pinocchio.Model
+    model: Any  # pinocchio.Model (Pinocchio has no type information)
     q0: np.ndarray  # (nq,) nominal stance, soles flat at z = 0
     frame_ids: dict[str, int]  # 'sole_l', 'sole_r', 'hand_l', 'hand_r', 'hip'
     tau_max: np.ndarray  # (n,) URDF effort limits of the actuated joints [Nm]
@@ -136,10 +138,14 @@ class RobotModel:
         return h.hexdigest()
 
 
-def _joint_values(a: np.ndarray) -> float | list[float]:
+def _joint_values(v: JointValues | np.ndarray) -> float | list[float]:
     """Per-joint values as hashed: one number when every joint has the same (so that a model
     written with one number keeps the hash it had when that was the only form), else the list."""
-    a = np.asarray(a, dtype=float)
+    if isinstance(v, JointValues):  # a loaded model's config has them resolved (load_model)
+        raise ModelError(
+            "per-joint values not resolved to the joints: build the model with load_model"
+        )
+    a = np.asarray(v, dtype=float)
     return float(a[0]) if np.all(a == a[0]) else [float(x) for x in a]
 
 
@@ -157,12 +163,12 @@ def load_model(name_or_path: str | Path) -> RobotModel:
     _add_custom_frames(model, cfg)
     frame_ids = _frame_ids(model, cfg)
     joint_names = [model.names[j] for j in range(2, model.njoints)]
-    armature = cfg.armature.resolve(joint_names)
+    armature = _resolved(cfg.armature, joint_names)
     cfg = replace(
         cfg,
         armature=armature,
-        K_pose=cfg.K_pose.resolve(joint_names),
-        D_pose=cfg.D_pose.resolve(joint_names),
+        K_pose=_resolved(cfg.K_pose, joint_names),
+        D_pose=_resolved(cfg.D_pose, joint_names),
     )
     model.armature = np.concatenate(
         [np.zeros(6), armature]
@@ -172,6 +178,11 @@ def load_model(name_or_path: str | Path) -> RobotModel:
     check_feasible(model, q0, frame_ids, cfg)
     cfg = with_amplitudes(cfg, model, q0, frame_ids, tau_max)
     return RobotModel(cfg, model, q0, frame_ids, tau_max, joint_names)
+
+
+def _resolved(v: JointValues | np.ndarray, joint_names: list[str]) -> np.ndarray:
+    """Per-joint values as parsed (:class:`JointValues`) → (n,) in joint order."""
+    return v.resolve(joint_names) if isinstance(v, JointValues) else np.asarray(v, dtype=float)
 
 
 @contextlib.contextmanager
@@ -213,11 +224,12 @@ def _check_inertials(urdf_path) -> None:
             continue
         where = f"URDF {Path(urdf_path).name}: link {name!r}"
         mass_el = inertial.find("mass")
+        mass_text = mass_el.get("value", "0") if mass_el is not None else "0"
         try:
-            mass = float(mass_el.get("value", "0")) if mass_el is not None else 0.0
+            mass = float(mass_text)
         except ValueError:
             raise ModelError(
-                f"{where} has mass {mass_el.get('value')!r}, not a number: fix the file"
+                f"{where} has mass {mass_text!r}, not a number: fix the file"
             ) from None
         if not (math.isfinite(mass) and mass >= 0.0):
             raise ModelError(f"{where} has mass {mass:g} kg: give a finite mass >= 0")
