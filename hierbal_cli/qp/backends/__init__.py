@@ -8,18 +8,12 @@ QP's, the same for every backend. Adding a backend touches one new module and :d
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from typing import TYPE_CHECKING
-
 from .base import Backend, BackendAnswer
 from .clarabel_ import ClarabelBackend
 from .daqp_ import DaqpBackend
 
-if TYPE_CHECKING:
-    from ..distribution import WrenchDistributionQP
-
 #: backend name -> class (the names of :data:`hierbal_cli.qp.params.BACKENDS`)
-BACKEND_CLASSES: dict[str, Callable[[WrenchDistributionQP], Backend]] = {
+BACKEND_CLASSES: dict[str, type[ClarabelBackend] | type[DaqpBackend]] = {
     "clarabel": ClarabelBackend,
     "daqp": DaqpBackend,
 }
@@ -34,6 +28,6 @@ __all__ = [
 ]
 
 
-def make_backend(name: str, qp: WrenchDistributionQP) -> Backend:
+def make_backend(name: str, qp) -> Backend:
     """The backend ``name`` for the distribution QP ``qp``."""
     return BACKEND_CLASSES[name](qp)
