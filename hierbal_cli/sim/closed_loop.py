@@ -11,6 +11,7 @@ import logging
 import math
 import time
 from dataclasses import dataclass, field, replace
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -22,7 +23,7 @@ from ..errors import HierbalError, SimulationError
 from .experiments import Profile, get_experiment
 from .plant_base import MASS_SCALE_RANGE, MAX_COM_OFFSET
 from .pushes import Push, PushSchedule
-from .rigid import RigidContactPlant
+from .rigid import PlantStep, RigidContactPlant
 
 log = logging.getLogger(__name__)
 
@@ -158,9 +159,31 @@ class SimResult:
         }
 
 
-def make_plant(robot, opts: SimOptions):
+class Plant(Protocol):
+    """The interface of both plants (rigid, MuJoCo), as the closed loop uses it."""
+
+    @property
+    def q(self) -> np.ndarray:
+        """(nq,) configuration."""
+
+    @property
+    def v(self) -> np.ndarray:
+        """(nv,) velocity."""
+
+    @property
+    def t(self) -> float:
+        """s, time since the last reset."""
+
+    def reset(self, q, v=None) -> None:
+        """Start at ``q`` (and ``v``, default zero); the contacts are fixed where the soles are."""
+
+    def step(self, tau, external=None) -> PlantStep:
+        """Advance one control period with the joint torques ``tau`` and the external wrenches."""
+
+
+def make_plant(robot, opts: SimOptions) -> Plant:
     """The plant of ``opts.plant`` for ``robot``, with the options' friction, mass error and sub-steps."""
-    kw = dict(
+    kw: dict[str, Any] = dict(
         dt=opts.dt,
         substeps=opts.substeps,
         viscous_friction=opts.viscous_friction,
@@ -313,7 +336,7 @@ class _Run:
     """What one closed-loop run works with: controller, plant, profile and pushes."""
 
     ctrl: Controller
-    plant: object
+    plant: Plant
     profile: Profile
     pushes: PushSchedule
     N: int

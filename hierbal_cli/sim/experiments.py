@@ -8,6 +8,7 @@ the robot; the paper's TORO values are the defaults).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -37,7 +38,7 @@ class Claim:
     text: str
     metric: str
     rule: str
-    test: object  # Callable[[dict[str, float]], bool]
+    test: Callable[[dict[str, float]], bool]
 
 
 def _claims(name: str) -> tuple[Claim, ...]:

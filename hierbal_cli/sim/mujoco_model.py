@@ -228,7 +228,7 @@ def build_spec(
     (x0, x1), (y0, y1) = c.px, c.py
     half = np.array([(x1 - x0) / 2, (y1 - y0) / 2, SOLE_THICKNESS / 2])
     centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2, SOLE_THICKNESS / 2])  # bottom face at z = 0
-    solimp = (list(solimp) + [0.95, 0.001, 0.5, 2.0][len(solimp) - 1 :])[:5]  # MuJoCo's defaults
+    imp5 = (list(solimp) + [0.95, 0.001, 0.5, 2.0][len(solimp) - 1 :])[:5]  # MuJoCo's defaults
     geoms, sites = [], []
     for fname in cfg.soles:
         frame = model.frames[model.getFrameId(fname)]
@@ -246,7 +246,7 @@ def build_spec(
         geom.contype, geom.conaffinity, geom.condim = 2, 1, 3
         geom.margin = CONTACT_MARGIN
         geom.friction = [friction, 0.005, 0.0001]
-        geom.solref, geom.solimp = list(solref), solimp
+        geom.solref, geom.solimp = list(solref), imp5
         geom.mass, geom.density = 0.0, 0.0
         geom.rgba = [0.8, 0.3, 0.2, 1.0]
         geoms.append(geom.name)
@@ -256,7 +256,7 @@ def build_spec(
     )
     floor.contype, floor.conaffinity, floor.condim = 1, 2, 3
     floor.friction = [friction, 0.005, 0.0001]
-    floor.solref, floor.solimp = list(solref), solimp
+    floor.solref, floor.solimp = list(solref), imp5
 
     # Sensors, SENSOR_DIM numbers per sole (evaluated by MuJoCo at each step's start state):
     # net floor-on-sole contact (found, force, torque about pos, pos; world axes), and the sole

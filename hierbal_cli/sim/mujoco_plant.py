@@ -175,9 +175,8 @@ class MujocoPlant(PlantBase):
         self.friction = self.mu if friction is None else _positive(friction, "friction")
         if solref is None:
             solref = (max(0.005, 2.0 * self.h), 1.0)
-        self.solref = tuple(
-            float(x) for x in array(solref, (2,), "solref (timeconst, dampratio)", PlantError)
-        )
+        ref = array(solref, (2,), "solref (timeconst, dampratio)", PlantError)
+        self.solref: tuple[float, float] = (float(ref[0]), float(ref[1]))
         if not (self.solref[0] > 0 and self.solref[1] > 0):
             raise PlantError(f"solref must be (timeconst > 0 s, dampratio > 0), got {self.solref}")
         try:
@@ -335,8 +334,8 @@ class MujocoPlant(PlantBase):
         self._last = self._contacts([False] * (4 * self.k))  # at the reset state
         self._airborne[:] = 0.0
         self.fell = False
-        self.time_of_fall = None
-        self.fall_reason = None
+        self.time_of_fall: float | None = None
+        self.fall_reason: str | None = None
         self._frozen = False
 
     @property
@@ -561,7 +560,8 @@ class MujocoPlant(PlantBase):
 
     def _report(self, contacts: list, ddq: np.ndarray, flags: list) -> PlantStep:
         d, k, nan = self.mj_data, self.k, math.nan
-        cop_s, cop_w, drift = [], [], []
+        cop_s, drift = [], []
+        cop_w: list[tuple[float, float, float] | list[float]] = []
         for ref, (o, R, _, _, cop) in zip(self._oMc_ref, contacts):
             if cop is None:
                 cop_s.append((nan, nan))

@@ -85,7 +85,8 @@ def contact_model(robot) -> tuple[float, float, tuple[float, float], tuple[float
     ``px = (x_min, x_max)``, ``py = (y_min, y_max)`` [m]: the sole rectangle in the sole frame.
     """
     c = robot.config.contact
-    return float(c.f_min), float(c.mu), tuple(map(float, c.px)), tuple(map(float, c.py))
+    (x0, x1), (y0, y1) = c.px, c.py
+    return float(c.f_min), float(c.mu), (float(x0), float(x1)), (float(y0), float(y1))
 
 
 #: The plants' mass factors (a run with mass_scale outside this is no model error but a typo), and

@@ -113,6 +113,14 @@ class PlantStep:
         "_tau_limit",
         "_raw",
     )
+    # the fields derived on first read (see _deferred), and the raw data they come from
+    _cop_sole: np.ndarray | None
+    _violations: dict | None
+    _drift: np.ndarray | None
+    _tau_friction: np.ndarray | None
+    _at_limit: np.ndarray | None
+    _tau_limit: np.ndarray | None
+    _raw: tuple | None
 
     def __init__(
         self,
@@ -157,11 +165,17 @@ class PlantStep:
         self._raw = raw
         return self
 
+    def _raw_data(self) -> tuple:
+        """The raw data of :meth:`_deferred` (a step built by ``__init__`` has every field)."""
+        if self._raw is None:
+            raise PlantError("this PlantStep has no raw data to derive a field from: set the field")
+        return self._raw
+
     @property
     def cop_sole(self) -> np.ndarray:
         """(k, 2) m, CoP (x, y) in the sole frame; NaN where f_z <= 0."""
         if self._cop_sole is None:
-            cops = self._raw[0]
+            cops = self._raw_data()[0]
             self._cop_sole = np.array(cops, dtype=float).reshape(len(cops), 2)
         return self._cop_sole
 
@@ -173,7 +187,7 @@ class PlantStep:
     def violations(self) -> dict:
         """:data:`VIOLATION_KEYS` -> (k,) bool per contact, OR-ed over the sub-steps."""
         if self._violations is None:
-            flags = self._raw[1]
+            flags = self._raw_data()[1]
             f = np.array(flags, dtype=bool).reshape(len(VIOLATION_KEYS), -1)
             self._violations = {key: f[j] for j, key in enumerate(VIOLATION_KEYS)}
         return self._violations
@@ -187,7 +201,7 @@ class PlantStep:
         """(k, 6) ``log6(oMc_ref⁻¹ oMc)`` of the last sub-step: (linear [m], angular [rad])."""
         if self._drift is None:
             # Pinocchio's own placement error: −log6(oMc⁻¹ oMc_ref), the same floating-point ops.
-            H, refs = self._raw[2], self._raw[3]
+            H, refs = self._raw_data()[2:4]
             self._drift = np.array(
                 [-pin.log6(pin.SE3(Hi).actInv(ref)).vector for Hi, ref in zip(H, refs)]
             ).reshape(len(refs), 6)
@@ -201,7 +215,7 @@ class PlantStep:
     def tau_friction(self) -> np.ndarray:
         """(n,) Nm, joint friction tau_f(θ̇) of the last sub-step."""
         if self._tau_friction is None:
-            tau_f, n = self._raw[4], self._raw[5]
+            tau_f, n = self._raw_data()[4:6]
             self._tau_friction = np.zeros(n) if tau_f is None else tau_f
         return self._tau_friction
 
@@ -209,8 +223,8 @@ class PlantStep:
     def tau_friction(self, value) -> None:
         self._tau_friction = value
 
-    def _limits(self) -> None:
-        n, lim = self._raw[5], self._raw[6]
+    def _limits(self) -> tuple[np.ndarray, np.ndarray]:
+        n, lim = self._raw_data()[5:7]
         at, tau_l = np.zeros(n, dtype=bool), np.zeros(n)
         if lim is not None:
             j, at_j, tau_j = lim
@@ -221,13 +235,12 @@ class PlantStep:
             self._at_limit = at
         if self._tau_limit is None:
             self._tau_limit = tau_l
+        return self._at_limit, self._tau_limit
 
     @property
     def at_limit(self) -> np.ndarray:
         """(n,) bool, joint beyond a position limit at the start of any sub-step of the period."""
-        if self._at_limit is None:
-            self._limits()
-        return self._at_limit
+        return self._limits()[0] if self._at_limit is None else self._at_limit
 
     @at_limit.setter
     def at_limit(self, value) -> None:
@@ -236,9 +249,7 @@ class PlantStep:
     @property
     def tau_limit(self) -> np.ndarray:
         """(n,) Nm, joint-limit (hard stop) torque of the last sub-step; zero inside the limits."""
-        if self._tau_limit is None:
-            self._limits()
-        return self._tau_limit
+        return self._limits()[1] if self._tau_limit is None else self._tau_limit
 
     @tau_limit.setter
     def tau_limit(self, value) -> None:
@@ -459,16 +470,17 @@ class RigidContactPlant(PlantBase):
         and their clamps are one derivation, read top to bottom.
         """
         m, n = self.model, self._n
-        iq, iv = [], []
+        jq: list[int] = []
+        jv: list[int] = []
         for jid in range(1, m.njoints):
             jm = m.joints[jid]
             if jm.idx_v < 6 or jm.nq != 1 or jm.nv != 1:
                 continue  # the free flyer, and continuous (nq = 2) or multi-dof joints
             lo, hi = float(m.lowerPositionLimit[jm.idx_q]), float(m.upperPositionLimit[jm.idx_q])
             if math.isfinite(lo) and math.isfinite(hi) and lo < hi:
-                iq.append(jm.idx_q)
-                iv.append(jm.idx_v)
-        iq, iv = np.array(iq, dtype=int), np.array(iv, dtype=int)
+                jq.append(jm.idx_q)
+                jv.append(jm.idx_v)
+        iq, iv = np.array(jq, dtype=int), np.array(jv, dtype=int)
         ij = iv - 6
         M = pin.crba(m, self._aux, np.asarray(q0, dtype=float))
         M = np.triu(M) + np.triu(M, 1).T  # (nv, nv)
@@ -483,12 +495,16 @@ class RigidContactPlant(PlantBase):
         self.upper_limit[ij] = m.upperPositionLimit[iq]
         self.limit_stiffness[ij], self.limit_damping[ij] = k, d
         self._lim_on = self.joint_limits and len(iq) > 0
+        index: tuple[np.ndarray | slice, np.ndarray | slice, np.ndarray | slice] = (iq, iv, ij)
         if len(iq) == n and (iq == np.arange(7, 7 + n)).all():
-            iq, iv, ij = slice(7, 7 + n), slice(6, 6 + n), slice(0, n)  # views: cheaper
-        self._lim_iq, self._lim_iv, self._lim_j = iq, iv, ij
-        lo, hi = self.lower_limit[ij], self.upper_limit[ij]
-        self._lim_lo, self._lim_hi = lo, hi
-        self._lim_mid, self._lim_half = 0.5 * (lo + hi), 0.5 * (hi - lo)  # |θ − mid| > half: out
+            index = slice(7, 7 + n), slice(6, 6 + n), slice(0, n)  # views: cheaper
+        self._lim_iq, self._lim_iv, self._lim_j = index
+        lo_j, hi_j = self.lower_limit[index[2]], self.upper_limit[index[2]]
+        self._lim_lo, self._lim_hi = lo_j, hi_j
+        self._lim_mid, self._lim_half = (
+            0.5 * (lo_j + hi_j),
+            0.5 * (hi_j - lo_j),
+        )  # |θ − mid| > half: out
         self._lim_k, self._lim_d = k, d
 
     def _frame_id(self, name, where: str) -> int:
