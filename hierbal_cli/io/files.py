@@ -234,9 +234,10 @@ class OutputPlan:
         seen: dict[Path, Target] = {}
         inputs = [Path(os.path.realpath(p)) for p in self.inputs]
         for t in self.targets:
-            if t.stdout:
+            p = t.path
+            if p is None:  # standard output
                 continue
-            p, s = t.path, shown.get(t, t.path)
+            s = shown.get(t, p)
             if p in seen:
                 raise OutputError(
                     f"{t.option} {s} is also the file of {seen[p].option}: give each output its own file"
@@ -346,14 +347,15 @@ class _Stage:
     def path(self, target: Target) -> Path | io.BytesIO:
         """Where a writer writes ``target`` for now: a hidden file beside it (or a buffer for
         standard output)."""
-        if target.stdout:
+        path = target.path
+        if path is None:  # standard output
             self._stdout = io.BytesIO()
             return self._stdout
         with (
             signals_deferred()
         ):  # a signal between the file's creation and its entry would leave it
-            tmp = staged_file(target.path, _nearest_dir(target.path))
-            self._files.append((str(tmp), target.path))
+            tmp = staged_file(path, _nearest_dir(path))
+            self._files.append((str(tmp), path))
         return tmp
 
     def commit(self) -> None:

@@ -52,7 +52,7 @@ def make_figure(robot, results: list, title: str):
     keys = evaluated_quantities(res0.experiment)
     cmd = command_signal(robot, res0)
     heights = ([0.55] if cmd is not None else []) + [1.0] * len(keys)
-    fig, axes = plt.subplots(
+    fig, grid = plt.subplots(
         len(heights),
         1,
         figsize=(7.5, 1.1 + 2.2 * sum(heights)),
@@ -61,7 +61,7 @@ def make_figure(robot, results: list, title: str):
         layout="constrained",
         gridspec_kw={"height_ratios": heights},
     )
-    axes = list(axes[:, 0])
+    axes = list(grid[:, 0])
     if cmd is not None:
         _command_panel(axes.pop(0), res0, cmd)
     for ax, key in zip(axes, keys):

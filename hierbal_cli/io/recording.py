@@ -22,8 +22,10 @@ from __future__ import annotations
 
 import re
 import time
+from contextlib import AbstractContextManager
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -56,6 +58,11 @@ from .visual import (
     mesh_assets,
     quat_xyzw_from_rot,
 )
+
+if TYPE_CHECKING:
+    import rerun as rr
+
+    from ..model import RobotModel
 
 __all__ = [
     "FORCE_SCALE",
@@ -170,8 +177,8 @@ class _SimRecorder:
     """What one recording of ``tracks`` logs: :meth:`begin` the static part and the blueprint,
     :meth:`block` rows ``[k0, k1)`` of every run, :meth:`end` the summary."""
 
-    rec: object
-    robot: object
+    rec: rr.RecordingStream
+    robot: RobotModel
     visual: RobotVisual
     tracks: list[Track]
     decimate_3d: int = 20
@@ -296,7 +303,8 @@ class LiveRun:
         self.visual = _visual_of(robot, visual)
         self._rates, self._opacity = (decimate_3d, decimate_plots), opacity
         self._info = (experiment, hierarchy, dict(options))
-        self._stream = self._sim = None
+        self._stream: AbstractContextManager[rr.RecordingStream] | None = None
+        self._sim: _SimRecorder | None = None
         self._sent, self._last = 0, 0.0
 
     def __enter__(self) -> LiveRun:
@@ -317,17 +325,16 @@ class LiveRun:
         )
         tracks = _tracks([run])
         app = application_id(self.robot.name, experiment, [tracks[0].name])
-        self._stream = open_stream(
-            self.targets, app, recording_name(self.robot.name, tracks, live=True)
-        )
-        rec = self._stream.__enter__()
+        stream = open_stream(self.targets, app, recording_name(self.robot.name, tracks, live=True))
+        self._stream = stream
+        rec = stream.__enter__()
         try:
             self._sim = _SimRecorder(
                 rec, self.robot, self.visual, tracks, self._rates[0], self._opacity, self._rates[1]
             )
             self._sim.begin()
         except BaseException as exc:
-            self._stream.__exit__(type(exc), exc, exc.__traceback__)
+            stream.__exit__(type(exc), exc, exc.__traceback__)
             raise
         self._last = time.perf_counter()
         return self
@@ -339,22 +346,31 @@ class LiveRun:
             self._send(series, n)
             self._last = time.perf_counter()
 
+    def _recorder(self) -> _SimRecorder:
+        if self._sim is None:
+            raise OutputError("a LiveRun sends only inside its `with` block: enter it first")
+        return self._sim
+
     def _send(self, series: dict, n: int) -> None:
-        track = self._sim.tracks[0]
+        sim = self._recorder()
+        track = sim.tracks[0]
         track.res.series = series
-        self._sim.block(self._sent, n, [n])
+        sim.block(self._sent, n, [n])
         self._sent = n
 
     def finish(self, result) -> None:
         """The run is over: send its last rows and its summary."""
-        track = self._sim.tracks[0]
+        sim = self._recorder()
+        track = sim.tracks[0]
         n = len(result.series["t"])
         if n > self._sent:
             self._send(result.series, n)
         track.res = result
-        self._sim.end()
+        sim.end()
 
     def __exit__(self, exc_type, exc, tb):
+        if self._stream is None:  # __enter__ failed before the stream opened
+            return None
         return self._stream.__exit__(exc_type, exc, tb)
 
 

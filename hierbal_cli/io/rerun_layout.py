@@ -12,6 +12,7 @@ shows the right titles and filled views. The recording name says what was run an
 from __future__ import annotations
 
 import re
+from typing import Literal
 
 from .quantities import QUANTITIES, evaluated_quantities, experiment_title
 from .rerun_scene import ROBOT_SPACING, TIMELINE
@@ -42,7 +43,11 @@ def analysis_application_id(robot_name: str, hierarchy: str) -> str:
     return _app_safe(f"hierbal {robot_name} analyze {hierarchy}".strip())
 
 
-def _series_view(key: str, name: str, legend: str | None = None, y_range=None):
+#: A corner of a plot for its legend (rerun's Corner2D names).
+Corner = Literal["LeftBottom", "LeftTop", "RightBottom", "RightTop"]
+
+
+def _series_view(key: str, name: str, legend: Corner | None = None, y_range=None):
     """A time-series view of ``plots/<key>``: legend in a corner off the curves, or hidden."""
     import rerun.blueprint as rrb
 

@@ -42,10 +42,11 @@ _CONTACT_STATES = (
 
 def joint_palette(n: int) -> list[tuple[int, int, int]]:
     """N distinct colours (HSV wheel)."""
-    return [
-        tuple(int(round(255 * c)) for c in colorsys.hsv_to_rgb(k / max(n, 1), 0.75, 0.9))
-        for k in range(n)
-    ]
+    out = []
+    for k in range(n):
+        r, g, b = colorsys.hsv_to_rgb(k / max(n, 1), 0.75, 0.9)
+        out.append((int(round(255 * r)), int(round(255 * g)), int(round(255 * b))))
+    return out
 
 
 def log_plots_static(rec, robot, tracks) -> None:

@@ -28,6 +28,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
@@ -54,6 +55,19 @@ _GROUND = np.array([1.0, 1.0, 0.0])
 _ABOVE = np.array([0.0, 0.0, 0.002])  # floor markers drawn just above the net CoP they sit on
 
 
+class RunRecord(Protocol):
+    """What a track shows of a run: a :class:`~hierbal_cli.sim.SimResult`, or a run in progress
+    with the attributes it already has."""
+
+    experiment: str
+    hierarchy: str
+    model: str
+    options: dict
+    series: dict
+    joint_names: list[str]
+    description: str
+
+
 @dataclass
 class Track:
     """One run in a recording: its entity name, the paper's label, colour, lateral place and data
@@ -63,7 +77,7 @@ class Track:
     label: str
     color: tuple[int, int, int]
     offset_y: float
-    res: object
+    res: RunRecord
 
     @property
     def series(self) -> dict:
@@ -74,7 +88,8 @@ def shade(rgb, f: float) -> tuple[int, int, int]:
     """Blend towards white (f > 0) or black (f < 0)."""
     c = np.asarray(rgb, dtype=float)
     c = c + (255.0 - c) * f if f >= 0 else c * (1.0 + f)
-    return tuple(int(round(v)) for v in np.clip(c, 0, 255))
+    r, g, b = (int(round(v)) for v in np.clip(c, 0, 255))
+    return r, g, b
 
 
 def log_scene_static(rec, assets, tracks, opacity: float = 1.0) -> None:

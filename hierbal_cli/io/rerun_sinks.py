@@ -134,11 +134,12 @@ def open_stream(targets: RerunTargets, application_id: str, name: str) -> Iterat
     rec = None
     done = False
     try:
-        if targets.rrd is not None:
+        rrd = targets.rrd
+        if rrd is not None:
             with signals_deferred():  # the file is known to the cleanup below as soon as it exists
-                tmp = _temporary_file(Path(targets.rrd))
+                tmp = _temporary_file(Path(rrd))
         rec = rr.RecordingStream(application_id, recording_id=uuid.uuid4(), default_enabled=True)
-        if not rec.is_enabled():
+        if not rec.is_enabled():  # type: ignore[misc]  # rerun's stub: a module function set as a method
             raise OutputError("cannot record: Rerun logging is disabled (unset RERUN=off)")
         sinks = ([rr.FileSink(str(tmp))] if tmp else []) + [rr.GrpcSink(u) for u in targets.urls()]
         rec.set_sinks(*sinks)
@@ -146,8 +147,8 @@ def open_stream(targets: RerunTargets, application_id: str, name: str) -> Iterat
         with catch_and_log_exceptions(context="hierbal recording", strict=True):
             yield rec
         _finish(rec, targets)
-        if tmp is not None:
-            _rename(tmp, Path(targets.rrd))
+        if tmp is not None and rrd is not None:
+            _rename(tmp, Path(rrd))
         done = True
     finally:
         if not done:

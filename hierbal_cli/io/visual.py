@@ -7,6 +7,7 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -80,17 +81,19 @@ def load_visual(robot) -> RobotVisual:
             f"model: rebuild both from the same TOML ({cfg.toml_path.name})"
         )
 
-    out, skipped, used = [], [], set()
+    out: list[VisualGeometry] = []
+    skipped: list[str] = []
+    used: set[str] = set()
     for go in geom.geometryObjects:
         name = unique_name(re.sub(r"[^A-Za-z0-9_.-]", "_", go.name), used)
         shape = type(go.geometry).__name__
-        color = tuple(float(c) for c in np.clip(np.asarray(go.meshColor, dtype=float), 0.0, 1.0))
-        common = dict(
+        r, g, b, a = (float(c) for c in np.clip(np.asarray(go.meshColor, dtype=float), 0.0, 1.0))
+        common: dict[str, Any] = dict(
             name=name,
             parent_joint=int(go.parentJoint),
             R_jg=np.array(go.placement.rotation),
             p_jg=np.array(go.placement.translation),
-            color=color,
+            color=(r, g, b, a),
         )
         if shape == "Box":
             half = tuple(float(h) for h in go.geometry.halfSide)
@@ -106,11 +109,12 @@ def load_visual(robot) -> RobotVisual:
         elif shape == "Sphere":
             out.append(VisualGeometry(kind="sphere", size=(float(go.geometry.radius),), **common))
         elif Path(go.meshPath).suffix.lower() in _ASSET_SUFFIXES and Path(go.meshPath).is_file():
+            sx, sy, sz = (float(s) for s in go.meshScale)
             out.append(
                 VisualGeometry(
                     kind="mesh",
                     mesh_path=Path(go.meshPath),
-                    scale=tuple(float(s) for s in go.meshScale),
+                    scale=(sx, sy, sz),
                     **common,
                 )
             )
@@ -274,10 +278,11 @@ def mesh_assets(visual: RobotVisual) -> tuple[MeshAsset, ...]:
         shape = (str(g.mesh_path),) if g.kind == "mesh" else tuple(round(x, 9) for x in g.size)
         key = (g.kind, shape, tuple(round(c, 6) for c in g.color))
         groups.setdefault(key, []).append(i)
-    out, used = [], set()
+    out: list[MeshAsset] = []
+    used: set[str] = set()
     for (kind, _, _), members in groups.items():
         g = visual.geometries[members[0]]
-        stem = g.mesh_path.stem if kind == "mesh" else g.name
+        stem = g.mesh_path.stem if kind == "mesh" and g.mesh_path is not None else g.name
         out.append(
             MeshAsset(
                 key=unique_name(re.sub(r"[^A-Za-z0-9_.-]", "_", stem), used),
