@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import dask
-from distributed import Client, LocalCluster, WorkerPlugin, as_completed, get_worker
+from distributed import Client, Future, LocalCluster, WorkerPlugin, as_completed, get_worker
 
 from hierbal_cli.base.stamp import MAX_MANIFEST_BYTES, JsonFileError, read_json_file
 
@@ -69,7 +69,7 @@ class RunnerPlugin(WorkerPlugin):
     def __init__(self, model: str, build_dir: str | None, model_hash: str):
         self.model, self.build_dir, self.model_hash = model, build_dir, model_hash
         self.name = f"hierbal-sweep-{model_hash[:16]}-{zlib.crc32(str(build_dir).encode()):08x}"
-        self.runner = None
+        self.runner: TaskRunner | None = None
 
     def setup(self, worker) -> None:
         try:
@@ -92,7 +92,12 @@ def register_runner(client: Client, model: str, build_dir, model_hash: str) -> R
 
 
 def _runner(plugin: str) -> TaskRunner:
-    return get_worker().plugins[plugin].runner
+    p = get_worker().plugins[plugin]
+    if not isinstance(p, RunnerPlugin) or p.runner is None:
+        raise SweepError(
+            f"worker plugin {plugin} has no task runner: register it with register_runner"
+        )
+    return p.runner
 
 
 def run_task(plugin: str, task) -> dict:
@@ -144,7 +149,9 @@ def open_client(scheduler: str | None = None, workers: int | None = None, dashbo
         yield client
 
 
-def prepare_output(out_dir: Path, plan: Plan, model_hash: str, resume: bool) -> dict[str, bool]:
+def prepare_output(
+    out_dir: Path | str, plan: Plan, model_hash: str, resume: bool
+) -> dict[str, bool]:
     """Check ``out_dir`` before anything starts (nothing is written here); return the stored
     rows' ``{key: fell}`` (empty unless resuming). A folder with results is continued only with
     ``resume`` and the same study and model."""
@@ -232,7 +239,8 @@ class SweepRun:
 def _submit(client: Client, plugin: str, plan: Plan, stored: dict[str, bool]) -> tuple[list, int]:
     """Submit the runs not stored yet; returns (futures, runs skipped). A chain is replayed from
     its stored runs and submitted from the first missing one, each run depending on the last."""
-    futures, skipped = [], 0
+    futures: list[Future] = []
+    skipped = 0
     for task in plan.tasks:
         if task.key in stored:
             skipped += 1
@@ -243,7 +251,7 @@ def _submit(client: Client, plugin: str, plan: Plan, stored: dict[str, bool]) ->
         while state.step < chain.steps and chain.task(state).key in stored:
             state = state.after(bool(stored[chain.task(state).key]))
             skipped += 1
-        previous = state
+        previous: BisectState | Future = state
         for k in range(state.step, chain.steps):
             previous = client.submit(
                 run_bisect_step, plugin, chain, previous, key=f"bisect-{chain.id}-{k}", pure=False
@@ -254,7 +262,7 @@ def _submit(client: Client, plugin: str, plan: Plan, stored: dict[str, bool]) ->
 
 def run_plan(
     plan: Plan,
-    out_dir: Path,
+    out_dir: Path | str,
     client: Client,
     model_hash: str,
     stored: dict[str, bool],

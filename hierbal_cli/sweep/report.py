@@ -101,10 +101,10 @@ def _summary_rows(plan: Plan, cols: dict, hierarchy: str) -> list[dict]:
     def worst(name, idx, fn, scale=1e3):
         return scale * float(fn(cols[name][idx])) if len(idx) else math.nan
 
-    for combo, idx in sorted(
+    for combo, members in sorted(
         groups.items(), key=lambda kv: tuple((isinstance(x, str), x) for x in kv[0])
     ):
-        idx = np.array(idx)
+        idx = np.array(members)
         fell = cols["fell"][idx].astype(bool)
         up = idx[~fell]
         out.append(
@@ -133,7 +133,7 @@ def _sensitivity_rows(plan: Plan, cols: dict, hierarchy: str) -> list[dict]:
     for name in (n for n in plan.study.varied if plan.study.axes[n].mode == "random"):
         x, up = cols[name][sel].astype(float), ~cols["fell"][sel].astype(bool)
         edges = np.quantile(x, [0.0, 1 / 3, 2 / 3, 1.0]) if x.size else np.zeros(4)
-        row = {"axis": name}
+        row: dict[str, str | float] = {"axis": name}
         for j, label in enumerate(("low", "middle", "high")):
             cell = (x >= edges[j]) & ((x < edges[j + 1]) if j < 2 else (x <= edges[j + 1]))
             row[f"{label} third"] = f"{edges[j]:.3g}..{edges[j + 1]:.3g}"
@@ -155,6 +155,8 @@ def _table(rows: list[dict], columns: list[str]) -> list[str]:
 
 def _limit_table(plan: Plan, rows: list[dict]) -> list[str]:
     axis = plan.study.bisect_axis
+    if axis is None:  # only a bisection study has limits
+        raise SweepError("the study bisects no axis, so it has no limit table")
     cols = _group_axes(plan) + ["limit", "resolution", "runs"]
     if axis == "push.magnitude":
         cols += ["impulse", "bound", "ratio"]
@@ -242,7 +244,9 @@ def plot_polar(path: Path, plan: Plan, limit_rows: list[dict], bound: StandingBo
 
     fig = plt.figure(figsize=(6.5, 6.5))
     ax = fig.add_subplot(projection="polar")
-    curves = defaultdict(lambda: defaultdict(list))
+    curves: defaultdict[tuple[str, str], defaultdict[float, list[float]]] = defaultdict(
+        lambda: defaultdict(list)
+    )
     for r in limit_rows:
         curves[(r["hierarchy"], r["plant"])][r["push.azimuth"]].append(r["limit"])
     styles = ["-", "--", ":", "-."]

@@ -25,6 +25,7 @@ import math
 import os
 import time
 import uuid
+from collections.abc import Set as AbstractSet
 from pathlib import Path
 
 import numpy as np
@@ -93,7 +94,11 @@ class ResultsWriter:
     """
 
     def __init__(
-        self, out_dir: Path, done: set[str] = frozenset(), batch: int = 64, interval: float = 2.0
+        self,
+        out_dir: Path | str,
+        done: AbstractSet[str] = frozenset(),
+        batch: int = 64,
+        interval: float = 2.0,
     ):
         self.dir = Path(out_dir) / RESULTS
         self.dir.mkdir(parents=True, exist_ok=True)
@@ -130,7 +135,7 @@ class ResultsWriter:
         self._rows.clear()
 
 
-def read_results(out_dir: Path) -> pa.Table:
+def read_results(out_dir: Path | str) -> pa.Table:
     """Every stored row of ``DIR/results`` (an empty table with :data:`SCHEMA` if none)."""
     d = Path(out_dir) / RESULTS
     if not d.is_dir() or not any(d.glob("part-*.parquet")):

@@ -15,6 +15,7 @@ import math
 import os
 import socket
 import time
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -140,7 +141,8 @@ class TaskRunner:
                 values[chain.axis] |= {float(chain.survives), float(chain.falls)}
         for pick in (min, max):
             scales = {n: pick(v) for n, v in values.items() if v}
-            opts = SimOptions(**{names[n]: s for n, s in scales.items()})
+            kw: dict[str, Any] = {names[n]: s for n, s in scales.items()}
+            opts = SimOptions(**kw)
             try:
                 opts.check()
                 Controller(self.robot, lib=self.lib, **scaled_gains(self.robot, opts))

@@ -543,7 +543,7 @@ def _heatmap(report, study: Study, where: str) -> tuple[str, str] | None:
     _known(report, {"heatmap"}, f"{where} [report]", "key")
     if "heatmap" not in report:
         varied = [n for n in study.varied if n != "hierarchy"]
-        return tuple(varied[:2]) if len(varied) >= 2 else None
+        return (varied[0], varied[1]) if len(varied) >= 2 else None
     h = report["heatmap"]
     if not (
         isinstance(h, list) and len(h) == 2 and all(isinstance(x, str) for x in h) and h[0] != h[1]

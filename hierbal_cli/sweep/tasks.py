@@ -14,6 +14,7 @@ import itertools
 import json
 import math
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
@@ -33,7 +34,7 @@ class Task:
     slides further counts as a fall; 0: off). ``chain``/``step``: its bisection chain and step
     ("" and -1 when it belongs to none)."""
 
-    params: tuple[tuple[str, object], ...]
+    params: tuple[tuple[str, Any], ...]  # a value's type is its axis's (AXES): number, name, None
     model: str
     duration: float
     max_foot_slide: float = 0.0
