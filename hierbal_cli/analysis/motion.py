@@ -161,14 +161,14 @@ def passivity(
             proj_energy += dt * max(P_proj, 0.0)
             damp_energy += dt * P_damp
             plant.step(res.tau)
-        S = np.array(S)
-        pred = np.array(pred[:-1])
-        balance = np.abs((S - S[0]) - pred).max() / S[0]
+        S_k = np.array(S)
+        pred_k = np.array(pred[:-1])
+        balance = np.abs((S_k - S_k[0]) - pred_k).max() / S_k[0]
         worst_balance = max(worst_balance, balance)
         balances.append(float(balance))
-        worst_increase = max(worst_increase, float(np.diff(S).max(initial=0.0)))
-        curves[f"run{run}_storage"] = (np.arange(S.size) * dt, S)
-        curves[f"run{run}_predicted"] = (np.arange(S.size) * dt, S[0] + pred)
+        worst_increase = max(worst_increase, float(np.diff(S_k).max(initial=0.0)))
+        curves[f"run{run}_storage"] = (np.arange(S_k.size) * dt, S_k)
+        curves[f"run{run}_predicted"] = (np.arange(S_k.size) * dt, S_k[0] + pred_k)
     check = make_check(
         "energy balance: S = T + sum V_i changes as damping + projection power predict",
         "Sec. II-D",
@@ -185,7 +185,7 @@ def passivity(
         kind="info",
         detail="informational: null-space projections move energy between levels (cf. energy tanks)",
     )
-    check = (check, info)
+    checks = (check, info)
     figures = {
         "storage_balance_rel": worst_balance,
         "largest_step_increase_J": worst_increase,
@@ -193,7 +193,7 @@ def passivity(
         "damping_energy_J": damp_energy,
         "balances": balances,
     }
-    return check, figures, curves
+    return checks, figures, curves
 
 
 def local_stability(robot, lib, hierarchy: str, eps: float = 1e-6):

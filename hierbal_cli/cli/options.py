@@ -7,6 +7,7 @@ import logging
 import math
 import sys
 from pathlib import Path
+from typing import Any
 
 import click
 
@@ -264,7 +265,7 @@ def progress_runner(label: str, quiet: bool):
     if quiet:
         yield None
         return
-    state = {"bar": None, "last": 0}
+    state: dict[str, Any] = {"bar": None, "last": 0}
 
     def progress(k, N):
         if state["bar"] is None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import sys
 from pathlib import Path
+from typing import Any
 
 import click
 
@@ -33,7 +34,7 @@ def _progress_bar(label: str, quiet: bool):
     if quiet:
         yield None
         return
-    state = {"bar": None, "first": None, "last": 0}
+    state: dict[str, Any] = {"bar": None, "first": None, "last": 0}
 
     def progress(done, total):
         if state["bar"] is None:

@@ -75,6 +75,7 @@ from ..qp import (
 )
 from ..runtime import GeneratedLibrary
 from ..runtime.checks import checked
+from ..runtime.contexts import CoreWorkspace
 from ..runtime.params import params_refusal
 from .hierarchy import get_hierarchy
 from .references import References
@@ -219,7 +220,7 @@ class Controller:
         self.passive_rows = self.lib.passive_joints
         self._last_tau = np.zeros(self.n)
         self._ctx = None
-        self._core_ws = None
+        self._core_ws: CoreWorkspace | None = None
         if backend == "embedded":
             self.friction = "pyramid"
             self._spec = certificate_spec(self.qp_params, "pyramid")

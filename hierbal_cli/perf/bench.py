@@ -414,7 +414,8 @@ def bench_simulation(
     visual = None
     if record:
         visual = load_visual(robot)
-    rows, rigid = [], {}
+    rows: list[Row] = []
+    rigid: dict[str, tuple[float, float]] = {}  # backend -> the rigid plant's (median, max)
     with tempfile.TemporaryDirectory(prefix="hierbal-bench-") as tmp:
         if record:  # the first recording of a process pays Rerun's start-up (~0.4 s): not timed
             warm = run_simulation(

@@ -57,6 +57,14 @@ def _ptr(a: np.ndarray):
 class CasadiFunction:
     """A function of the CasADi generated-C API, called through ctypes with fixed buffers."""
 
+    # The API's functions <name>_n_in, ... as ctypes objects, set by __init__ (setattr over the
+    # suffixes); _NamedFuncPointer is typeshed's name for their type (no run-time name).
+    _c_n_in: ctypes._NamedFuncPointer
+    _c_n_out: ctypes._NamedFuncPointer
+    _c_sparsity_in: ctypes._NamedFuncPointer
+    _c_sparsity_out: ctypes._NamedFuncPointer
+    _c_work: ctypes._NamedFuncPointer
+
     def __init__(self, lib: ctypes.CDLL, name: str):
         self.name = name
         try:
@@ -149,8 +157,8 @@ class GeneratedLibrary:
     def __init__(
         self,
         robot,
-        gen_dir: Path | None = None,
-        lib_path: Path | None = None,
+        gen_dir: Path | str | None = None,
+        lib_path: Path | str | None = None,
         ws: Workspace | None = None,
     ):
         self.robot = robot_model(robot, LibraryError)
