@@ -189,7 +189,7 @@ class ClarabelBackend:
         if passive.size:
             self.rows_reduced = ClarabelRows(np.flatnonzero(self.support.any(axis=1)))
         # the box test of the passive rows (_passive_rows_implied): their rows of D and rE, τ_max
-        self.p_rows = 6 + passive
+        self.p_rows: np.ndarray | slice = 6 + passive
         if passive.size and np.array_equal(passive, np.arange(passive[0], passive[-1] + 1)):
             self.p_rows = slice(6 + passive[0], 7 + passive[-1])  # contiguous (Talos: torso, arms)
         self.p_tmax = qp.params.tau_max[passive][:, None]
@@ -323,6 +323,8 @@ class ClarabelBackend:
         rs = self.rows_reduced
         if rs is None or not self._passive_rows_implied(rE):
             rs = self.rows_full
+        if rs is None:  # _grow_support sets it
+            raise QPError("Clarabel backend: no row set after the pattern set-up")
         self.active = rs
         if rs.solver is None or self.rebuild or not rs.can_update:
             ts = time.perf_counter()
