@@ -7,12 +7,12 @@ certifies one step; :class:`RecoveryQP` is the last resort when eqs. (11)-(16) a
 from .distribution import WrenchDistributionQP
 from .params import (
     ACTIVE_REL_TOL,
-    QP_SOLVERS,
     CERT_REL_TOL,
     DAQP_SETTINGS,
     DEFAULT_RELAX_WEIGHTS,
     FRICTION_MODELS,
     GRAVITY,
+    QP_SOLVERS,
     RELAXED_TOL,
     S_CLIP_TOL,
     TASKS,

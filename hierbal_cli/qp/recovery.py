@@ -14,7 +14,7 @@ from ..arguments import shown
 from ..errors import QPError
 from .backends.daqp_ import DAQP_EXIT, DAQP_STATUS, SENSE_EQ
 from .distribution import WrenchDistributionQP
-from .params import _C, QP_SOLVERS, DAQP_SETTINGS, TASKS, QPParams, default_F_bal_d
+from .params import _C, DAQP_SETTINGS, QP_SOLVERS, TASKS, QPParams, default_F_bal_d
 from .problem import WrenchProblem, sole_rows
 
 
