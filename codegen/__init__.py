@@ -148,6 +148,10 @@ def _run_codegen(
         report["build"] = {"total_s": 0.0}
         report["built"] = False
     report["library"] = str(_build.library_path(robot.name, build_dir))
+    if manifest is None:  # fresh sources have one, and generate() returns it
+        raise BuildError(
+            f"no manifest in {gen_dir}: run `hierbal codegen --model {robot.name} --force`"
+        )
     report["functions"] = [f["name"] for f in manifest["functions"]]
     report["total_s"] = time.perf_counter() - t0
     return report

@@ -74,7 +74,7 @@ def source_hash(root: Path | None = None) -> str:
     for label, f in files:
         h.update(label.encode())
         h.update(Path(f).read_bytes())
-    h.update(ca.__version__.encode())
+    h.update(ca.__version__.encode())  # type: ignore[attr-defined]  # CasADi's stub omits it
     return h.hexdigest()
 
 
@@ -732,7 +732,7 @@ def manifest_dict(
         "hash": hash_,
         "model_hash": model_hash,
         "source_hash": src_hash,
-        "casadi_version": ca.__version__,
+        "casadi_version": ca.__version__,  # type: ignore[attr-defined]  # CasADi's stub omits it
         "casadi_int_size": 8,
         "nq": robot.nq,
         "nv": robot.nv,
