@@ -14,7 +14,7 @@ from ..arguments import shown
 from ..errors import QPError
 from .backends.daqp_ import DAQP_EXIT, DAQP_STATUS, SENSE_EQ
 from .distribution import WrenchDistributionQP
-from .params import _C, QP_SOLVERS, DAQP_SETTINGS, TASKS, QPParams, default_F_bal_d
+from .params import _C, DAQP_SETTINGS, QP_SOLVERS, TASKS, QPParams, default_F_bal_d
 from .problem import WrenchProblem, sole_rows
 
 
@@ -86,6 +86,8 @@ class RecoveryQP:
 
     def _solve_daqp(self, problem: WrenchProblem) -> RecoveryResult:
         p, a = self.params, self._asm
+        if a is None:  # built for the DAQP backend only
+            raise QPError(f"the recovery QP uses backend {self.backend!r}, not 'daqp'")
         nv, nc = a.nv, a.nc
         F_d0 = (
             default_F_bal_d(p.mass)
