@@ -174,6 +174,7 @@ CONSTANTS: dict[str, float] = {
     "max_velocity": 1e3,  # m/s, rad/s
     "max_wrench": 1e6,  # N, Nm (feed-forward and desired sole wrenches)
     "quat_norm_tol": 1e-3,  # a quaternion is normalised if |norm - 1| <= this, else refused
+    "quat_zero_norm": 1e-6,  # a quaternion of norm at most this is refused as zero
     # Hierarchy conditioning below which the core reports the hierarchy singular (default of
     # the params field cond_min).
     "cond_min": 1e-12,

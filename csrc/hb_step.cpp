@@ -87,7 +87,7 @@ bool within(const double* x, int n, double m) {
 int check_quat(const double* qx, double* out, int zero_code, int norm_code) {
   if (!within(qx, 4, 2.0)) return norm_code;  // no overflow below; such a quaternion is not unit
   const double n = std::sqrt(qx[0] * qx[0] + qx[1] * qx[1] + qx[2] * qx[2] + qx[3] * qx[3]);
-  if (!(n > 1e-6)) return zero_code;
+  if (!(n > HB_CONST_QUAT_ZERO_NORM)) return zero_code;
   if (!(std::fabs(n - 1.0) <= HB_CONST_QUAT_NORM_TOL)) return norm_code;
   if (out)
     for (int i = 0; i < 4; ++i) out[i] = qx[i] / n;

@@ -30,6 +30,13 @@ Backends (one step API, the same ladder and statuses):
 The three hierarchies differ only in data (:data:`HIERARCHIES`, from ``codegen/contract.py``): the
 level order and whether the lower levels are projected. Pinocchio is not called in the step.
 
+Threads: a :class:`Controller` may be shared between threads. Its calls that touch its C context
+and buffers (:meth:`Controller.step`, :meth:`Controller.core`, :meth:`Controller.set_gains`,
+:meth:`Controller.reset`) hold one lock from reading the inputs to copying the outputs out, so each
+call returns its own answer; steps of one controller then run one at a time, in the order the
+threads take the lock, and share its held torque and the QP's warm start. A lock costs ~0.1 µs
+against a step of ~25 µs; threads that step in parallel use one controller each.
+
 Never unsafe: a refused input, a singular hierarchy or a failed QP never give a NaN torque, and
 ``step`` raises only for wrong shapes or types. The step reports it in
 :attr:`StepResult.status` and falls back:
@@ -53,6 +60,7 @@ Never unsafe: a refused input, a singular hierarchy or a failed QP never give a 
 
 from __future__ import annotations
 
+import threading
 import time
 from dataclasses import replace
 
@@ -158,7 +166,8 @@ class Controller:
     lib : a loaded :class:`GeneratedLibrary` (loaded from ``build/<model>`` when omitted)
     hand_gains, com_gains : optional overrides of the TOML's Cartesian gains (objects with K, D, L, B)
     cond_min : conditioning of ``J_aug M⁻¹ J_augᵀ`` below which the hierarchy counts as singular
-        (squared ratio of the smallest to the largest Cholesky pivot, worst level)
+        (estimate of its reciprocal condition number in the 1-norm from its Cholesky factor;
+        for HRO also of ``J_h J_hᵀ`` of eq. (21))
     """
 
     def __init__(
@@ -177,6 +186,7 @@ class Controller:
         cond_min: float | None = None,
     ):
         _check_arguments(robot, backend, friction, lib, qp_params, qp_settings)
+        self._lock = threading.Lock()  # the C context, its buffers, the held torque, the QPs
         self.robot = robot
         self.backend = backend
         self.hierarchy = get_hierarchy(hierarchy)
@@ -360,9 +370,10 @@ class Controller:
         why = params_refusal(self.lib.contract, params)
         if why is not None:
             raise ControllerError(why.message)
-        self._params[:] = params  # in place: the buffer's address is handed to the core
-        if self._ctx is not None:
-            self._ctx.set_params(self._params)
+        with self._lock:
+            self._params[:] = params  # in place: the buffer's address is handed to the core
+            if self._ctx is not None:
+                self._ctx.set_params(self._params)
 
     def references_at(self, q) -> References:
         """References equal to the pose at ``q`` with zero velocities (theta_d = q's joints)."""
@@ -415,20 +426,25 @@ class Controller:
         """The controller core alone at ``(q, v)``: task wrenches (eq. 7), projected columns
         (eq. 10), the HRO posture term (eq. 21), with the step's input checks. ``refs`` is a
         :class:`References` or a raw reference buffer. Returns (core code, the core buffer: layout
-        ``core``, overwritten by the next call)."""
-        if self._core_ws is None:
-            self._core_ws = self.lib.workspace()
-        ref = self.pack_references(refs) if isinstance(refs, References) else refs
-        return self._core_ws.controller_core(q, v, ref, self._params, self.hierarchy.core_variant)
+        ``core``, a new array)."""
+        with self._lock:
+            if self._core_ws is None:
+                self._core_ws = self.lib.workspace()
+            ref = self.pack_references(refs) if isinstance(refs, References) else refs
+            st, out = self._core_ws.controller_core(
+                q, v, ref, self._params, self.hierarchy.core_variant
+            )
+            return st, out.copy()
 
     def reset(self) -> None:
         """Forget the held torque and the QP's working sets and last answers."""
-        self._last_tau = np.zeros(self.n)
-        if self._ctx is not None:
-            self._ctx.reset()
-        else:
-            for qp in (self.qp, self.qp_released):
-                qp.reset()
+        with self._lock:
+            self._last_tau = np.zeros(self.n)
+            if self._ctx is not None:
+                self._ctx.reset()
+            else:
+                for qp in (self.qp, self.qp_released):
+                    qp.reset()
 
     # ------------------------------------------------------------------ the step
 
@@ -447,7 +463,12 @@ class Controller:
         """One control step at state ``(q, v)`` (Pinocchio coordinates). See the module docstring.
 
         Never raises: a state or references of the wrong type or shape, like a NaN, is a
-        ``bad_input`` result holding the last torque, its message naming the problem."""
+        ``bad_input`` result holding the last torque, its message naming the problem. Safe to call
+        from several threads (one at a time, see the module docstring)."""
+        with self._lock:
+            return self._step(q, v, refs)
+
+    def _step(self, q, v, refs: References) -> StepResult:
         t0 = time.perf_counter()
         try:
             q, v = self._state(q, v)

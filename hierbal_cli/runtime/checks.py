@@ -1,6 +1,9 @@
-"""Input conversion shared by the runtime's callers: arrays of numbers of a given shape."""
+"""Input conversion shared by the runtime's callers: arrays of numbers of a given shape, and the
+configuration ``q`` as the embedded step accepts it."""
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -20,3 +23,52 @@ def checked(x, shape: tuple, what: str) -> np.ndarray:
     if a.shape != shape:
         raise ControllerError(f"{what} must have shape {shape}, got {a.shape}")
     return a
+
+
+class ConfigurationCheck:
+    """``q`` (Pinocchio's ``(p_base, quat_xyzw, θ)``) checked as the step checks it
+    (``check_input`` in ``csrc/hb_step.cpp``, in its order): finite, base position and joint angles
+    within the contract's ``max_position`` and ``max_angle``, a base quaternion of norm above
+    ``quat_zero_norm`` and within ``quat_norm_tol`` of 1. Calling it returns a new array with the
+    quaternion normalised; a refusal is a :class:`ControllerError` with the contract's reason.
+
+    One NumPy comparison against the bound of every entry decides the common case; only a refused
+    ``q`` is looked at again for the reason, in the step's order."""
+
+    def __init__(self, contract, nq: int):
+        c = contract.constants
+        self.nq = nq
+        self._max_position, self._max_angle = c["max_position"], c["max_angle"]
+        self._zero, self._tol = c["quat_zero_norm"], c["quat_norm_tol"]
+        self._reasons = dict(zip(contract.bad_input, contract.bad_input_messages))
+        # |q_i| <= bound_i (NaN fails it): positions, the quaternion (as in C: no overflow below,
+        # and a larger one is not unit), joint angles.
+        self._bound = np.array([self._max_position] * 3 + [2.0] * 4 + [self._max_angle] * (nq - 7))
+
+    def _refused(self, reason: str) -> ControllerError:
+        return ControllerError(
+            f"q refused: {self._reasons[reason]} (give a finite q with a unit base quaternion)"
+        )
+
+    def __call__(self, q) -> np.ndarray:
+        a = checked(q, (self.nq,), "q")
+        if not (np.abs(a) <= self._bound).all():
+            raise self._refused(self._why(a))
+        quat = a[3:7].tolist()
+        norm = math.sqrt(sum(v * v for v in quat))
+        if not norm > self._zero:
+            raise self._refused("base_quat_zero")
+        if not abs(norm - 1.0) <= self._tol:
+            raise self._refused("base_quat_norm")
+        out = np.array(a, dtype=float)  # a new array: the caller's q is never written
+        if norm != 1.0:
+            out[3:7] = [v / norm for v in quat]
+        return out
+
+    def _why(self, a: np.ndarray) -> str:
+        """The reason a ``q`` outside its bounds is refused, in the step's order."""
+        if not np.isfinite(a).all():
+            return "q_nonfinite"
+        if (np.abs(a[:3]) > self._max_position).any() or (np.abs(a[7:]) > self._max_angle).any():
+            return "q_range"
+        return "base_quat_norm"

@@ -14,16 +14,29 @@ Each refusal names the command that rebuilds the library. Staleness against hier
 sources is decided by ``hierbal codegen`` (which has them), not here: a deployed library plus its
 manifest loads without the codegen sources or CasADi.
 
-``argtypes``/``restype`` are declared for every symbol, buffers are allocated once, and outputs
-are returned as views of preallocated (Fortran-ordered) arrays: overwritten by the next call of
-the same function — copy them to keep them. Everything the contract defines (layouts, status
-codes, variants, constants, default parameters) is read from the manifest.
+``argtypes``/``restype`` are declared for every symbol and the call buffers are allocated once;
+every output is returned as a fresh (Fortran-ordered) array, the caller's to keep. Everything the
+contract defines (layouts, status codes, variants, constants, default parameters) is read from the
+manifest.
+
+**Threads.** One :class:`GeneratedLibrary` may be shared between threads: each function's call
+buffers (and the context of :meth:`GeneratedLibrary.hierarchy` and
+:meth:`GeneratedLibrary.references_at`) are guarded by a lock held from filling the inputs to
+copying the outputs out, so a call never returns another thread's answer. ctypes releases the GIL
+during the C call, so calls of different functions run in parallel; calls of one function run
+one at a time.
+
+**Bad input.** Every entry point that takes ``q`` checks it as the embedded step does
+(:class:`~.checks.ConfigurationCheck`: finite, within the contract's ranges, a base quaternion that is
+neither zero nor further than ``quat_norm_tol`` from unit norm, normalised otherwise) and refuses it
+with a :class:`ControllerError` naming the reason; ``v`` must be finite.
 """
 
 from __future__ import annotations
 
 import ctypes as C
 import logging
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -33,7 +46,7 @@ from codegen.files import reading_folders
 from ..arguments import file_problem, instance, path_like, robot_model, shown
 from ..errors import ControllerError, LibraryError
 from ..model.resources import Workspace, workspace
-from .checks import as_float, checked
+from .checks import ConfigurationCheck, as_float, checked
 from .contexts import CoreWorkspace, StepContext
 from .manifest import (
     STAMP,
@@ -55,10 +68,12 @@ def _ptr(a: np.ndarray):
 
 
 class CasadiFunction:
-    """A function of the CasADi generated-C API, called through ctypes with fixed buffers."""
+    """A function of the CasADi generated-C API, called through ctypes with fixed buffers (guarded
+    by a lock: one call at a time) and returning fresh arrays."""
 
     def __init__(self, lib: C.CDLL, name: str):
         self.name = name
+        self._lock = threading.Lock()
         try:
             self._f = getattr(lib, name)
             syms = {
@@ -110,19 +125,25 @@ class CasadiFunction:
         return nrow, ncol
 
     def __call__(self, *inputs) -> list[np.ndarray]:
+        """The outputs at ``inputs`` (each the size of its input), as new arrays."""
         if len(inputs) != len(self._in):
             raise ControllerError(f"{self.name} takes {len(self._in)} inputs, got {len(inputs)}")
+        xs = []
         for buf, x in zip(self._in, inputs):
             x = as_float(x, f"{self.name} input")
             if x.size != buf.size:
                 raise ControllerError(
                     f"{self.name}: input of size {x.size}, expected shape {buf.shape}"
                 )
-            buf.reshape(-1, order="F")[:] = x.reshape(-1, order="F")
-        st = self._f(self._arg, self._res, self._iw_p, self._w_p, 0)
+            xs.append(x.reshape(-1, order="F"))
+        with self._lock:  # the buffers are this function's: filled, called and copied as one
+            for buf, x in zip(self._in, xs):
+                buf.reshape(-1, order="F")[:] = x
+            st = self._f(self._arg, self._res, self._iw_p, self._w_p, 0)
+            out = [o.copy(order="F") for o in self._out]
         if st != 0:
             raise LibraryError(f"{self.name} returned error code {st}")
-        return self._out
+        return out
 
 
 class GeneratedLibrary:
@@ -174,6 +195,7 @@ class GeneratedLibrary:
         )
         m = self.manifest
         self.contract = Contract(m)
+        self._configuration = ConfigurationCheck(self.contract, robot.nq)
         self.layouts = m["layouts"]
         self.out_size = self.layouts["core"]["size"]
         self.params_default = np.array(m["params_default"], dtype=float)
@@ -185,6 +207,7 @@ class GeneratedLibrary:
         for f in m["functions"]:
             self.functions[f["name"][len(robot.name) + 1 :]] = CasadiFunction(self._lib, f["name"])
         nv = robot.nv
+        self._lock = threading.Lock()  # self._ctx, self._q and the hierarchy's outputs
         self._q = np.zeros(robot.nq)
         self._hier_out = {
             k: np.zeros((nv, nv), order="F") for k in ("N2", "N3", "N4", "Z", "Jbar", "Lambda")
@@ -317,28 +340,43 @@ class GeneratedLibrary:
 
     # -------------------------------------------------------------- model terms (CasADi API)
 
+    def _q_of(self, q) -> np.ndarray:
+        return self._configuration(q)
+
+    def _v_of(self, v) -> np.ndarray:
+        v = checked(v, (self.robot.nv,), "v")
+        if not np.isfinite(v).all():
+            reason = self.contract.bad_input_messages[self.contract.bad_input.index("v_nonfinite")]
+            raise ControllerError(f"v refused: {reason} (give a finite v)")
+        return v
+
     def mass_matrix(self, q) -> np.ndarray:
-        """M(q) (nv, nv), armature included."""
-        return self.functions["mass_matrix"](q)[0]
+        """M(q) (nv, nv) of eq. (1), armature included (a new array)."""
+        return self.functions["mass_matrix"](self._q_of(q))[0]
 
     def gravity(self, q) -> np.ndarray:
-        return self.functions["gravity"](q)[0].reshape(-1)
+        """g(q) (nv,) of eq. (1) (a new array)."""
+        return self.functions["gravity"](self._q_of(q))[0].reshape(-1)
 
     def nonlinear_effects(self, q, v) -> np.ndarray:
-        return self.functions["nonlinear_effects"](q, v)[0].reshape(-1)
+        """h(q, v) (nv,) of eq. (1): Coriolis, centrifugal and gravity terms (a new array)."""
+        return self.functions["nonlinear_effects"](self._q_of(q), self._v_of(v))[0].reshape(-1)
 
     def frames(self, q) -> tuple[np.ndarray, np.ndarray]:
-        """World positions (3, 5) and rotations (3, 15) of sole_l, sole_r, hand_l, hand_r, hip."""
-        p, R = self.functions["frames"](q)
+        """World positions (3, 5) and rotations (3, 15) of sole_l, sole_r, hand_l, hand_r, hip
+        (new arrays)."""
+        p, R = self.functions["frames"](self._q_of(q))
         return p, R
 
     def com(self, q) -> tuple[np.ndarray, np.ndarray]:
-        x, J = self.functions["com"](q)
+        """The CoM (3,) and its Jacobian (3, nv) (new arrays)."""
+        x, J = self.functions["com"](self._q_of(q))
         return x.reshape(-1), J
 
     def task_jacobians(self, q):
-        """(J_bal (12, nv), J_int (12, nv), J_c (6, nv)), LOCAL_WORLD_ALIGNED."""
-        return tuple(self.functions["task_jacobians"](q))
+        """(J_bal (12, nv), J_int (12, nv), J_c (6, nv)) of eqs. (2), (10), LOCAL_WORLD_ALIGNED
+        (new arrays)."""
+        return tuple(self.functions["task_jacobians"](self._q_of(q)))
 
     # -------------------------------------------------------------- hierarchy (C++ core)
 
@@ -348,7 +386,8 @@ class GeneratedLibrary:
         """Explicit N_2..N_4 (eq. 3), stacked Z (eq. 22), stacked Jbar (eqs. 23–24) and
         Lambda = Jbar⁻ᵀ M Jbar⁻¹ (eq. 8) for ``int_over_com`` or ``com_over_int``.
 
-        Returns a dict of (nv, nv) arrays (views; copied by the caller if kept).
+        Returns a dict of new (nv, nv) arrays. A ``q`` the step would refuse raises
+        :class:`LibraryError` (the library's own check).
         """
         vidx = self.variant_index(variant)
         if not self.contract.variants[variant.replace("-", "_")]["projected"]:
@@ -360,7 +399,7 @@ class GeneratedLibrary:
             or not set(which) <= set(names)
         ):
             raise ControllerError(f"which must be a list of {', '.join(names)}, got {shown(which)}")
-        self._q[:] = checked(q, self._q.shape, "q")
+        q = checked(q, self._q.shape, "q")
         key = tuple(which)
         ptrs = self._hier_ptrs.get(key)
         if ptrs is None:
@@ -369,16 +408,21 @@ class GeneratedLibrary:
                 for k in ("N2", "N3", "N4", "Z", "Jbar", "Lambda")
             ]
             self._hier_ptrs[key] = ptrs
-        st = self._hier(self._ctx, self._p_q, vidx, *ptrs)
+        with self._lock:
+            self._q[:] = q
+            st = self._hier(self._ctx, self._p_q, vidx, *ptrs)
+            out = {k: self._hier_out[k].copy(order="F") for k in which} if st == 0 else None
         if st != 0:
             raise LibraryError(self.core_status_message(st))
-        return {k: self._hier_out[k] for k in which}
+        return out
 
     def references_at(self, q) -> np.ndarray:
         """The reference buffer (layout ``ref``) of the pose at ``q`` with zero velocities."""
-        self._q[:] = checked(q, self._q.shape, "q")
+        q = checked(q, self._q.shape, "q")
         ref = np.zeros(self.layouts["ref"]["size"])
-        st = self._refs_at(self._ctx, self._p_q, _ptr(ref))
+        with self._lock:
+            self._q[:] = q
+            st = self._refs_at(self._ctx, self._p_q, _ptr(ref))
         if st != 0:
             raise ControllerError(f"q refused: {self.contract.bad_input_messages[st]}")
         return ref
@@ -396,7 +440,8 @@ class GeneratedLibrary:
     def workspace(self) -> "CoreWorkspace":
         """A private workspace (C context and buffers) for the controller core: one per
         :class:`~hierbal_cli.controller.Controller`, so that controllers sharing this library
-        never see each other's outputs. Not thread-safe: one workspace per thread."""
+        never see each other's outputs. Not locked itself: its owner (the controller) serialises
+        the calls."""
         return CoreWorkspace(self)
 
     def step_context(self, variant: str, params: np.ndarray | None = None) -> "StepContext":
