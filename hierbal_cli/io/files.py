@@ -274,9 +274,13 @@ class OutputPlan:
 
     @contextlib.contextmanager
     def staged(self):
+        """The writers' block: a write that fails (a full disk, ``ulimit -f``, a quota) is one
+        :class:`OutputError` naming the output being written; every staged file is removed."""
         stage = _Stage()
         try:
             yield stage
+        except OSError as exc:
+            raise stage.write_error(exc) from None
         finally:
             stage.discard()
 
@@ -342,6 +346,7 @@ class _Stage:
     def __init__(self):
         self._files: list[tuple[str, Path]] = []  # (staged file, target)
         self._stdout: io.BytesIO | None = None
+        self._writing: Path | None = None
 
     def path(self, target: Target) -> Path | io.BytesIO:
         """Where a writer writes ``target`` for now: a hidden file beside it (or a buffer for
@@ -349,12 +354,25 @@ class _Stage:
         if target.stdout:
             self._stdout = io.BytesIO()
             return self._stdout
+        self._writing = target.path  # writers write what they were just handed
         with (
             signals_deferred()
         ):  # a signal between the file's creation and its entry would leave it
             tmp = staged_file(target.path, _nearest_dir(target.path))
             self._files.append((str(tmp), target.path))
         return tmp
+
+    def write_error(self, exc: OSError) -> OutputError:
+        """The one-line error of a failed write: the output it was for (the target of a staged
+        file named in ``exc``, else the output being written) and why."""
+        names = [exc.filename, exc.filename2]
+        path = next((target_of(n) for n in names if n is not None and _is_staged(Path(n))), None)
+        path = path or self._writing or next((n for n in names if n is not None), None)
+        where = f" {path}" if path is not None else ""
+        return OutputError(
+            f"cannot write{where}: {exc.strerror or exc}: no output was written (free space on its "
+            "file system, raise the file size limit or choose another folder)"
+        )
 
     def commit(self) -> None:
         """Rename every staged file into place under the folders' locks, signals deferred."""
@@ -448,6 +466,15 @@ def write_json(dest, obj) -> None:
 
 def _is_staged(p: Path) -> bool:
     return bool(_STAGED.match(Path(p).name))
+
+
+def target_of(path) -> Path:
+    """The output a staged file (``.<name>.hierbal-<pid>-<random>.tmp``, possibly staged again by
+    a writer of its own) stands for; any other path as it is."""
+    p = Path(path)
+    while _is_staged(p):
+        p = p.with_name(p.name[1:].rsplit(".hierbal-", 1)[0])
+    return p
 
 
 def _json_default(o):

@@ -11,7 +11,9 @@ renamed once the recording is complete; a failure leaves nothing behind).
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
+import resource
 import socket
 import sys
 import uuid
@@ -21,7 +23,7 @@ from pathlib import Path
 from urllib.parse import urlsplit
 
 from ..errors import OutputError
-from .files import check_writable, signals_deferred, staged_file
+from .files import check_writable, signals_deferred, staged_file, target_of
 
 #: Port of the viewer ``--spawn`` opens (Rerun's default: a viewer already there is reused).
 SPAWN_PORT = 9876
@@ -145,7 +147,7 @@ def open_stream(targets: RerunTargets, application_id: str, name: str) -> Iterat
         rec.send_recording_name(name)
         with catch_and_log_exceptions(context="hierbal recording", strict=True):
             yield rec
-        _finish(rec, targets)
+        _finish(rec, targets, tmp)
         if tmp is not None:
             _rename(tmp, Path(targets.rrd))
         done = True
@@ -169,21 +171,50 @@ def _temporary_file(path: Path) -> str:
         ) from None
 
 
-def _finish(rec, targets: RerunTargets) -> None:
+def _file_failure(tmp: str | None) -> str:
+    """Why the SDK's file writer stopped (it only says that it did): the file size limit reached,
+    or a full file system; else that it stopped."""
+    if tmp is not None:
+        with contextlib.suppress(OSError):
+            limit = resource.getrlimit(resource.RLIMIT_FSIZE)[0]
+            if limit != resource.RLIM_INFINITY and os.path.getsize(tmp) >= limit:
+                return f"{os.strerror(errno.EFBIG)} (the file size limit, ulimit -f)"
+        with contextlib.suppress(OSError):
+            st = os.statvfs(os.path.dirname(tmp) or ".")
+            if st.f_bavail * st.f_frsize < 1 << 20:  # less than 1 MB left
+                return os.strerror(errno.ENOSPC)
+    return "the Rerun SDK stopped writing it"
+
+
+def _finish(rec, targets: RerunTargets, tmp: str | None = None) -> None:
     """Wait for every sink to take the data, then close them (the file gets its footer). A viewer
-    that is gone is an error (the SDK would only log that it dropped the data)."""
+    that is gone is an error (the SDK would only log that it dropped the data), and so is a file
+    the SDK could not write (a full disk, ``ulimit -f``): each named, the file's by its path."""
+    urls = targets.urls()
     try:
-        for url in targets.urls():
+        for url in urls:
             try:
                 check_url(url, timeout=1.0)
             except OutputError:
-                raise RuntimeError(f"nothing answers at {url} any more") from None
-        rec.flush(timeout_sec=FLUSH_TIMEOUT)
-    except RuntimeError as exc:
-        raise OutputError(
-            f"the recording did not reach the viewer ({exc}): check that it still runs at "
-            f"{', '.join(targets.urls())}"
-        ) from None
+                raise OutputError(
+                    f"the recording did not reach the viewer (nothing answers at {url} any more): "
+                    f"check that it still runs at {', '.join(urls)}"
+                ) from None
+        try:
+            rec.flush(timeout_sec=FLUSH_TIMEOUT)
+        except RuntimeError as exc:
+            # The SDK's file writer stops at the first failed write and says so ("File-writer
+            # thread shut down prematurely"); without a viewer only the file can have failed.
+            if targets.rrd is not None and (not urls or "file" in str(exc).lower()):
+                raise OutputError(
+                    f"cannot write {target_of(targets.rrd)}: {_file_failure(tmp)} ({exc}): no "
+                    "output was written (free space on its file system, raise the file size "
+                    "limit or choose another folder)"
+                ) from None
+            raise OutputError(
+                f"the recording did not reach the viewer ({exc}): check that it still runs at "
+                f"{', '.join(urls)}"
+            ) from None
     finally:
         rec.disconnect()
 
