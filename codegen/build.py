@@ -10,10 +10,12 @@ them still hold (warm build: nothing to do). The output of CMake and the compile
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import re
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -267,18 +269,54 @@ def _run(label: str, cmd: list[str], cwd: Path, times: dict, output: list[str]) 
     t = time.perf_counter()
     output.append(f"$ {' '.join(cmd)}\n")
     try:
-        proc = subprocess.run(
-            cmd, cwd=str(cwd), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, check=False
+        proc = subprocess.Popen(
+            cmd,
+            cwd=str(cwd),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,  # its own process group: make and the compilers, ended together
         )
-        text, code = proc.stdout.decode("utf-8", errors="replace"), proc.returncode
     except OSError as exc:
         text, code = f"cannot run {cmd[0]}: {exc.strerror or exc}\n", -1
+    else:
+        try:
+            raw, _ = proc.communicate()
+        except BaseException:  # Ctrl-C, SIGTERM/SIGHUP (raised by the command's handlers), ...
+            end_process_group(proc)
+            raise
+        text, code = raw.decode("utf-8", errors="replace"), proc.returncode
     dt = time.perf_counter() - t
     times[f"{label}_s"] = times.get(f"{label}_s", 0.0) + dt
     output.append(text if text.endswith("\n") or not text else text + "\n")
     output.append(f"# {label}: exit code {code}, {dt:.1f} s\n")
     log.info("cmake %s: %.1f s%s", label, dt, "" if code == 0 else " (failed)")
     return code == 0, text
+
+
+#: How long an interrupted CMake step's process group has to exit after SIGTERM [s].
+END_GRACE_S = 5.0
+
+
+def end_process_group(proc: subprocess.Popen) -> None:
+    """End a CMake step started in its own process group: SIGTERM to the whole group (CMake, make,
+    the compilers and linkers it started), SIGKILL to what is left after :data:`END_GRACE_S`."""
+    pgid = proc.pid  # start_new_session: the step leads its own group
+    with contextlib.suppress(ProcessLookupError, PermissionError):
+        os.killpg(pgid, signal.SIGTERM)
+    deadline = time.monotonic() + END_GRACE_S
+    while time.monotonic() < deadline:
+        try:
+            os.killpg(pgid, 0)  # any member left?
+        except (ProcessLookupError, PermissionError):
+            break
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            proc.wait(timeout=0.05)  # reaps the leader, so that it stops counting as a member
+    with contextlib.suppress(ProcessLookupError, PermissionError):
+        os.killpg(pgid, signal.SIGKILL)
+    with contextlib.suppress(subprocess.TimeoutExpired):
+        proc.wait(timeout=END_GRACE_S)
+    if proc.stdout is not None:
+        proc.stdout.close()
 
 
 def _write_log(bdir: Path, output: list[str]) -> bool:

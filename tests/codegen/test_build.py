@@ -12,9 +12,11 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 
 import pytest
@@ -126,6 +128,62 @@ def test_interrupted_build_keeps_the_previous_stamp(project, monkeypatch):
     assert not B.is_up_to_date(MODEL, NEW_HASH, bdir)
     assert (bdir / B.BUILD_LOG).is_file()  # what ran before the interruption
     assert not [p for p in os.listdir(bdir) if p.endswith(".tmp")]
+
+
+SLOW_STEP = """add_custom_target(slow ALL COMMAND sh ${CMAKE_CURRENT_SOURCE_DIR}/slow.sh
+  ${CMAKE_BINARY_DIR}/sleeper.pid)
+"""
+
+
+def _alive(pid: int) -> bool:
+    """Whether ``pid`` runs (a zombie, ended but not yet reaped, does not)."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except (FileNotFoundError, ProcessLookupError):
+        return False
+    return stat.rsplit(")", 1)[1].split()[0] != "Z"
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").is_file(), reason="needs /proc (Linux)")
+def test_sigterm_during_the_build_ends_its_process_group(project):
+    """SIGTERM to a process building (the ``hierbal`` command's handlers installed) ends the
+    build's children too: here a build step that would sleep 300 s, started by make under CMake."""
+    root, gen, bdir = project
+    (root / "CMakeLists.txt").write_text(CMAKELISTS + SLOW_STEP)
+    (root / "slow.sh").write_text('echo $$ > "$1.tmp" && mv "$1.tmp" "$1"\nexec sleep 300\n')
+    code = (
+        "from hierbal_cli.cli.signals import install_handlers\n"
+        "install_handlers()\n"
+        "from codegen import build as B\n"
+        "try:\n"
+        f"    B.build({MODEL!r}, {HASH!r}, {str(root)!r}, {str(gen)!r}, {str(bdir)!r}, jobs=1)\n"
+        "except BaseException as exc:\n"
+        "    print(type(exc).__name__, flush=True)\n"
+    )
+    proc = subprocess.Popen(
+        [sys.executable, "-c", code],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONPATH": str(project_root())},
+    )
+    pid_file = bdir / "sleeper.pid"
+    t0 = time.monotonic()
+    while not pid_file.is_file() and proc.poll() is None and time.monotonic() - t0 < 120:
+        time.sleep(0.05)
+    assert pid_file.is_file(), proc.communicate(timeout=60)
+    sleeper = int(pid_file.read_text())
+    assert _alive(sleeper)
+    proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=60)
+    assert out.strip() == "Interrupted", err
+    t0 = time.monotonic()
+    while _alive(sleeper) and time.monotonic() - t0 < 20:
+        time.sleep(0.05)
+    alive = _alive(sleeper)
+    if alive:  # clean up before failing: the sleeper is this test's own
+        os.kill(sleeper, signal.SIGKILL)
+    assert not alive, "the build step outlived the interrupted build"
 
 
 # --------------------------------------------------------------------------- CMakeCache.txt
