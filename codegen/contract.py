@@ -123,7 +123,8 @@ CORE_CODES: tuple[tuple[str, str], ...] = (
     ("mass_matrix", "M(q) is not positive definite at this configuration"),
     (
         "singular",
-        "the hierarchy is singular at this configuration (J_aug M^-1 J_aug^T not positive definite)",
+        "the hierarchy is singular at this configuration (J_aug M^-1 J_aug^T, or for HRO J_h J_h^T "
+        "of eq. (21), not positive definite or conditioned below cond_min)",
     ),
     ("bad_input", "bad input to the core (NaN/Inf or unknown variant)"),
     ("basis", "the null-space basis of J_aug is ill-conditioned at this configuration"),
@@ -266,8 +267,9 @@ def params_layout(n: int) -> Layout:
     [Ns/m], ``L_h`` [Nm/rad], ``B_h`` [Nms/rad]; CoM frame ``K_c``, ``D_c``, ``L_c``, ``B_c``;
     posture ``K_pose``, ``D_pose`` (n each); ``e_max`` (hands, CoM) [m] where the translational
     springs saturate (0: never); ``cond_min`` the smallest accepted conditioning of
-    ``J_aug M⁻¹ J_augᵀ`` (squared ratio of the smallest to the largest Cholesky pivot over the
-    levels) before the hierarchy is declared singular. Wrench distribution, eqs. (12)–(16):
+    ``J_aug M⁻¹ J_augᵀ`` (the estimate of its reciprocal condition number in the 1-norm from its
+    Cholesky factor, Eigen's ``LLT::rcond``; for HRO also of ``J_h J_hᵀ`` of eq. (21)) before the
+    hierarchy is declared singular. Wrench distribution, eqs. (12)–(16):
     ``Q_sole`` (6) the per-sole weight of (f, m); ``f_min`` [N], ``mu``, ``px``, ``py`` [m] the
     contact model of each sole; ``tau_max`` (n) [Nm]; ``relax_w`` (3) the soft-constraint weight
     of each task of :data:`TASKS` (the lowest is given up first); ``relax_linear`` an optional

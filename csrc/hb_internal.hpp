@@ -89,7 +89,7 @@ struct Hierarchy {
   MatA G;      // A M^-1 A^T
   MatA C;      // lower Cholesky factor of G
   int m2 = 12, m3 = 6;  // sizes of levels 2 and 3
-  double cond_G = 0.0;  // min over levels of (min pivot / max pivot)^2 of G's factor
+  double cond_G = 0.0;  // reciprocal condition number estimate of G (1-norm)
 };
 
 // Workspace of the model terms and the hierarchy (one per context).

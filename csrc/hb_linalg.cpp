@@ -87,11 +87,13 @@ int factor(Core& c, int variant, double cond_min) {
     return HB_CODE_SINGULAR;
   }
   h.C = llt_G.matrixL();
-  // Conditioning of the hierarchy: squared ratio of the smallest to the largest pivot of the factor
-  // (the full diagonal; its leading blocks, the levels above, can only be better conditioned).
-  const auto d = h.C.diagonal();
-  const double r = d.minCoeff() / d.maxCoeff();
-  h.cond_G = r * r;
+  // Conditioning of the hierarchy: the estimate of the reciprocal condition number of G in the
+  // 1-norm, 1 / (|G|_1 |G^-1|_1), from the factor just computed (Eigen's LLT::rcond, the
+  // Hager-Higham estimate of LAPACK's dpocon: a few triangular solves). G's leading blocks, the
+  // levels above, can only be better conditioned (the eigenvalues of a principal block interlace
+  // G's). The squared ratio of the smallest to the largest pivot is no estimate: it only bounds the
+  // 2-norm reciprocal condition number from above.
+  h.cond_G = llt_G.rcond();
   if (!(h.cond_G > cond_min)) return HB_CODE_SINGULAR;
   return HB_CODE_OK;
 }

@@ -85,8 +85,10 @@ void desired_distribution(const Terms& t, const Eigen::Map<Eigen::Matrix<double,
 // rigid contacts the joint torques reach the hands through Jh = J_int M^-1 N_2 S^T (12 x n),
 // S = [0 I]; N_null = I - Jh^T (Jh Jh^T)^-1 Jh keeps the posture out of the hands (and out of the
 // soles' accelerations), acting on the actuated joints only. Needs the factorisation with the
-// interaction as level 2.
-VecJ hro_posture(const Hierarchy& h, const VecJ& tau_pose) {
+// interaction as level 2. Jh Jh^T is checked like G (its factor positive, the reciprocal
+// condition number estimate above cond_min): false if it is singular (the hands cannot be moved by
+// the joints, an arm stretched), then u_null is left zero.
+bool hro_posture(const Hierarchy& h, const VecJ& tau_pose, double cond_min, VecJ& u) {
   Eigen::Matrix<double, NV, NJ> Y = Eigen::Matrix<double, NV, NJ>::Zero();
   Y.bottomRows<NJ>().setIdentity();
   for (int j = 0; j < NJ; ++j) h.fM.solve_Lt(Y.col(j).data());  // L^-T S^T
@@ -98,7 +100,9 @@ VecJ hro_posture(const Hierarchy& h, const VecJ& tau_pose) {
   const Eigen::Matrix<double, 12, NJ> Jh = AMS.bottomRows<12>() - h.G.block<12, 12>(12, 0) * X;
   const Eigen::Matrix<double, 12, 12> JJt = Jh * Jh.transpose();
   const Eigen::LDLT<Eigen::Matrix<double, 12, 12>> ldlt(JJt);
-  return tau_pose - Jh.transpose() * ldlt.solve(Jh * tau_pose);
+  if (ldlt.info() != Eigen::Success || !ldlt.isPositive() || !(ldlt.rcond() > cond_min)) return false;
+  u = tau_pose - Jh.transpose() * ldlt.solve(Jh * tau_pose);
+  return true;
 }
 
 }  // namespace
@@ -144,7 +148,7 @@ int run_core(Core& c, const double* q, const double* v, const double* ref, const
   const double V_pose = 0.5 * e_pose.dot(Kp.cwiseProduct(e_pose));
 
   // --- factorisation for the variant's level order (HRO: interaction as level 2, for eq. 21)
-  const int st = factor(c, variant, params[HB_PARAMS_COND_MIN]);
+  int st = factor(c, variant, params[HB_PARAMS_COND_MIN]);
   Eigen::Map<Eigen::Matrix<double, NV, 12>>{o + HB_CORE_XI_BAL} = t.J_bal.transpose();
   Eigen::Map<VecV>{o + HB_CORE_G} = t.g;
   std::memcpy(o + HB_CORE_P_FRAMES, t.p.data(), sizeof(double) * 15);
@@ -161,7 +165,6 @@ int run_core(Core& c, const double* q, const double* v, const double* ref, const
   o[HB_CORE_V + 1] = V_c;
   o[HB_CORE_V + 2] = V_pose;
   o[HB_CORE_COND + 0] = c.h.cond_G;
-  o[HB_CORE_COND + 1] = (st == 0) ? 1.0 : 0.0;
   Eigen::Map<Eigen::Matrix<double, NV, 3>> W(o + HB_CORE_W);
   Eigen::Map<VecJ> u_null(o + HB_CORE_U_NULL);
 
@@ -181,8 +184,13 @@ int run_core(Core& c, const double* q, const double* v, const double* ref, const
     w_pose.tail<NJ>() = tau_pose;
     project(c, NA, w_pose);
   } else if (st == 0) {
-    u_null = hro_posture(c.h, tau_pose);
+    VecJ u;
+    if (hro_posture(c.h, tau_pose, params[HB_PARAMS_COND_MIN], u))
+      u_null = u;
+    else
+      st = HB_CODE_SINGULAR;  // no posture this step: the QP still balances
   }
+  o[HB_CORE_COND + 1] = (st == 0) ? 1.0 : 0.0;
   W.col(0) = w_int;
   W.col(1) = w_c;
   W.col(2) = w_pose;
