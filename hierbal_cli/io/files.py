@@ -452,6 +452,28 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
         raise
 
 
+@contextlib.contextmanager
+def staged_writer(path: Path):
+    """The file a writer that writes on its own (a path, not bytes) writes for ``path``: a staged
+    file of a plan is written directly; any other path through a staged file beside it, renamed
+    into place when the block ends without an exception and removed otherwise."""
+    path = Path(path)
+    if _is_staged(path):
+        yield path
+        return
+    tmp = None
+    try:
+        with signals_deferred():
+            tmp = staged_file(path)
+        yield tmp
+        os.replace(tmp, path)
+    except BaseException:
+        if tmp is not None:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+        raise
+
+
 def json_bytes(obj) -> bytes:
     return (json.dumps(obj, indent=2, sort_keys=False, default=_json_default) + "\n").encode()
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import io
 from pathlib import Path
 
 import numpy as np
@@ -10,7 +9,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from ..errors import OutputError
-from .files import atomic_write_bytes
+from .files import staged_writer
 
 #: Time-series columns: (name, series key, component labels).
 _AXES = ("x", "y", "z")
@@ -51,21 +50,35 @@ def timeseries_columns(result) -> dict[str, np.ndarray]:
     return cols
 
 
+#: Rows per chunk written at a time: what a write adds to the series it reads (~150 columns of
+#: 8 bytes: ~12 MB per chunk), whatever the run's length.
+CHUNK_ROWS = 10_000
+
+
 def write_timeseries(path: Path, result, fmt: str | None = None) -> None:
-    """``fmt`` ``.csv`` or ``.parquet`` (default: the suffix of ``path``), written atomically."""
+    """``fmt`` ``.csv`` or ``.parquet`` (default: the suffix of ``path``), written atomically.
+
+    The columns are views of the run's series; they are written :data:`CHUNK_ROWS` rows at a time
+    (CSV lines, Parquet row groups), so the file is never assembled in memory beside them."""
     path = Path(path)
     fmt = (fmt or path.suffix).lower()
-    cols = timeseries_columns(result)
-    if fmt == ".csv":
-        names = list(cols)
-        data = np.column_stack([np.asarray(cols[n], dtype=float) for n in names])
-        buf = io.StringIO()
-        np.savetxt(buf, data, delimiter=",", header=",".join(names), comments="", fmt="%.9g")
-        atomic_write_bytes(path, buf.getvalue().encode())
-    elif fmt == ".parquet":
-        table = pa.table({k: np.asarray(v) for k, v in cols.items()})
-        sink = pa.BufferOutputStream()
-        pq.write_table(table, sink)
-        atomic_write_bytes(path, sink.getvalue().to_pybytes())
-    else:
+    if fmt not in (".csv", ".parquet"):
         raise OutputError(f"time series {path.name}: use a .csv or .parquet file name")
+    cols = timeseries_columns(result)
+    names = list(cols)
+    n_rows = len(cols["t"])
+    chunks = (slice(k, min(k + CHUNK_ROWS, n_rows)) for k in range(0, max(n_rows, 1), CHUNK_ROWS))
+    with staged_writer(path) as tmp:
+        if fmt == ".csv":
+            with open(tmp, "w", encoding="ascii", newline="\n") as fh:
+                fh.write(",".join(names) + "\n")
+                for sl in chunks:
+                    data = np.column_stack([np.asarray(cols[n][sl], dtype=float) for n in names])
+                    np.savetxt(fh, data, delimiter=",", fmt="%.9g")
+        else:
+            schema = pa.schema([(n, pa.from_numpy_dtype(np.asarray(cols[n]).dtype)) for n in names])
+            with pq.ParquetWriter(str(tmp), schema) as writer:
+                for sl in chunks:
+                    writer.write_table(
+                        pa.table({n: np.asarray(cols[n][sl]) for n in names}, schema=schema)
+                    )

@@ -179,12 +179,15 @@ def make_plant(robot, opts: SimOptions):
 
 class _Recorder:
     """The time series and counters of one run, filled step by step (row k = control step k);
-    logs the changes of the controller's status and of the plant's contact state (``-v``)."""
+    logs the changes of the controller's status and of the plant's contact state (``-v``).
+
+    The series are kept whole for the outputs written after the run: :meth:`bytes_per_step`
+    (1250 bytes for Talos, 1.25 MB per simulated second at 1 kHz; the velocities, which no output
+    uses, are not kept)."""
 
     KEYS = (
         "t",
         "q",
-        "v",
         "tau",
         "F_bal",
         "F_sole",
@@ -208,10 +211,9 @@ class _Recorder:
     )
 
     def __init__(self, robot, N: int):
-        nq, nv, n = robot.nq, robot.nv, robot.n
+        nq, n = robot.nq, robot.n
         shapes = {
             "q": (nq,),
-            "v": (nv,),
             "tau": (n,),
             "F_bal": (12,),
             "F_sole": (2, 6),
@@ -244,9 +246,9 @@ class _Recorder:
         }
         self._last_status, self._last_violated = "ok", False
 
-    def record(self, k: int, t: float, q, v, res, ps, refs) -> None:
+    def record(self, k: int, t: float, q, res, ps, refs) -> None:
         S = self.S  # direct writes: this runs at 1 kHz
-        S["t"][k], S["q"][k], S["v"][k], S["tau"][k], S["F_bal"][k] = t, q, v, res.tau, res.F_bal
+        S["t"][k], S["q"][k], S["tau"][k], S["F_bal"][k] = t, q, res.tau, res.F_bal
         S["F_sole"][k], S["cop_world"][k], S["s"][k] = ps.F_sole, ps.cop_world, res.s
         S["status"][k], S["e_int"][k], S["e_c"][k] = STATUS_CODES[res.status], res.e_int, res.e_c
         S["hand_pos"][k], S["hand_pos_d"][k] = res.p_frames[:, 2:4].T, refs.hand_pos
@@ -284,6 +286,10 @@ class _Recorder:
                 t,
                 "leaves" if ps.violated else "is back inside",
             )
+
+    def bytes_per_step(self) -> int:
+        """Memory of one row of the series [bytes]."""
+        return sum(a[0].nbytes if a.ndim > 1 else a.itemsize for a in self.S.values())
 
     def trimmed(self, k_end: int) -> dict:
         return {key: val[:k_end] for key, val in self.S.items()}
@@ -383,7 +389,7 @@ def run_simulation(
             raise SimulationError(
                 f"the plant could not be stepped at t = {t:.3f} s ({exc}): the run was stopped"
             ) from None
-        rec.record(k, t, q_true, v, res, ps, refs)
+        rec.record(k, t, q_true, res, ps, refs)
         if pushes.pushes:
             rec.S["push_force"][k], rec.S["push_point"][k] = pushes.force_and_point(t, q_true)
         if progress is not None and k % 100 == 0:
