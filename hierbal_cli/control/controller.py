@@ -27,7 +27,7 @@ Backends (one step API, the same ladder and statuses):
   against (its answers agree to round-off);
 * ``"clarabel"``: the same with the exact second-order friction cone (interior point).
 
-The three hierarchies differ only in data (:data:`HIERARCHIES`, from ``codegen/contract.py``): the
+The three hierarchies differ only in data (:data:`HIERARCHIES`, from ``hierbal_cli/base/contract.py``): the
 level order and whether the lower levels are projected. Pinocchio is not called in the step.
 
 Threads: a :class:`Controller` may be shared between threads. Its calls that touch its C context
@@ -66,7 +66,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from codegen.contract import CONSTANTS
+from hierbal_cli.base.contract import CONSTANTS
 
 from ..arguments import NotNumbers, choice, float_array, instance, number, robot_model, shown
 from ..errors import ControllerError, LibraryError
@@ -89,8 +89,10 @@ from .references import References
 from .result import StepResult
 from .rotations import rot_to_quat
 
-#: Controller backends; the first is the default.
-BACKENDS: tuple[str, ...] = ("embedded", "daqp", "clarabel")
+#: How the controller's step is computed; the first is the default: ``embedded`` (the whole step in
+#: the generated library), ``daqp`` and ``clarabel`` (the core in the library, the QP in Python on
+#: that solver, :data:`hierbal_cli.qp.QP_SOLVERS`).
+CONTROLLER_BACKENDS: tuple[str, ...] = ("embedded", "daqp", "clarabel")
 
 
 _SATURATED_MSG = (
@@ -123,7 +125,7 @@ def _cartesian_gains(g, what: str) -> tuple:
 def _check_arguments(robot, backend, friction, lib, qp_params, qp_settings) -> None:
     """The types and combinations of :class:`Controller`'s arguments (each refusal names the fix)."""
     robot_model(robot, ControllerError)
-    choice(backend, BACKENDS, "backend", ControllerError)
+    choice(backend, CONTROLLER_BACKENDS, "backend", ControllerError)
     if friction is not None:
         choice(friction, ("cone", "pyramid"), "friction", ControllerError)
     if lib is not None:

@@ -312,7 +312,7 @@ def signals_deferred():
         yield
         return
     pending: list[int] = []
-    old = {s: signal.signal(s, lambda signum, frame: pending.append(signum)) for s in _DEFERRED}
+    old = {s: signal.signal(s, lambda signum, _frame: pending.append(signum)) for s in _DEFERRED}
     try:
         yield
     finally:
@@ -475,6 +475,7 @@ def staged_writer(path: Path):
 
 
 def json_bytes(obj) -> bytes:
+    """The JSON text of ``obj`` (indented, NumPy values converted), as bytes with a final newline."""
     return (json.dumps(obj, indent=2, sort_keys=False, default=_json_default) + "\n").encode()
 
 
