@@ -29,6 +29,8 @@ MODULE_MARKS: dict[str, tuple[str, ...]] = {
     "test_pushes.py": ("closed_loop",),
     "test_recording.py": ("closed_loop",),
     "test_romeo.py": ("slow", "closed_loop"),
+    "test_full_disk.py": ("subprocess", "closed_loop"),
+    "test_timeseries.py": ("closed_loop",),
 }
 
 

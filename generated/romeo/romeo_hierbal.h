@@ -108,6 +108,7 @@
 #define ROMEO_HB_CONST_MAX_VELOCITY 1000.0
 #define ROMEO_HB_CONST_MAX_WRENCH 1000000.0
 #define ROMEO_HB_CONST_QUAT_NORM_TOL 0.001
+#define ROMEO_HB_CONST_QUAT_ZERO_NORM 1e-06
 #define ROMEO_HB_CONST_COND_MIN 1e-12
 #define ROMEO_HB_DAQP_PRIMAL_TOL 1e-06  /* DAQP setting */
 #define ROMEO_HB_DAQP_DUAL_TOL 1e-12  /* DAQP setting */
@@ -160,7 +161,7 @@ typedef enum {
 typedef enum {
   ROMEO_HB_CODE_OK = 0,
   ROMEO_HB_CODE_MASS_MATRIX = 1,  /* M(q) is not positive definite at this configuration */
-  ROMEO_HB_CODE_SINGULAR = 2,  /* the hierarchy is singular at this configuration (J_aug M^-1 J_aug^T not positive definite) */
+  ROMEO_HB_CODE_SINGULAR = 2,  /* the hierarchy is singular at this configuration (J_aug M^-1 J_aug^T, or for HRO J_h J_h^T of eq. (21), not positive definite or conditioned below cond_min) */
   ROMEO_HB_CODE_BAD_INPUT = 3,  /* bad input to the core (NaN/Inf or unknown variant) */
   ROMEO_HB_CODE_BASIS = 4,  /* the null-space basis of J_aug is ill-conditioned at this configuration */
   ROMEO_HB_CODE_NULL_POINTER = 5,  /* a null pointer was given for the context, the arguments, the results or q (C API) */

@@ -5,6 +5,7 @@ the memory a write adds bounded by a chunk, not by the run's length (the series 
 from __future__ import annotations
 
 import tracemalloc
+from types import SimpleNamespace
 
 import numpy as np
 import pyarrow.parquet as pq
@@ -42,18 +43,23 @@ def test_chunked_writes_give_the_columns_of_the_run(short_runs, tmp_path, monkey
 
 def test_a_write_adds_a_chunk_not_a_copy_of_the_series(short_runs, tmp_path, monkeypatch):
     """The NumPy memory a CSV write allocates at its peak (traced) is a small part of the series'
-    size when the chunk is a tenth of the run."""
+    size when the chunk is a tenth of the run: here 30 s of series (the short run's rows
+    repeated)."""
     run = short_runs[0]
-    n = len(run.series["t"])
-    series_bytes = sum(a.nbytes for a in timeseries.timeseries_columns(run).values())
-    monkeypatch.setattr(timeseries, "CHUNK_ROWS", max(1, n // 10))
+    long = SimpleNamespace(
+        series={k: np.repeat(v, 100, axis=0) for k, v in run.series.items()},
+        joint_names=run.joint_names,
+    )
+    n = len(long.series["t"])
+    series_bytes = sum(a.nbytes for a in timeseries.timeseries_columns(long).values())
+    monkeypatch.setattr(timeseries, "CHUNK_ROWS", n // 10)
     tracemalloc.start()
     try:
-        timeseries.write_timeseries(tmp_path / "a.csv", run)
+        timeseries.write_timeseries(tmp_path / "a.csv", long)
         _, peak = tracemalloc.get_traced_memory()
     finally:
         tracemalloc.stop()
-    assert peak < 0.35 * series_bytes, (peak, series_bytes)
+    assert peak < 0.25 * series_bytes, (peak, series_bytes)
 
 
 def test_the_series_memory_per_step(robot, short_runs):
