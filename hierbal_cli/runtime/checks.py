@@ -53,18 +53,22 @@ class ConfigurationCheck:
         )
 
     def __call__(self, q) -> np.ndarray:
-        a = checked(q, (self.nq,), "q")
-        if not (np.abs(a) <= self._bound).all():
+        if type(q) is np.ndarray and q.dtype == np.float64 and q.shape == (self.nq,):
+            a = q  # the common case, without the conversion
+        else:
+            a = checked(q, (self.nq,), "q")
+        out = np.abs(a)  # a new array: the caller's q is never written
+        if not (out <= self._bound).all():
             raise self._refused(self._why(a))
-        quat = a[3:7].tolist()
-        norm = math.sqrt(sum(v * v for v in quat))
+        x, y, z, w = a[3:7].tolist()
+        norm = math.sqrt(x * x + y * y + z * z + w * w)
         if not norm > self._zero:
             raise self._refused("base_quat_zero")
         if not abs(norm - 1.0) <= self._tol:
             raise self._refused("base_quat_norm")
-        out = np.array(a, dtype=float)  # a new array: the caller's q is never written
+        out[:] = a
         if norm != 1.0:
-            out[3:7] = [v / norm for v in quat]
+            out[3:7] = (x / norm, y / norm, z / norm, w / norm)
         return out
 
     def _why(self, a: np.ndarray) -> str:

@@ -115,6 +115,7 @@ class CasadiFunction:
         self._w = np.zeros(max(1, sz[3].value))
         self._in = [np.zeros(s, order="F") for s in self.in_shapes]
         self._out = [np.zeros(s, order="F") for s in self.out_shapes]
+        self._in_flat = [b.reshape(-1, order="F") for b in self._in]  # views, column-major
         self._arg = (_DP * max(1, n_in))(*[_ptr(a) for a in self._in])
         self._res = (_DP * max(1, n_out))(*[_ptr(a) for a in self._out])
         self._iw_p = self._iw.ctypes.data_as(ctypes.POINTER(_CASADI_INT))
@@ -142,9 +143,13 @@ class CasadiFunction:
                     f"{self.name}: input of size {x.size}, expected shape {buf.shape}"
                 )
             xs.append(x.reshape(-1, order="F"))
+        return self.call_flat(*xs)
+
+    def call_flat(self, *xs: np.ndarray) -> list[np.ndarray]:
+        """The call itself, on inputs already checked: float64 vectors of the inputs' sizes."""
         with self._lock:  # the buffers are this function's: filled, called and copied as one
-            for buf, x in zip(self._in, xs):
-                buf.reshape(-1, order="F")[:] = x
+            for buf, x in zip(self._in_flat, xs):
+                buf[:] = x
             st = self._f(self._arg, self._res, self._iw_p, self._w_p, 0)
             out = [o.copy(order="F") for o in self._out]
         if st != 0:
@@ -365,31 +370,35 @@ class GeneratedLibrary:
 
     def mass_matrix(self, q) -> np.ndarray:
         """M(q) (nv, nv) of eq. (1), armature included (a new array)."""
-        return self.functions["mass_matrix"](self._q_of(q))[0]
+        return self.functions["mass_matrix"].call_flat(self._q_of(q))[0]
 
     def gravity(self, q) -> np.ndarray:
         """g(q) (nv,) of eq. (1) (a new array)."""
-        return self.functions["gravity"](self._q_of(q))[0].reshape(-1)
+        return self.functions["gravity"].call_flat(self._q_of(q))[0].reshape(-1)
 
     def nonlinear_effects(self, q, v) -> np.ndarray:
         """h(q, v) (nv,) of eq. (1): Coriolis, centrifugal and gravity terms (a new array)."""
-        return self.functions["nonlinear_effects"](self._q_of(q), self._v_of(v))[0].reshape(-1)
+        return (
+            self.functions["nonlinear_effects"]
+            .call_flat(self._q_of(q), self._v_of(v))[0]
+            .reshape(-1)
+        )
 
     def frames(self, q) -> tuple[np.ndarray, np.ndarray]:
         """World positions (3, 5) and rotations (3, 15) of sole_l, sole_r, hand_l, hand_r, hip
         (new arrays)."""
-        p, R = self.functions["frames"](self._q_of(q))
+        p, R = self.functions["frames"].call_flat(self._q_of(q))
         return p, R
 
     def com(self, q) -> tuple[np.ndarray, np.ndarray]:
         """The CoM (3,) and its Jacobian (3, nv) (new arrays)."""
-        x, J = self.functions["com"](self._q_of(q))
+        x, J = self.functions["com"].call_flat(self._q_of(q))
         return x.reshape(-1), J
 
     def task_jacobians(self, q):
         """(J_bal (12, nv), J_int (12, nv), J_c (6, nv)) of eqs. (2), (10), LOCAL_WORLD_ALIGNED
         (new arrays)."""
-        return tuple(self.functions["task_jacobians"](self._q_of(q)))
+        return tuple(self.functions["task_jacobians"].call_flat(self._q_of(q)))
 
     # -------------------------------------------------------------- hierarchy (C++ core)
 

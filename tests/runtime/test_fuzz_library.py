@@ -137,6 +137,14 @@ def _sizes_and_docs(pristine_root: Path, lib_name: str):
     return files, sizes, docs
 
 
+def _same_document(a: bytes, b: bytes) -> bool:
+    """Whether two JSON files hold the same document (a cut final newline changes nothing)."""
+    try:
+        return json.loads(a) == json.loads(b)
+    except ValueError:
+        return False
+
+
 def test_every_corrupt_generated_file_is_refused_before_loading(robot, pristine, tmp_path_factory):
     root, lib_name = pristine
     files, sizes, docs = _sizes_and_docs(root, lib_name)
@@ -156,8 +164,8 @@ def test_every_corrupt_generated_file_is_refused_before_loading(robot, pristine,
         which, kind, arg = case
         original = files[which].read_bytes()
         broken = _corrupt(original, kind, arg)
-        if broken == original:
-            return  # e.g. a value replaced by itself: not a corruption
+        if broken == original or (which in docs and _same_document(broken, original)):
+            return  # e.g. a value replaced by itself, the final newline cut: not a corruption
         _replace(paths[which], broken)
         try:
             with pytest.raises(LibraryError) as exc:
