@@ -304,8 +304,8 @@ def test_outputs_all_or_nothing(lib, tmp_path, monkeypatch):
         "--plot",
         str(tmp_path / "a.png"),
     )
-    assert (
-        res.exit_code == 2
-        and res.stderr.strip() == "Error: cannot write: disk full: no output was written"
+    assert res.exit_code == 2
+    assert res.stderr.strip().startswith(  # the output being written, named
+        f"Error: cannot write {tmp_path / 'a.png'}: disk full: no output was written ("
     )
     assert list(tmp_path.iterdir()) == []
