@@ -17,6 +17,7 @@ from ..io.plots import FORMATS
 from ..io.rerun_sinks import DEFAULT_URL, RerunTargets
 from ..model.resources import SOURCE_FOLDERS, chosen_folder, project_root
 from ..sim import ALL_EXPERIMENTS, PLANTS, SimOptions
+from ..sim.plant_base import MASS_SCALE_RANGE, MAX_JOINT_FRICTION
 
 
 class FiniteFloat(click.ParamType):
@@ -206,24 +207,25 @@ def plant_options(f):
         ),
         click.option(
             "--viscous-friction",
-            type=FiniteFloat(0.0, 1e3),
+            type=FiniteFloat(0.0, MAX_JOINT_FRICTION),
             default=0.0,
             show_default=True,
-            help="Plant joint viscous friction [Nms/rad] (0 to 1000).",
+            help=f"Plant joint viscous friction [Nms/rad] (0 to {MAX_JOINT_FRICTION:g}).",
         ),
         click.option(
             "--coulomb-friction",
-            type=FiniteFloat(0.0, 1e3),
+            type=FiniteFloat(0.0, MAX_JOINT_FRICTION),
             default=0.0,
             show_default=True,
-            help="Plant joint Coulomb friction [Nm] (0 to 1000).",
+            help=f"Plant joint Coulomb friction [Nm] (0 to {MAX_JOINT_FRICTION:g}).",
         ),
         click.option(
             "--mass-scale",
-            type=FiniteFloat(0.1, 10.0),
+            type=FiniteFloat(*MASS_SCALE_RANGE),
             default=1.0,
             show_default=True,
-            help="Model mismatch: the plant's link masses scaled by this factor (0.1 to 10).",
+            help="Model mismatch: the plant's link masses scaled by this factor "
+            f"({MASS_SCALE_RANGE[0]:g} to {MASS_SCALE_RANGE[1]:g}).",
         ),
     ]
     for o in reversed(opts):

@@ -20,7 +20,13 @@ from ..arguments import array, choice, instance, integer, number, robot_model, s
 from ..control import BACKENDS, Controller, get_hierarchy
 from ..errors import HierbalError, SimulationError
 from .experiments import Profile, get_experiment
-from .plant_base import MASS_SCALE_RANGE, MAX_COM_OFFSET
+from .plant_base import (
+    MASS_SCALE_RANGE,
+    MAX_COM_OFFSET,
+    MAX_CONTACT_MU,
+    MAX_GAIN_SCALE,
+    MAX_JOINT_FRICTION,
+)
 from .pushes import Push, PushSchedule
 from .rigid import RigidContactPlant
 
@@ -100,10 +106,16 @@ class SimOptions:
             )
         if not isinstance(self.mass_scale, dict):
             number(self.mass_scale, "mass_scale", SimulationError, *MASS_SCALE_RANGE)
+        for key in ("viscous_friction", "coulomb_friction"):
+            value = getattr(self, key)
+            if np.ndim(value) == 0:  # a per-joint array is the plant's to check
+                number(value, key, SimulationError, 0.0, MAX_JOINT_FRICTION)
         if self.contact_mu is not None:
-            number(self.contact_mu, "contact_mu", SimulationError, 0.0, 10.0, open_lo=True)
+            number(
+                self.contact_mu, "contact_mu", SimulationError, 0.0, MAX_CONTACT_MU, open_lo=True
+            )
         for key in ("gain_scale_hands", "gain_scale_com", "gain_scale_posture"):
-            number(getattr(self, key), key, SimulationError, 0.0, 100.0, open_lo=True)
+            number(getattr(self, key), key, SimulationError, 0.0, MAX_GAIN_SCALE, open_lo=True)
         if not isinstance(self.violation_is_fall, bool):
             raise SimulationError(
                 f"violation_is_fall must be True or False, got {shown(self.violation_is_fall)}"

@@ -86,6 +86,7 @@ from .plant_base import (
     control_period,
     external_wrenches,
     frame_id,
+    ground_friction,
     joint_torques,
     joint_vector,
     mass_factors,
@@ -146,10 +147,6 @@ def _rot_wxyz(qw: np.ndarray) -> np.ndarray:
     """(3, 3) rotation matrix of a (w, x, y, z) quaternion (normalised first)."""
     w, x, y, z = np.asarray(qw, dtype=float) / np.linalg.norm(qw)
     return pin.Quaternion(w, x, y, z).toRotationMatrix()
-
-
-def _positive(value, what: str) -> float:
-    return number(value, what, PlantError, 0.0, 1e6, open_lo=True)
 
 
 # --------------------------------------------------------------------------- model generation
@@ -529,7 +526,7 @@ class MujocoPlant(PlantBase):
         self.coulomb_friction = joint_vector(coulomb_friction, self._n, "coulomb_friction")
 
         self.f_min, self.mu, self.px, self.py = contact_model(robot)
-        self.friction = self.mu if friction is None else _positive(friction, "friction")
+        self.friction = self.mu if friction is None else ground_friction(friction)
         if solref is None:
             solref = (max(0.005, 2.0 * self.h), 1.0)
         self.solref = tuple(

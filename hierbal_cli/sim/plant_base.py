@@ -36,6 +36,7 @@ __all__ = [
     "external_wrenches",
     "frame_id",
     "joint_torques",
+    "ground_friction",
     "joint_vector",
     "mass_factors",
     "offset_com",
@@ -64,9 +65,10 @@ def substep_count(substeps) -> int:
 
 
 def joint_vector(value, n: int, what: str) -> np.ndarray:
-    """A per-joint coefficient (e.g. friction ``b``, ``c``) as an (n,) array >= 0.
+    """A per-joint friction coefficient (``b`` [Nms/rad], ``c`` [Nm]) as an (n,) array.
 
-    ``value``: a scalar (the same for every joint) or an (n,) array, finite and >= 0.
+    ``value``: a scalar (the same for every joint) or an (n,) array, finite, in
+    [0, :data:`MAX_JOINT_FRICTION`].
     """
     try:
         arr = float_array(value, copy=True)
@@ -74,9 +76,23 @@ def joint_vector(value, n: int, what: str) -> np.ndarray:
         arr = np.full(1, math.nan)
     if arr.ndim == 0:
         arr = np.full(n, float(arr))
-    if arr.shape != (n,) or not np.isfinite(arr).all() or (arr < 0).any():
-        raise PlantError(f"{what} must be a finite scalar or ({n},) array >= 0, got {shown(value)}")
+    if (
+        arr.shape != (n,)
+        or not np.isfinite(arr).all()
+        or (arr < 0).any()
+        or (arr > MAX_JOINT_FRICTION).any()
+    ):
+        raise PlantError(
+            f"{what} must be a finite scalar or ({n},) array in [0, {MAX_JOINT_FRICTION:g}], got "
+            f"{shown(value)}"
+        )
     return arr
+
+
+def ground_friction(value) -> float:
+    """The ground's friction coefficient μ of a plant, a finite number in
+    (0, :data:`MAX_CONTACT_MU`]."""
+    return number(value, "friction", PlantError, 0.0, MAX_CONTACT_MU, open_lo=True)
 
 
 def contact_model(robot) -> tuple[float, float, tuple[float, float], tuple[float, float]]:
@@ -92,6 +108,13 @@ def contact_model(robot) -> tuple[float, float, tuple[float, float], tuple[float
 #: the largest whole-body CoM offset per axis [m] (half a humanoid's foot length is already a fall).
 MASS_SCALE_RANGE = (1e-3, 1e3)
 MAX_COM_OFFSET = 0.5
+#: The joint friction coefficients a run takes: viscous b [Nms/rad] and Coulomb c [Nm] per joint,
+#: each in [0, this] (1000 Nm stalls every joint of a humanoid: beyond it is a typo).
+MAX_JOINT_FRICTION = 1e3
+#: The ground's friction coefficient μ a run takes, in (0, this] (rubber on concrete is ~1).
+MAX_CONTACT_MU = 10.0
+#: The controller's gain factors a run takes (stiffness × s, damping × √s), in (0, this].
+MAX_GAIN_SCALE = 100.0
 
 
 def frame_id(model, name, where: str, robot_name: str) -> int:

@@ -40,7 +40,7 @@ import math
 import numpy as np
 import pinocchio as pin
 
-from ..arguments import array, number, robot_model, shown
+from ..arguments import array, robot_model, shown
 from ..errors import PlantError
 from .plant_base import (
     PlantBase,
@@ -49,6 +49,7 @@ from .plant_base import (
     control_period,
     external_wrenches,
     frame_id,
+    ground_friction,
     joint_torques,
     joint_vector,
     mass_factors,
@@ -409,7 +410,7 @@ class RigidContactPlant(PlantBase):
         # N, -, and the sole rectangle [m] in the sole frame
         self.f_min, self.mu, self.px, self.py = contact_model(robot)
         if friction is not None:
-            self.mu = number(friction, "friction", PlantError, 0.0, 1e6, open_lo=True)
+            self.mu = ground_friction(friction)
 
         self._tau_full = np.zeros(self.model.nv)  # generalized force buffer (nv,)
         # (k, 3, 4) staging of _report: rows f̃, m̃ and the CoP (p_x, p_y, 0, 1), homogeneous, so

@@ -48,7 +48,14 @@ from ..arguments import file_problem, shown
 from ..control import BACKENDS, HIERARCHIES
 from ..errors import SweepError
 from ..sim import ALL_EXPERIMENTS, PLANTS
-from ..sim.plant_base import MASS_SCALE_RANGE, MAX_COM_OFFSET
+from ..sim.plant_base import (
+    MASS_SCALE_RANGE,
+    MAX_COM_OFFSET,
+    MAX_CONTACT_MU,
+    MAX_GAIN_SCALE,
+    MAX_JOINT_FRICTION,
+)
+from ..sim.pushes import MAX_PUSH_FORCE, MAX_PUSH_TIME
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -96,10 +103,10 @@ class AxisDef:
         return x
 
     def range_text(self) -> str:
-        lo = f"> {self.lo:g}" if self.open_lo else f">= {self.lo:g}"
         if math.isinf(self.hi):
+            lo = f"> {self.lo:g}" if self.open_lo else f">= {self.lo:g}"
             return lo if math.isfinite(self.lo) else "finite"
-        return f"in [{self.lo:g}, {self.hi:g}]"
+        return f"in {'(' if self.open_lo else '['}{self.lo:g}, {self.hi:g}]"
 
 
 def _float(name, default, doc, unit="", lo=-math.inf, hi=math.inf, open_lo=False) -> AxisDef:
@@ -128,9 +135,9 @@ AXES: dict[str, AxisDef] = {
             "deg",
         ),
         _float("push.elevation", 0.0, "push direction above the horizontal", "deg", -90.0, 90.0),
-        _float("push.magnitude", 0.0, "push force (0: no push)", "N", 0.0),
-        _float("push.duration", 0.1, "push duration", "s", 0.0, open_lo=True),
-        _float("push.onset", 0.5, "push start", "s", 0.0),
+        _float("push.magnitude", 0.0, "push force (0: no push)", "N", 0.0, MAX_PUSH_FORCE),
+        _float("push.duration", 0.1, "push duration", "s", 0.0, MAX_PUSH_TIME, open_lo=True),
+        _float("push.onset", 0.5, "push start", "s", 0.0, MAX_PUSH_TIME),
         _float("mass_scale", 1.0, "plant masses and inertias times this", "-", *MASS_SCALE_RANGE),
         _float(
             "com_offset.x",
@@ -156,14 +163,24 @@ AXES: dict[str, AxisDef] = {
             -MAX_COM_OFFSET,
             MAX_COM_OFFSET,
         ),
-        _float("viscous_friction", 0.0, "plant joint viscous friction", "Nms/rad", 0.0),
-        _float("coulomb_friction", 0.0, "plant joint Coulomb friction", "Nm", 0.0),
+        _float(
+            "viscous_friction",
+            0.0,
+            "plant joint viscous friction",
+            "Nms/rad",
+            0.0,
+            MAX_JOINT_FRICTION,
+        ),
+        _float(
+            "coulomb_friction", 0.0, "plant joint Coulomb friction", "Nm", 0.0, MAX_JOINT_FRICTION
+        ),
         _float(
             "contact_mu",
             None,
             "plant ground friction coefficient (default: the model's mu)",
             "-",
             0.0,
+            MAX_CONTACT_MU,
             open_lo=True,
         ),
         _float(
@@ -172,6 +189,7 @@ AXES: dict[str, AxisDef] = {
             "hand stiffness times this, damping times its root",
             "-",
             0.0,
+            MAX_GAIN_SCALE,
             open_lo=True,
         ),
         _float(
@@ -180,6 +198,7 @@ AXES: dict[str, AxisDef] = {
             "CoM-frame stiffness times this, damping times its root",
             "-",
             0.0,
+            MAX_GAIN_SCALE,
             open_lo=True,
         ),
         _float(
@@ -188,6 +207,7 @@ AXES: dict[str, AxisDef] = {
             "posture stiffness times this, damping times its root",
             "-",
             0.0,
+            MAX_GAIN_SCALE,
             open_lo=True,
         ),
     )

@@ -249,3 +249,76 @@ def test_gain_scales_outside_the_schemas_ranges_refused_before_any_run(robot):
         SweepError, match=r"at gain_scale.hands = 2.*K_h.*narrow the gain_scale axes"
     ):
         runner.check_gains(build_plan(study, stiff))
+
+
+#: (axis, values around its ends): each must be refused by the study exactly when the run's own
+#: checks (SimOptions, Push, the plants' ground friction and joint friction) refuse it.
+HOSTILE = [
+    ("push.magnitude", [0.0, 1e5, 1.0000001e5, 1e6, 1e308]),
+    ("push.duration", [1e-9, 600.0, 600.1, 1e300]),
+    ("push.onset", [0.0, 600.0, 600.1]),
+    ("contact_mu", [1e-9, 10.0, 10.000001, 1e300]),
+    ("viscous_friction", [0.0, 1e3, 1000.001, 1e300]),
+    ("coulomb_friction", [0.0, 1e3, 1000.001, 1e300]),
+    ("mass_scale", [1e-3, 9e-4, 1e3, 1001.0]),
+    ("com_offset.y", [-0.5, 0.5, 0.5000001]),
+    ("gain_scale.com", [1e-9, 100.0, 100.001, 1e300]),
+]
+
+
+def _run_refuses(robot, axis: str, value: float) -> bool:
+    """Whether the run's own checks refuse ``axis = value`` (a push of 10 N when the axis is
+    one of the push's, so that the push exists)."""
+    from hierbal_cli.errors import HierbalError
+    from hierbal_cli.sim.plant_base import ground_friction, joint_vector
+
+    base = build_plan(parse_study({"axes": {"push": {"magnitude": 10.0, "onset": 0.0}}}), robot)
+    task = base.tasks[0].with_value(axis, value)
+    try:
+        opts = task.sim_options()
+        opts.check()
+        if axis == "contact_mu":
+            ground_friction(value)
+        if axis.endswith("_friction"):
+            joint_vector(value, 3, axis)
+    except HierbalError:
+        return True
+    return False
+
+
+@pytest.mark.parametrize("axis, values", HOSTILE, ids=[a for a, _ in HOSTILE])
+def test_study_axes_refuse_what_the_runs_refuse(robot, axis, values):
+    refused_somewhere = False
+    for value in values:
+        try:
+            parse_study({"axes": {axis: value}})
+            study_refuses = False
+        except SweepError as exc:
+            study_refuses = True
+            assert axis in str(exc) and "out of range" in str(exc)
+        assert study_refuses == _run_refuses(robot, axis, value), (axis, value)
+        refused_somewhere |= study_refuses
+    assert refused_somewhere  # every axis has an upper or lower end that is refused
+
+
+@pytest.mark.parametrize(
+    "text, words",
+    [
+        ("[axes]\ncontact_mu = 1e300\n", "contact_mu = 1e+300 is out of range"),
+        ("[axes]\npush.magnitude = 1e6\n", "push.magnitude = 1e+06 is out of range"),
+        ("[axes]\npush.magnitude = { bisect = [0, 1e308], steps = 7 }\n", "out of range"),
+        ('[axes]\npush.frame = "universe"\npush.magnitude = 10\n', "'universe' is the world"),
+        ("[axes]\ncoulomb_friction = [0, 1e9]\n", "coulomb_friction = 1e+09 is out of range"),
+    ],
+)
+def test_hostile_study_refused_before_any_run(tmp_path, text, words):
+    from hierbal_cli.cli.main import cli
+
+    study = tmp_path / "hostile.toml"
+    study.write_text("[study]\nduration = 0.6\n" + text)
+    out = tmp_path / "out"
+    res = CliRunner().invoke(cli, ["sweep", str(study), "--out", str(out)])
+    assert res.exit_code == 2, res.output
+    lines = [line for line in res.output.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith("Error: ") and words in lines[0], res.output
+    assert not out.exists()  # no cluster, no folder: nothing ran
