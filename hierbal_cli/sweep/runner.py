@@ -130,14 +130,7 @@ class TaskRunner:
             "gain_scale.com": "gain_scale_com",
             "gain_scale.posture": "gain_scale_posture",
         }
-        values: dict[str, set[float]] = {n: set() for n in names}
-        for task in [*plan.tasks, *(c.base for c in plan.chains)]:
-            for n in names:
-                if task[n] is not None:
-                    values[n].add(float(task[n]))
-        for chain in plan.chains:
-            if chain.axis in names:
-                values[chain.axis] |= {float(chain.survives), float(chain.falls)}
+        values = {n: [float(v) for v in plan.axis_values(n)] for n in names}
         for pick in (min, max):
             scales = {n: pick(v) for n, v in values.items() if v}
             opts = SimOptions(**{names[n]: s for n, s in scales.items()})

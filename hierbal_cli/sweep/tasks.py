@@ -10,15 +10,16 @@ as a chain of dependent tasks, and a resumed chain is replayed from the runs alr
 from __future__ import annotations
 
 import hashlib
-import itertools
 import json
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..errors import SweepError
+from ..errors import SimulationError, SweepError
 from ..sim import Push, SimOptions
+from ..sim.pushes import check_pushes
 from .study import AXES, Study, random_values
 
 
@@ -56,7 +57,7 @@ class Task:
             }
         )
 
-    def with_value(self, name: str, value, **kw) -> "Task":
+    def with_value(self, name: str, value, **kw) -> Task:
         return replace(
             self, params=tuple((n, value if n == name else v) for n, v in self.params), **kw
         )
@@ -110,7 +111,7 @@ class BisectState:
         """The value run ``step`` tries: the midpoint of the bracket."""
         return 0.5 * (self.survives + self.falls)
 
-    def after(self, fell: bool) -> "BisectState":
+    def after(self, fell: bool) -> BisectState:
         x = self.value
         if fell:
             return BisectState(self.survives, x, self.step + 1, True, self.any_survived)
@@ -150,81 +151,129 @@ class Chain:
         return abs(self.falls - self.survives) / 2**self.steps
 
 
+class _Points(Sequence):
+    """The points of a plan as a lazy sequence (like ``range``): item ``i`` is built when asked
+    for, so that a study of a million runs costs its axis values, not a million objects.
+
+    ``grid``: (name, values) of the fixed and grid axes in :data:`AXES` order (the last varies
+    fastest, as in ``itertools.product``); ``random``: (name, samples) of the random axes, crossed
+    with every grid point; ``make(point)`` turns a point {axis: value} into the item."""
+
+    def __init__(self, grid, random, n_samples: int, make):
+        self._grid, self._random, self._n, self._make = grid, random, n_samples, make
+        self._len = math.prod(len(v) for _, v in grid) * n_samples
+
+    def __len__(self) -> int:
+        return self._len
+
+    def __getitem__(self, i):
+        if isinstance(i, slice):
+            return [self[k] for k in range(*i.indices(self._len))]
+        if i < 0:
+            i += self._len
+        if not 0 <= i < self._len:
+            raise IndexError(i)
+        g, j = divmod(i, self._n)
+        point = {n: float(v[j]) for n, v in self._random}
+        for name, values in reversed(self._grid):
+            g, r = divmod(g, len(values))
+            point[name] = values[r]
+        return self._make({n: point.get(n) for n in AXES})
+
+
 @dataclass(frozen=True)
 class Plan:
-    """What a study runs: independent ``tasks`` or bisection ``chains`` (one of the two)."""
+    """What a study runs: independent ``tasks`` or bisection ``chains`` (one of the two empty),
+    each a lazy sequence (indexable, iterable, sized; items built when asked for)."""
 
     study: Study
-    tasks: tuple[Task, ...]
-    chains: tuple[Chain, ...]
+    tasks: Sequence
+    chains: Sequence
 
     @property
     def total(self) -> int:
         """The number of runs."""
-        return len(self.tasks) + sum(c.steps for c in self.chains)
+        steps = self.study.axes[self.study.bisect_axis].steps if self.chains else 0
+        return len(self.tasks) + steps * len(self.chains)
+
+    def axis_values(self, name: str) -> list:
+        """Every value the runs take on axis ``name`` (grid values, random samples or the ends
+        of its bisection), defaults resolved."""
+        a = self.study.axes[name]
+        if a.mode == "bisect":
+            return [a.survives, a.falls]
+        if a.mode == "random":
+            return random_values(self.study, name).tolist()
+        item = (self.tasks or self.chains)[0]
+        base = item if isinstance(item, Task) else item.base
+        return list(a.values) if a.values[0] is not None else [base[name]]
 
 
-def _points(study: Study, robot) -> list[dict]:
-    """Every point of the grid × random samples (bisection axis None), defaults resolved."""
+def _axes(study: Study, robot) -> tuple[list, list, int]:
+    """(grid, random, samples) of :class:`_Points`: defaults resolved."""
     defaults = {"push.frame": robot.config.hip, "contact_mu": float(robot.config.contact.mu)}
     grid, random = [], []
     for name, a in study.axes.items():
         if a.mode in ("fixed", "grid"):
-            vals = [defaults.get(name) if v is None else v for v in a.values]
-            grid.append((name, vals))
+            grid.append((name, tuple(defaults.get(name) if v is None else v for v in a.values)))
         elif a.mode == "random":
-            random.append((name, random_values(study, name).tolist()))
-    names = [n for n, _ in grid]
-    samples = list(zip(*[v for _, v in random])) if random else [()]
-    out = []
-    for combo in itertools.product(*[v for _, v in grid]):
-        for sample in samples:
-            point = dict(zip(names, combo)) | {n: float(x) for (n, _), x in zip(random, sample)}
-            out.append({n: point.get(n) for n in AXES})
-    return out
+            random.append((name, random_values(study, name)))
+    return grid, random, (study.samples if random else 1)
 
 
-def _check_point(point: dict, study: Study, robot, checked: set) -> None:
-    frame = point["push.frame"]
-    if frame not in checked:
-        if not robot.model.existFrame(frame):
+def _check_axes(study: Study, robot, grid) -> None:
+    """Refuse, from the axis values alone (no run is built): a push frame the model does not
+    have (or the world), a grid that repeats a value, a push that ends after the run."""
+    values = dict(grid)
+    for frame in values["push.frame"]:
+        try:
+            check_pushes(robot.model, [Push(frame, (0.0, 0.0, 0.0), 0.0, 0.1)], robot.name)
+        except SimulationError as exc:
+            raise SweepError(f"study axis push.frame: {exc}") from None
+    for name, vals in grid:
+        if len(set(vals)) != len(vals):
             raise SweepError(
-                f"study axis push.frame = {frame!r} is not a frame of the model {robot.name!r}: "
-                "use a frame name of the URDF"
+                f"study: {name} repeats a value, so some runs are the same run twice: give "
+                "distinct values"
             )
-        checked.add(frame)
     b = study.axes[study.bisect_axis] if study.bisect_axis else None
-    if point["push.magnitude"] == 0.0 and (b is None or b.name != "push.magnitude"):
+
+    def extremes(name: str) -> list[float]:
+        a = study.axes[name]
+        if a.mode == "bisect":
+            return [a.survives, a.falls]
+        if a.mode == "random":
+            return random_values(study, name).tolist()
+        return list(values[name])
+
+    if max(extremes("push.magnitude")) == 0.0 and not (
+        b is not None and b.name == "push.magnitude"
+    ):
         return  # no push: its timing does not matter
-    ends = []
-    for key in ("push.onset", "push.duration"):
-        ends.append([b.survives, b.falls] if b is not None and b.name == key else [point[key]])
-    end = max(ends[0]) + max(ends[1])
-    if end > study.duration + 1e-9:
+    onset, length = max(extremes("push.onset")), max(extremes("push.duration"))
+    if onset + length > study.duration + 1e-9:
         raise SweepError(
-            f"study: a push from {max(ends[0]):g} s for {max(ends[1]):g} s ends after the run "
+            f"study: a push from {onset:g} s for {length:g} s ends after the run "
             f"({study.duration:g} s): make [study] duration longer or the push earlier"
         )
 
 
 def build_plan(study: Study, robot) -> Plan:
-    """The tasks (or chains) of ``study`` on ``robot``; refuses a push frame the model does not
-    have or a push that ends after the run."""
-    checked: set = set()
-    tasks, chains = [], []
+    """The tasks (or chains) of ``study`` on ``robot``, as lazy sequences; refuses a push frame
+    the model does not have, a grid that repeats a value or a push that ends after the run."""
+    grid, random, n = _axes(study, robot)
+    _check_axes(study, robot, grid)
+    duration, slide = float(study.duration), float(study.max_foot_slide)
+
+    def task(point: dict) -> Task:
+        return Task(tuple(point.items()), robot.name, duration, slide)
+
     bisect = study.bisect_axis
-    for point in _points(study, robot):
-        _check_point(point, study, robot, checked)
-        base = Task(
-            tuple(point.items()), robot.name, float(study.duration), float(study.max_foot_slide)
-        )
-        if bisect is None:
-            tasks.append(base)
-        else:
-            a = study.axes[bisect]
-            chains.append(Chain(base, bisect, a.survives, a.falls, a.steps))
-    if len({t.key for t in tasks}) != len(tasks) or len({c.id for c in chains}) != len(chains):
-        raise SweepError(
-            "study: some runs are the same run twice (a grid repeats a value): give distinct values"
-        )
-    return Plan(study, tuple(tasks), tuple(chains))
+    if bisect is None:
+        return Plan(study, _Points(grid, random, n, task), ())
+    a = study.axes[bisect]
+
+    def chain(point: dict) -> Chain:
+        return Chain(task(point), bisect, a.survives, a.falls, a.steps)
+
+    return Plan(study, (), _Points(grid, random, n, chain))
