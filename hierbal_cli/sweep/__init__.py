@@ -16,9 +16,9 @@
 """
 
 from .bound import StandingBound, standing_bound
-from .execute import SweepRun, open_client, prepare_output, run_plan
+from .execute import SweepRun, open_client, output_lock, prepare_output, run_plan
 from .report import chain_limits, write_report
-from .results import SCHEMA, ResultsWriter, read_results, stored_keys
+from .results import SCHEMA, ResultsWriter, read_results, stored_keys, write_part
 from .runner import TaskRunner
 from .study import AXES, Study, load_study, parse_study
 from .tasks import BisectState, Chain, Plan, Task, build_plan
@@ -39,11 +39,13 @@ __all__ = [
     "chain_limits",
     "load_study",
     "open_client",
+    "output_lock",
     "parse_study",
     "prepare_output",
     "read_results",
     "run_plan",
     "standing_bound",
     "stored_keys",
+    "write_part",
     "write_report",
 ]

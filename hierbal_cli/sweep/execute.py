@@ -1,32 +1,50 @@
 """Running a study's plan on Dask distributed: a local cluster or an existing one.
 
 :func:`open_client` starts an embedded ``LocalCluster`` — one single-threaded worker process per
-core, BLAS/OpenMP threads pinned to 1 — or connects to a running scheduler (``dask scheduler``
-and ``dask worker`` started elsewhere). :func:`run_plan` registers :class:`RunnerPlugin` (each
-worker loads the model and library once, and refuses a model whose hash differs from the
-client's), submits one Dask task per run — the runs of a bisection chain as dependent tasks,
-each taking the bracket its predecessor returns — and writes each row as its task finishes
-(:class:`~hierbal_cli.sweep.results.ResultsWriter`).
+core, BLAS/OpenMP threads pinned to 1 — or connects to a running scheduler (by address or by the
+scheduler file of ``dask scheduler --scheduler-file``). :func:`run_plan` registers
+:class:`RunnerPlugin` and runs the plan as Dask tasks of several runs each.
 
-Dask's own machinery gives the guarantees: a worker that dies has its running tasks
-rescheduled on the others (and a finished result it held recomputed from the task graph if a
-chain still needs it); a Dask future yields its result once, and the writer keeps one row per
-key, so a row is never written twice.
+- **Workers that can run say so.** The plugin loads the model and library once per worker
+  process (also on a worker that joins or restarts later) and checks that the worker can write
+  the output folder; only then does the worker advertise the Dask resource named after the
+  plugin, which every task of the sweep requires. A worker that cannot (no build, another model
+  hash, the folder not mounted) takes no task: it logs the reason as a Dask event, the client
+  prints which worker and why, and its tasks go to the others; if no worker can run the study,
+  the sweep stops with one error.
+- **Batched tasks.** A Dask task is a whole bisection chain (its runs depend on each other) or a
+  batch of grid runs sized from the measured run time (:data:`TASK_SECONDS` of runs per task,
+  fewer near the end so that every worker keeps work), so that the scheduler sees a task every
+  second per worker, not one per run.
+- **Workers write their rows.** A task writes its rows as one Parquet part file into the output
+  folder itself (atomically) and returns only their keys and outcomes, so the rows never pass
+  through the client; the output folder must be on storage that every worker mounts at the
+  same path.
+- **A bounded window.** The plan is a lazy sequence; tasks are submitted as earlier ones
+  finish, at most :data:`WINDOW_PER_WORKER` per worker in flight, so the client's and the
+  scheduler's memory does not grow with the study and the first run starts at once.
+
+Dask's own machinery gives the guarantees: a worker that dies has its running tasks rescheduled
+on the others; a task that Dask runs twice writes its rows twice, and the reader keeps one row
+per key (:func:`~hierbal_cli.sweep.results.read_results`).
 """
 
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import logging
 import os
 import shutil
+import signal
+import socket
 import time
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import dask
-from distributed import Client, LocalCluster, WorkerPlugin, as_completed, get_worker
+from distributed import Client, LocalCluster, WorkerPlugin, get_worker, wait
 
 from codegen.stamp import MAX_MANIFEST_BYTES, JsonFileError, read_json_file
 
@@ -34,7 +52,7 @@ from .. import __version__
 from ..arguments import shown
 from ..errors import HierbalError, SweepError
 from ..io.files import write_json
-from .results import ResultsWriter, clear_partial, read_results
+from .results import RESULTS, check_writable, clear_partial, read_results, write_part
 from .runner import TaskRunner
 from .tasks import BisectState, Plan
 
@@ -59,59 +77,159 @@ WORKER_CONFIG = {
 }
 
 
+#: Dask event topic on which a worker that cannot run the study says why.
+REFUSAL_TOPIC = "hierbal-sweep-refused"
+#: s of runs per Dask task (a batch of grid runs): the scheduler's ~2 ms per task is then 0.2 %.
+TASK_SECONDS = 1.0
+#: The largest batch of grid runs per task.
+MAX_BATCH = 256
+#: Tasks in flight per worker (one running, the next ones ready).
+WINDOW_PER_WORKER = 2
+#: s between two looks at the cluster (workers that joined, refused or left) while waiting.
+POLL_SECONDS = 1.0
+#: s that a cluster with workers but none able to run the study is waited for.
+NO_WORKER_GRACE_SECONDS = 30.0
+
+
 class RunnerPlugin(WorkerPlugin):
     """Gives each worker its :class:`TaskRunner` (model and library loaded once per process,
-    also on a worker that joins or restarts later). Named after the model hash and build folder:
-    registering it again is a no-op, another model's runner is a plugin of its own."""
+    also on a worker that joins or restarts later) and the Dask resource :attr:`name` that the
+    sweep's tasks require — only if the worker can run the study: a worker whose model, library
+    or access to the output folder fails keeps the reason in :attr:`error`, logs it on
+    :data:`REFUSAL_TOPIC` and takes no task. Named after the model hash, build folder and output
+    folder: registering it again is a no-op."""
 
     idempotent = True
 
-    def __init__(self, model: str, build_dir: str | None, model_hash: str):
+    def __init__(self, model: str, build_dir: str | None, model_hash: str, out_dir: str = ""):
         self.model, self.build_dir, self.model_hash = model, build_dir, model_hash
-        self.name = f"hierbal-sweep-{model_hash[:16]}-{zlib.crc32(str(build_dir).encode()):08x}"
+        self.out_dir = out_dir
+        where = zlib.crc32(f"{build_dir}|{out_dir}".encode())
+        self.name = f"hierbal-sweep-{model_hash[:16]}-{where:08x}"
         self.runner = None
+        self.error = ""
 
-    def setup(self, worker) -> None:
+    async def setup(self, worker) -> None:
+        with contextlib.suppress(ValueError):  # not the main thread: the nanny's signals rule
+            signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the client's to handle
         try:
             self.runner = TaskRunner(self.model, self.build_dir, self.model_hash)
+            if self.out_dir:
+                check_writable(Path(self.out_dir))
         except HierbalError as exc:
-            raise SweepError(f"worker {worker.address}: {exc}") from None
+            self.error = str(exc)
+        except Exception as exc:  # noqa: BLE001 - any reason a worker cannot run is reported
+            self.error = f"{type(exc).__name__}: {exc}"
+        if self.error:
+            self.runner = None
+            worker.log_event(REFUSAL_TOPIC, {"worker": worker.address, "error": self.error})
+            return
+        await worker.set_resources(**{self.name: worker.state.nthreads})
 
 
-def register_runner(client: Client, model: str, build_dir, model_hash: str) -> RunnerPlugin:
-    """Register the :class:`RunnerPlugin` of the model on every worker of ``client``'s cluster;
-    a worker that cannot load the model (or has another hash) refuses it, and the plugin is
-    removed again so that no later worker tries."""
-    plugin = RunnerPlugin(model, None if build_dir is None else str(build_dir), model_hash)
-    try:
-        client.register_plugin(plugin, name=plugin.name)
-    except SweepError:
-        client.unregister_worker_plugin(plugin.name)
-        raise
+def register_runner(
+    client: Client, model: str, build_dir, model_hash: str, out_dir=""
+) -> RunnerPlugin:
+    """Register the :class:`RunnerPlugin` of the model on every worker of ``client``'s cluster
+    (and every worker that joins later); what each worker said is :func:`worker_states`'s."""
+    plugin = RunnerPlugin(
+        model, None if build_dir is None else str(build_dir), model_hash, str(out_dir)
+    )
+    client.register_plugin(plugin, name=plugin.name)
     return plugin
 
 
+def _plugin_error(name: str, dask_worker=None) -> str:
+    plugin = dask_worker.plugins.get(name)
+    return "the plugin is not set up yet" if plugin is None else plugin.error
+
+
+def worker_states(client: Client, plugin: str) -> tuple[list[str], dict[str, str]]:
+    """(workers that can run, {worker: why not}) among the workers connected now."""
+    errors = client.run(_plugin_error, plugin, on_error="return")
+    ready = [w for w, e in errors.items() if e == ""]
+    refused = {w: (e if isinstance(e, str) else repr(e)) for w, e in errors.items() if e != ""}
+    return ready, refused
+
+
 def _runner(plugin: str) -> TaskRunner:
-    return get_worker().plugins[plugin].runner
+    runner = get_worker().plugins[plugin].runner
+    if runner is None:  # the resource keeps such a worker from taking tasks: a guard only
+        raise SweepError(f"worker {get_worker().address} cannot run the study")
+    return runner
 
 
-def run_task(plugin: str, task) -> dict:
-    """A Dask task: the row of one run, by the runner of the worker plugin named ``plugin``."""
-    return _runner(plugin).run(task)
+def _done(rows: list[dict]) -> list[tuple[str, bool, str, float]]:
+    return [(r["key"], bool(r["fell"]), r["error"], float(r["wall_time_s"])) for r in rows]
 
 
-def run_bisect_step(plugin: str, chain, previous) -> tuple[dict, BisectState]:
-    """A Dask task: one run of a chain; ``previous`` is the bracket to start from or the
-    (row, bracket) that the chain's previous run returned."""
-    state = previous if isinstance(previous, BisectState) else previous[1]
-    return _runner(plugin).bisect_step(chain, state)
+def run_batch(plugin: str, out_dir: str, tasks) -> list[tuple[str, bool, str, float]]:
+    """A Dask task: the runs of ``tasks``, their rows written as one part file into
+    ``out_dir``; returns (key, fell, error, wall time [s]) per run."""
+    runner = _runner(plugin)
+    rows = [runner.run(t) for t in tasks]
+    write_part(out_dir, rows)
+    return _done(rows)
+
+
+def run_chain(plugin: str, out_dir: str, chain, state: BisectState) -> list[tuple]:
+    """A Dask task: the runs of ``chain`` from ``state`` to its last step (each tries the
+    midpoint of the bracket the previous ones left), written as one part file into ``out_dir``."""
+    runner = _runner(plugin)
+    rows = []
+    while state.step < chain.steps:
+        row, state = runner.bisect_step(chain, state)
+        rows.append(row)
+    write_part(out_dir, rows)
+    return _done(rows)
+
+
+def scheduler_file_address(path) -> str:
+    """The scheduler address in a ``dask scheduler --scheduler-file`` JSON file."""
+    path = Path(path)
+    try:
+        info = read_json_file(path, MAX_MANIFEST_BYTES)
+    except JsonFileError as why:
+        raise SweepError(
+            f"--scheduler-file {path}: {why}: give the file that `dask scheduler "
+            "--scheduler-file` wrote"
+        ) from None
+    if not isinstance(info, dict) or not isinstance(info.get("address"), str):
+        raise SweepError(
+            f"--scheduler-file {path} names no scheduler address: give the file that "
+            "`dask scheduler --scheduler-file` wrote"
+        )
+    return info["address"]
 
 
 @contextlib.contextmanager
-def open_client(scheduler: str | None = None, workers: int | None = None, dashboard: str = ":0"):
-    """A Dask client: on the scheduler at ``scheduler`` (``tcp://host:8786``), else on a new
-    ``LocalCluster`` of ``workers`` single-threaded processes (default: one per core, with
-    :data:`THREAD_ENV` and :data:`WORKER_CONFIG`), closed on exit."""
+def _sigint_ignored():
+    """SIGINT ignored while the local cluster starts its processes: they inherit it, so Ctrl-C
+    reaches the client alone (which stops the cluster) instead of printing a traceback per
+    worker process."""
+    try:
+        old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    except ValueError:  # not the main thread
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
+@contextlib.contextmanager
+def open_client(
+    scheduler: str | None = None,
+    workers: int | None = None,
+    dashboard: str = ":0",
+    scheduler_file=None,
+):
+    """A Dask client: on the scheduler at ``scheduler`` (``tcp://host:8786``) or named by
+    ``scheduler_file``, else on a new ``LocalCluster`` of ``workers`` single-threaded processes
+    (default: one per core, with :data:`THREAD_ENV` and :data:`WORKER_CONFIG`), closed on exit."""
+    if scheduler_file is not None:
+        scheduler = scheduler_file_address(scheduler_file)
     if scheduler:
         try:
             client = Client(scheduler, timeout="10s")
@@ -129,19 +247,64 @@ def open_client(scheduler: str | None = None, workers: int | None = None, dashbo
             yield client
         return
     n = workers or os.cpu_count() or 1
-    with (
-        dask.config.set(WORKER_CONFIG),
-        LocalCluster(
-            n_workers=n,
-            threads_per_worker=1,
-            processes=True,
-            dashboard_address=dashboard,
-            env=THREAD_ENV,
-            silence_logs=logging.ERROR,
-        ) as cluster,
-        Client(cluster) as client,
-    ):
+    with contextlib.ExitStack() as stack:
+        stack.enter_context(dask.config.set(WORKER_CONFIG))
+        with _sigint_ignored():
+            cluster = stack.enter_context(
+                LocalCluster(
+                    n_workers=n,
+                    threads_per_worker=1,
+                    processes=True,
+                    dashboard_address=dashboard,
+                    env=THREAD_ENV,
+                    silence_logs=logging.ERROR,
+                )
+            )
+        client = stack.enter_context(Client(cluster))
         yield client
+
+
+#: The lock file of an output folder, held (``flock``) by the sweep that writes into it.
+LOCK = ".sweep.lock"
+
+
+@contextlib.contextmanager
+def output_lock(out_dir: Path):
+    """Hold ``out_dir`` for one sweep, from the check of its results to its report: a second
+    sweep into the same folder (the same study or another) is refused while this one runs. The
+    folder is created if needed (and removed again on the way out if nothing but the lock went
+    into it). An ``flock`` is released by the kernel when the process dies, so a killed sweep
+    leaves no stale lock."""
+    out_dir = Path(out_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise SweepError(f"--out {out_dir} is a file: give a folder")
+    created = not out_dir.exists()
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        fd = os.open(out_dir / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
+    except OSError as exc:
+        raise SweepError(
+            f"cannot create {out_dir / LOCK} ({exc.strerror}): choose another --out"
+        ) from None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        holder = os.read(fd, 200).decode(errors="replace").strip() or "another process"
+        os.close(fd)
+        raise SweepError(
+            f"{out_dir} is in use by another sweep ({holder}): wait for it to end or choose "
+            "another --out"
+        ) from None
+    try:
+        os.ftruncate(fd, 0)
+        os.write(fd, f"pid {os.getpid()} on {socket.gethostname()}\n".encode())
+        yield out_dir
+    finally:
+        if created and {p.name for p in out_dir.iterdir()} == {LOCK}:
+            with contextlib.suppress(OSError):
+                os.unlink(out_dir / LOCK)
+                out_dir.rmdir()
+        os.close(fd)
 
 
 def prepare_output(out_dir: Path, plan: Plan, model_hash: str, resume: bool) -> dict[str, bool]:
@@ -203,6 +366,12 @@ def _start_output(out_dir: Path, plan: Plan, model_hash: str) -> None:
             f"cannot create {out_dir} ({exc.strerror}): choose another --out"
         ) from None
     clear_partial(out_dir)
+    try:
+        (out_dir / RESULTS).mkdir(exist_ok=True)
+    except OSError as exc:
+        raise SweepError(
+            f"cannot create {out_dir / RESULTS} ({exc.strerror}): choose another --out"
+        ) from None
     write_json(
         out_dir / "study.json",
         {
@@ -219,37 +388,100 @@ def _start_output(out_dir: Path, plan: Plan, model_hash: str) -> None:
 
 @dataclass
 class SweepRun:
-    """What :func:`run_plan` did: runs done now, skipped (stored before), failed (with why)."""
+    """What :func:`run_plan` did: runs done now, skipped (stored before), failed (with why), the
+    Dask tasks it took, and the workers that refused the study (with why)."""
 
     total: int
     done: int = 0
     skipped: int = 0
     failures: list[str] = field(default_factory=list)
+    failed_runs: int = 0
     wall_time_s: float = 0.0
     workers: int = 0
+    tasks: int = 0
+    refused: dict[str, str] = field(default_factory=dict)
 
 
-def _submit(client: Client, plugin: str, plan: Plan, stored: dict[str, bool]) -> tuple[list, int]:
-    """Submit the runs not stored yet; returns (futures, runs skipped). A chain is replayed from
-    its stored runs and submitted from the first missing one, each run depending on the last."""
-    futures, skipped = [], 0
-    for task in plan.tasks:
-        if task.key in stored:
-            skipped += 1
-            continue
-        futures.append(client.submit(run_task, plugin, task, key=f"run-{task.key}", pure=False))
+def _units(plan: Plan, stored: dict[str, bool], size):
+    """The Dask tasks still to run, lazily: (function, arguments, runs, key). A chain is replayed
+    from its stored runs and its rest is one task; grid runs not stored go in batches of
+    ``size()`` runs (asked for anew before each batch)."""
     for chain in plan.chains:
         state = chain.start()
-        while state.step < chain.steps and chain.task(state).key in stored:
-            state = state.after(bool(stored[chain.task(state).key]))
-            skipped += 1
-        previous = state
-        for k in range(state.step, chain.steps):
-            previous = client.submit(
-                run_bisect_step, plugin, chain, previous, key=f"bisect-{chain.id}-{k}", pure=False
+        while state.step < chain.steps and (k := chain.task(state).key) in stored:
+            state = state.after(bool(stored[k]))
+        if state.step < chain.steps:
+            yield run_chain, (chain, state), chain.steps - state.step, f"chain-{chain.id}"
+    batch: list = []
+    for task in plan.tasks:
+        if stored and task.key in stored:
+            continue
+        batch.append(task)
+        if len(batch) >= size():
+            yield run_batch, (tuple(batch),), len(batch), f"batch-{batch[0].key}"
+            batch = []
+    if batch:
+        yield run_batch, (tuple(batch),), len(batch), f"batch-{batch[0].key}"
+
+
+class _Cluster:
+    """What the client knows of the cluster's workers: which can run (they hold the plugin's
+    resource), which refused (their events) and since when none can run."""
+
+    def __init__(self, client: Client, plugin: str, on_warning):
+        self.client, self.plugin, self.warn = client, plugin, on_warning or (lambda _text: None)
+        self.refused: dict[str, str] = {}
+        self.ready: list[str] = []
+        self.workers: list[str] = []
+        self._events = 0
+        self._none_since: float | None = None
+        self._waiting_told = False
+
+    def look(self) -> None:
+        """Update from the scheduler; raise a SweepError when no worker can run the study."""
+        events = self.client.get_events(REFUSAL_TOPIC)
+        for _, msg in events[self._events :]:
+            if msg["worker"] not in self.refused:
+                self.refused[msg["worker"]] = msg["error"]
+                self.warn(
+                    f"worker {msg['worker']} cannot run the study ({msg['error']}): it takes no "
+                    "task, the others run them"
+                )
+        self._events = len(events)
+        info = self.client.scheduler_info(n_workers=-1)["workers"]
+        self.workers = list(info)
+        self.ready = [a for a, w in info.items() if self.plugin in (w.get("resources") or {})]
+        if self.ready:
+            self._none_since = None
+            return
+        if not self.workers:
+            if not self._waiting_told:
+                self.warn("no Dask worker is connected: waiting for workers")
+                self._waiting_told = True
+            return
+        now = time.monotonic()
+        self._none_since = self._none_since or now
+        if all(w in self.refused for w in self.workers) or (
+            now - self._none_since > NO_WORKER_GRACE_SECONDS
+        ):
+            why = "; ".join(f"worker {w}: {e}" for w, e in self.refused.items()) or (
+                f"no worker set the study up within {NO_WORKER_GRACE_SECONDS:g} s"
             )
-            futures.append(previous)
-    return futures, skipped
+            raise SweepError(
+                f"no Dask worker can run the study ({why}): give every worker the same hierbal, "
+                "model files and build, and the output folder at the same path"
+            )
+
+
+def _batch_size(mean_run_s: float | None, remaining: int, workers: int) -> int:
+    """Runs per grid task: :data:`TASK_SECONDS` of runs at the mean run time measured so far
+    (one run until a run was measured), at most a share of the remaining runs that leaves every
+    worker :data:`WINDOW_PER_WORKER` tasks."""
+    if not mean_run_s:
+        return 1
+    n = int(TASK_SECONDS / max(mean_run_s, 1e-6))
+    share = remaining // (WINDOW_PER_WORKER * max(workers, 1))
+    return max(1, min(n, MAX_BATCH, share))
 
 
 def run_plan(
@@ -260,38 +492,102 @@ def run_plan(
     stored: dict[str, bool],
     build_dir=None,
     on_progress=None,
-    on_row=None,
+    on_task=None,
+    on_warning=None,
+    batch: int | None = None,
 ) -> SweepRun:
     """Run the plan's runs that are not ``stored`` (:func:`prepare_output`) on ``client``'s
-    cluster, writing each row into ``out_dir`` as it finishes.
+    cluster; each task writes its rows into ``out_dir`` itself.
 
-    ``on_progress(done, total)`` after each run (and once at the start); ``on_row(row)`` after
-    each row is buffered. Failed tasks (an exception other than a fall, a task that killed
-    workers repeatedly) are reported in :attr:`SweepRun.failures`, not raised.
+    ``on_progress(done, total, failed)`` after each task (and once at the start);
+    ``on_task(results)`` with each finished task's (key, fell, error, wall time) per run;
+    ``on_warning(text)`` for a worker that refused the study or a cluster without workers.
+    ``batch``: runs per grid task (default: sized from the measured run time). Failed tasks (an
+    exception other than a fall, a task that killed workers repeatedly) are reported in
+    :attr:`SweepRun.failures`, not raised; a cluster where no worker can run the study raises.
     """
-    plugin = register_runner(client, plan.study.model, build_dir, model_hash)
-    _start_output(Path(out_dir), plan, model_hash)
-    writer = ResultsWriter(out_dir, set(stored))
-    run = SweepRun(total=plan.total, workers=len(client.scheduler_info(n_workers=-1)["workers"]))
-    t0 = time.perf_counter()
-    futures, run.skipped = _submit(client, plugin.name, plan, stored)
-    if on_progress:
-        on_progress(run.skipped, run.total)
+    out_dir = Path(out_dir).resolve()
+    _start_output(out_dir, plan, model_hash)
+    plugin = register_runner(client, plan.study.model, build_dir, model_hash, out_dir / RESULTS)
+    cluster = _Cluster(client, plugin.name, on_warning)
+    run = SweepRun(total=plan.total, skipped=len(stored))
     try:
-        for fut in as_completed(futures):
-            if fut.status != "finished":
-                run.failures.append(f"{fut.key}: {fut.exception()!r}")
-                continue
-            res = fut.result()
-            row = res[0] if isinstance(res, tuple) else res
-            if writer.add(row) and on_row:
-                on_row(row)
-            fut.release()
-            run.done += 1
-            if on_progress:
-                on_progress(run.skipped + run.done, run.total)
+        ready, refused = worker_states(client, plugin.name)
+        for w, why in refused.items():
+            if w not in cluster.refused:
+                cluster.refused[w] = why
+                cluster.warn(f"worker {w} cannot run the study ({why}): it takes no task")
+        cluster.look()
+    except SweepError:
+        client.unregister_worker_plugin(plugin.name)
+        raise
+    t0 = time.perf_counter()
+    submitted = run.skipped
+    run_times: list[float] = []
+
+    def size() -> int:
+        if batch:
+            return batch
+        mean = sum(run_times) / len(run_times) if run_times else None
+        return _batch_size(mean, run.total - submitted, len(cluster.ready))
+
+    units = _units(plan, stored, size)
+    in_flight: dict = {}
+
+    def top_up() -> None:
+        nonlocal submitted
+        while len(in_flight) < WINDOW_PER_WORKER * max(1, len(cluster.ready)):
+            unit = next(units, None)
+            if unit is None:
+                return
+            fn, args, runs, key = unit
+            fut = client.submit(
+                fn,
+                plugin.name,
+                str(out_dir),
+                *args,
+                key=key,
+                pure=False,
+                resources={plugin.name: 1},
+            )
+            in_flight[fut] = runs
+            submitted += runs
+            run.tasks += 1
+
+    if on_progress:
+        on_progress(run.skipped, run.total, 0)
+    last_look = time.monotonic()
+    try:
+        top_up()
+        while in_flight:
+            try:
+                finished = wait(
+                    list(in_flight), timeout=POLL_SECONDS, return_when="FIRST_COMPLETED"
+                ).done
+            except TimeoutError:
+                finished = set()
+            for fut in finished:
+                runs = in_flight.pop(fut)
+                if fut.status != "finished":
+                    run.failures.append(f"{fut.key}: {fut.exception()!r}")
+                    run.failed_runs += runs
+                else:
+                    results = fut.result()
+                    run.done += len(results)
+                    run_times.extend(r[3] for r in results)
+                    if on_task:
+                        on_task(results)
+                fut.release()
+                if on_progress:
+                    on_progress(run.skipped + run.done, run.total, run.failed_runs)
+            if not finished or time.monotonic() - last_look >= POLL_SECONDS:
+                cluster.look()
+                last_look = time.monotonic()
+            top_up()
     finally:
-        client.cancel([f for f in futures if not f.done()])
-        writer.flush()
+        if in_flight:
+            client.cancel(list(in_flight))
         run.wall_time_s = time.perf_counter() - t0
+        run.workers = len(cluster.ready)
+        run.refused = dict(cluster.refused)
     return run

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import io
 import math
+import os
+import shutil
 from collections import defaultdict
 from pathlib import Path
 
@@ -384,8 +386,26 @@ def write_report(
     runner=None,
 ) -> Path:
     """Write ``report.md``, ``report.json``, ``polar.png``, ``heatmap.png`` and (with a
-    ``runner``) ``worst.rrd`` into ``out_dir`` from the stored rows ``table``."""
+    ``runner``) ``worst.rrd`` into ``out_dir`` from the stored rows ``table``.
+
+    Everything is made in a hidden staging folder of ``out_dir`` first and moved into place only
+    when all of it is made, ``report.md`` last, so that a stop while the report is made (Ctrl-C,
+    a full disk) leaves the previous report or none, never figures without their report."""
     out_dir = Path(out_dir)
+    stage = out_dir / f".report-{os.getpid()}"
+    shutil.rmtree(stage, ignore_errors=True)
+    stage.mkdir()
+    try:
+        made = _make_report(stage, plan, table, run_info, bound, runner)
+        for name in sorted(made, key=lambda n: n == "report.md"):
+            os.replace(stage / name, out_dir / name)
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+    return out_dir / "report.md"
+
+
+def _make_report(out_dir: Path, plan, table, run_info, bound, runner) -> list[str]:
+    """The report's files, written into ``out_dir``; returns their names."""
     cols = as_columns(table)
     limits = _limit_rows(plan, chain_limits(plan, cols), bound) if plan.chains else []
     figures = [
@@ -398,6 +418,7 @@ def write_report(
     ]
     worst = worst_row(plan, cols)
     info = dict(run_info)
+    rrd = []
     if worst is not None:
         task = task_of_row(cols, worst)
         info["worst"] = {
@@ -408,9 +429,9 @@ def write_report(
             "fall_reason": cols["fall_reason"][worst],
         }
         if runner is not None:
-            info["worst"]["rrd"] = (
-                _write_worst_rrd(out_dir / "worst.rrd", runner, task) or "worst.rrd"
-            )
+            why = _write_worst_rrd(out_dir / "worst.rrd", runner, task)
+            info["worst"]["rrd"] = why or "worst.rrd"
+            rrd = [] if why else ["worst.rrd"]
     text = _markdown(plan, cols, limits, bound, info, figures)
     if worst is not None:
         w = info["worst"]
@@ -426,7 +447,7 @@ def write_report(
         )
     write_json(out_dir / "report.json", {"study": plan.study.as_dict(), **info, "limits": limits})
     atomic_write_bytes(out_dir / "report.md", text.encode())
-    return out_dir / "report.md"
+    return [*figures, *rrd, "report.json", "report.md"]
 
 
 def _write_worst_rrd(path: Path, runner, task: Task) -> str:

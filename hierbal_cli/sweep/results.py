@@ -23,6 +23,7 @@ from __future__ import annotations
 import io
 import math
 import os
+import socket
 import time
 import uuid
 from pathlib import Path
@@ -85,8 +86,46 @@ def _schema() -> pa.Schema:
 SCHEMA = _schema()
 
 
+def _table(rows: list[dict]) -> pa.Table:
+    rows = [dict(r, finished_at=int(r["finished_at"] * 1000)) for r in rows]
+    return pa.Table.from_pylist(rows, schema=SCHEMA)
+
+
+def write_part(out_dir, rows: list[dict]) -> Path | None:
+    """Write ``rows`` as one new part file of ``DIR/results`` (``out_dir`` is ``DIR`` or
+    ``DIR/results``), atomically; None when there are no rows. A write that fails (a full
+    disk) names the file and keeps the parts written before."""
+    if not rows:
+        return None
+    d = Path(out_dir)
+    d = d if d.name == RESULTS else d / RESULTS
+    buf = io.BytesIO()
+    pq.write_table(_table(rows), buf, compression="zstd")
+    path = d / f"part-{uuid.uuid4().hex[:16]}.parquet"
+    try:
+        atomic_write_bytes(path, buf.getvalue())
+    except OSError as exc:
+        raise SweepError(
+            f"cannot write {path} ({exc.strerror or exc}): the {len(rows)} rows of this task are "
+            f"lost, every part written before in {d} is kept; free space and run again with "
+            "--resume"
+        ) from None
+    return path
+
+
+def check_writable(results_dir: Path) -> None:
+    """Refuse (SweepError) a results folder that this process cannot write into."""
+    if not results_dir.is_dir() or not os.access(results_dir, os.W_OK | os.X_OK):
+        raise SweepError(
+            f"cannot write into {results_dir} from {socket.gethostname()}: mount the output "
+            "folder at the same path on every worker"
+        )
+
+
 class ResultsWriter:
-    """Appends rows to ``DIR/results`` in atomic part files, once per key.
+    """Appends rows to ``DIR/results`` in atomic part files, once per key (for a process that
+    makes runs and stores them itself; a sweep's workers write one part per task with
+    :func:`write_part`).
 
     ``done``: the keys already stored (from :func:`stored_keys`); ``batch``/``interval``: a part
     is written when this many rows are buffered or this many seconds passed since the last one.
@@ -101,7 +140,6 @@ class ResultsWriter:
         self.batch, self.interval = int(batch), float(interval)
         self._rows: list[dict] = []
         self._last = time.monotonic()
-        self._parts = len(list(self.dir.glob("part-*.parquet")))
         self.written = 0
 
     def add(self, row: dict) -> bool:
@@ -119,28 +157,44 @@ class ResultsWriter:
         self._last = time.monotonic()
         if not self._rows:
             return
-        rows = [dict(r, finished_at=int(r["finished_at"] * 1000)) for r in self._rows]
-        table = pa.Table.from_pylist(rows, schema=SCHEMA)
-        buf = io.BytesIO()
-        pq.write_table(table, buf, compression="zstd")
-        name = f"part-{self._parts:05d}-{uuid.uuid4().hex[:8]}.parquet"
-        atomic_write_bytes(self.dir / name, buf.getvalue())
-        self._parts += 1
+        write_part(self.dir, self._rows)
         self.written += len(self._rows)
         self._rows.clear()
 
 
 def read_results(out_dir: Path) -> pa.Table:
-    """Every stored row of ``DIR/results`` (an empty table with :data:`SCHEMA` if none)."""
+    """Every stored run of ``DIR/results``, one row per key (a task that Dask ran twice, or a
+    part copied in twice, wrote some rows twice: the first one is kept); an empty table with
+    :data:`SCHEMA` if none. A part file whose columns are not :data:`SCHEMA` (another version's,
+    another program's) is refused, naming it."""
     d = Path(out_dir) / RESULTS
-    if not d.is_dir() or not any(d.glob("part-*.parquet")):
+    parts = sorted(d.glob("part-*.parquet")) if d.is_dir() else []
+    if not parts:
         return SCHEMA.empty_table()
+    for part in parts:
+        try:
+            schema = pq.read_schema(part)
+        except (pa.ArrowInvalid, OSError) as exc:
+            raise SweepError(
+                f"cannot read the results part {part} ({exc}): remove the damaged part file"
+            ) from None
+        if not schema.remove_metadata().equals(SCHEMA):
+            raise SweepError(
+                f"{part} is not a part of this hierbal's results (its columns differ): move it "
+                "out of the folder"
+            )
     try:
-        return pads.dataset(str(d), format="parquet", schema=SCHEMA).to_table()
+        table = pads.dataset([str(p) for p in parts], format="parquet", schema=SCHEMA).to_table()
     except (pa.ArrowInvalid, OSError) as exc:
         raise SweepError(
             f"cannot read the results in {d} ({exc}): remove the damaged part file"
         ) from None
+    _, first = np.unique(
+        np.asarray(table.column("key").to_pylist(), dtype=object), return_index=True
+    )
+    if len(first) == table.num_rows:
+        return table
+    return table.take(pa.array(np.sort(first)))
 
 
 def stored_keys(out_dir: Path) -> set[str]:

@@ -78,7 +78,7 @@ def test_killed_worker_loses_no_row_and_duplicates_none(tmp_path, robot, client2
     stored = prepare_output(tmp_path, plan, h, resume=False)
     killed = {}
 
-    def kill_busiest(row):
+    def kill_busiest(results):
         if killed:
             return
         busy = {w: len(ts) for w, ts in client2.processing().items()}
@@ -87,11 +87,12 @@ def test_killed_worker_loses_no_row_and_duplicates_none(tmp_path, robot, client2
         killed.update(address=victim, pid=pid, in_flight=busy[victim])
         os.kill(pid, signal.SIGKILL)
 
-    run = run_plan(plan, tmp_path, client2, h, stored, on_row=kill_busiest)
+    run = run_plan(plan, tmp_path, client2, h, stored, on_task=kill_busiest)
     assert killed and killed["in_flight"] > 0, killed
     assert run.failures == [] and run.done == plan.total == 24
+    assert run.tasks == 8  # one Dask task per chain
     counts, fell = _rows(tmp_path)
-    assert max(counts.values()) == 1, "a row was written twice"
+    assert max(counts.values()) == 1, "a row was read twice"
     assert set(counts) == _expected_keys(plan, fell), "a row is missing"
     with pytest.raises(ProcessLookupError):
         os.kill(killed["pid"], 0)
@@ -107,9 +108,9 @@ def test_resume_after_an_interrupted_run(tmp_path, robot, client2):
     h = robot.content_hash()
     seen = []
 
-    def stop_after_seven(row):
-        seen.append(row["key"])
-        if len(seen) == 7:
+    def stop_after_three_chains(results):
+        seen.extend(k for k, *_ in results)
+        if len(seen) == 9:
             raise _Stop
 
     with pytest.raises(_Stop):
@@ -119,10 +120,12 @@ def test_resume_after_an_interrupted_run(tmp_path, robot, client2):
             client2,
             h,
             prepare_output(tmp_path, plan, h, resume=False),
-            on_row=stop_after_seven,
+            on_task=stop_after_three_chains,
         )
     counts, _ = _rows(tmp_path)
-    assert sorted(counts) == sorted(seen) and len(seen) == 7  # what finished is stored, whole
+    # what finished is stored, whole (a task still running when the client stopped may have
+    # finished and written its rows too)
+    assert set(seen) <= set(counts) and len(seen) == 9 and len(counts) % 3 == 0
     with pytest.raises(SweepError, match="pass --resume"):
         prepare_output(tmp_path, plan, h, resume=False)
     other = build_plan(parse_study({**CHAINS, "study": {"duration": 0.5}}), robot)
@@ -130,9 +133,10 @@ def test_resume_after_an_interrupted_run(tmp_path, robot, client2):
         prepare_output(tmp_path, other, h, resume=True)
 
     stored = prepare_output(tmp_path, plan, h, resume=True)
-    assert set(stored) == set(seen)
+    assert set(stored) == set(counts)
     run = run_plan(plan, tmp_path, client2, h, stored)
-    assert run.skipped == 7 and run.done == plan.total - 7 and not run.failures
+    assert run.skipped == len(counts) and run.done == plan.total - len(counts)
+    assert not run.failures
     counts, fell = _rows(tmp_path)
     assert max(counts.values()) == 1 and set(counts) == _expected_keys(plan, fell)
 
@@ -161,7 +165,9 @@ def test_sweep_command_end_to_end_and_resume(tmp_path):
         cli, ["sweep", str(study), "--out", str(out), "--workers", "1", "--resume"]
     )
     assert res.exit_code == 0, res.output
-    assert "8 runs (8 stored)" in res.output and "dashboard http" in res.output
+    # nothing left to run: no cluster is started, the report is made from the stored rows
+    assert "8 runs, all stored" in res.output and "nothing left to run" in res.output
+    assert "dashboard" not in res.output
     assert read_results(out).num_rows == 8
     assert json.loads((out / "report.json").read_text())["runs_done"] == 0
     (out / "study.json").unlink()  # results whose study cannot be told are not continued
@@ -227,7 +233,7 @@ def scheduler_and_worker(tmp_path):
         )
         time.sleep(0.2)
         address = json.loads(sched_file.read_text())["address"]
-        yield address
+        yield address, sched_file
     finally:
         for p in reversed(procs):
             p.send_signal(signal.SIGTERM)
@@ -244,7 +250,7 @@ def test_sweep_on_a_separate_scheduler_and_worker(tmp_path, scheduler_and_worker
 
     from hierbal_cli.cli.main import cli
 
-    address = scheduler_and_worker
+    address, sched_file = scheduler_and_worker
     assert address.startswith("tcp://127.0.0.1:")
     with Client(address, timeout="30s") as c:
         c.wait_for_workers(1, timeout=60)
@@ -274,6 +280,28 @@ def test_sweep_on_a_separate_scheduler_and_worker(tmp_path, scheduler_and_worker
         ],
     )
     assert res.exit_code == 2 and "give one of the two" in res.output
+    # the same cluster named by the file its scheduler wrote (as on SLURM with a shared home)
+    res = CliRunner().invoke(
+        cli,
+        [
+            "-q",
+            "sweep",
+            str(study),
+            "--out",
+            str(tmp_path / "o3"),
+            "--scheduler-file",
+            str(sched_file),
+        ],
+    )
+    assert res.exit_code == 0, res.output
+    assert read_results(tmp_path / "o3").num_rows == 3
+    bad = tmp_path / "bad.json"
+    bad.write_text("{}")
+    res = CliRunner().invoke(
+        cli, ["sweep", str(study), "--out", str(tmp_path / "o4"), "--scheduler-file", str(bad)]
+    )
+    assert res.exit_code == 2 and "names no scheduler address" in res.output
+    assert not (tmp_path / "o4").exists()
 
 
 def test_worker_with_another_model_hash_refused(tmp_path, robot, client2):
@@ -288,3 +316,168 @@ def test_worker_with_another_model_hash_refused(tmp_path, robot, client2):
         name.startswith("hierbal-sweep-000000")
         for name in client2.run(lambda dask_worker: list(dask_worker.plugins)).popitem()[1]
     )
+
+
+LATE = {
+    "study": {"name": "late", "duration": 0.3},
+    "axes": {
+        "hierarchy": ["int-over-com", "hro"],
+        "push": {"magnitude": [0, 20, 40, 60], "onset": 0.1},
+        "mass_scale": [0.9, 1.1],
+    },
+}
+
+
+def test_late_worker_without_the_build_takes_no_task(tmp_path, robot):
+    """A worker that joins mid-sweep without the build (its $HIERBAL_BUILD_DIR is empty) takes no
+    task: the client names it and why, and the worker that can run makes every run."""
+    from hierbal_cli.sweep.execute import REFUSAL_TOPIC
+
+    plan = build_plan(parse_study(LATE), robot)
+    h = robot.content_hash()
+    late, warnings = {}, []
+    with open_client(workers=1) as client:
+        client.wait_for_workers(1, timeout=60)
+        good = next(iter(client.scheduler_info(n_workers=-1)["workers"]))
+
+        def start_late_worker(results):
+            if late:
+                return
+            env = {**os.environ, "HIERBAL_BUILD_DIR": str(tmp_path / "no-build")}
+            late["proc"] = subprocess.Popen(
+                _dask(
+                    "worker",
+                    client.scheduler.address,
+                    "--nthreads",
+                    "1",
+                    "--host",
+                    "127.0.0.1",
+                    "--no-dashboard",
+                ),
+                env=env,
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+            )
+            deadline = time.monotonic() + 120
+            while not client.get_events(REFUSAL_TOPIC) and time.monotonic() < deadline:
+                time.sleep(0.2)
+
+        try:
+            stored = prepare_output(tmp_path, plan, h, resume=False)
+            run = run_plan(
+                plan,
+                tmp_path,
+                client,
+                h,
+                stored,
+                on_task=start_late_worker,
+                on_warning=warnings.append,
+                batch=1,
+            )
+            joined = set(client.scheduler_info(n_workers=-1)["workers"]) - {good}
+        finally:
+            late["proc"].terminate()
+            late["proc"].wait(timeout=30)
+    assert run.failures == [] and run.done == plan.total == 16
+    (bad,) = run.refused
+    assert bad in joined and "not built" in run.refused[bad] and "no-build" in run.refused[bad]
+    assert any(bad in w and "not built" in w and "takes no task" in w for w in warnings), warnings
+    t = read_results(tmp_path)
+    assert t.num_rows == 16 and len(set(t.column("worker").to_pylist())) == 1
+
+
+def test_study_at_the_size_cap_starts_at_once_with_bounded_memory(tmp_path, robot, client2):
+    """A million random runs: the plan is lazy and the client keeps a window of tasks in flight,
+    so the first task finishes while a handful of tasks were ever submitted, and the client's
+    memory stays far from what a million task objects would take."""
+    import psutil
+
+    from hierbal_cli.sweep.execute import WINDOW_PER_WORKER
+
+    proc = psutil.Process()
+    rss0 = proc.memory_info().rss
+    t0 = time.monotonic()
+    raw = {
+        "study": {"name": "cap", "duration": 0.05, "samples": 1_000_000},
+        "axes": {"mass_scale": {"uniform": [0.9, 1.1]}},
+    }
+    plan = build_plan(parse_study(raw), robot)
+    assert plan.total == len(plan.tasks) == 1_000_000
+    h = robot.content_hash()
+    seen = {}
+
+    def first_task(results):
+        seen["scheduler_tasks"] = client2.run_on_scheduler(
+            lambda dask_scheduler: len(dask_scheduler.tasks)
+        )
+        seen["rss"] = proc.memory_info().rss
+        seen["first_s"] = time.monotonic() - t0
+        raise _Stop
+
+    with pytest.raises(_Stop):
+        run_plan(
+            plan, tmp_path, client2, h, prepare_output(tmp_path, plan, h, False), on_task=first_task
+        )
+    assert seen["scheduler_tasks"] <= WINDOW_PER_WORKER * 2 + 1
+    assert seen["rss"] - rss0 < 300e6, (seen["rss"] - rss0) / 1e6
+    print(f"first task of the capped study done {seen['first_s']:.1f} s after its parse")
+    assert 1 <= read_results(tmp_path).num_rows <= 2 * WINDOW_PER_WORKER
+
+
+def test_reader_keeps_one_row_per_key_and_refuses_foreign_parts(tmp_path, robot, client2):
+    import shutil
+
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    plan = build_plan(parse_study(GRID), robot)
+    h = robot.content_hash()
+    run_plan(plan, tmp_path, client2, h, prepare_output(tmp_path, plan, h, False))
+    parts = sorted((tmp_path / "results").glob("part-*.parquet"))
+    assert read_results(tmp_path).num_rows == 8
+    shutil.copyfile(parts[0], tmp_path / "results" / "part-copy.parquet")  # a part copied twice
+    t = read_results(tmp_path)
+    assert t.num_rows == 8 and len(set(t.column("key").to_pylist())) == 8
+    pq.write_table(pa.table({"key": ["x"]}), tmp_path / "results" / "part-foreign.parquet")
+    with pytest.raises(SweepError, match="part-foreign.parquet is not a part of this hierbal"):
+        read_results(tmp_path)
+
+
+def test_two_sweeps_into_one_folder_refused(tmp_path):
+    """While a sweep holds its --out folder, a second one (the same study or another) is refused
+    with one line, before it reads or writes anything there."""
+    from hierbal_cli.cli.main import cli
+    from hierbal_cli.sweep import output_lock
+
+    study = tmp_path / "grid.toml"
+    study.write_text(
+        "[study]\nduration = 0.3\n[axes]\npush.magnitude = [0, 40]\npush.onset = 0.1\n"
+    )
+    out = tmp_path / "out"
+    with output_lock(out):
+        for extra in ([], ["--resume"]):
+            res = CliRunner().invoke(cli, ["sweep", str(study), "--out", str(out), *extra])
+            assert res.exit_code == 2, res.output
+            lines = [line for line in res.output.splitlines() if line.strip()]
+            assert len(lines) == 1 and "is in use by another sweep" in lines[0], res.output
+            assert f"pid {os.getpid()}" in lines[0]
+        assert sorted(p.name for p in out.iterdir()) == [".sweep.lock"]
+    res = CliRunner().invoke(cli, ["-q", "sweep", str(study), "--out", str(out), "--workers", "1"])
+    assert res.exit_code == 0, res.output  # the lock is released with its holder
+    assert read_results(out).num_rows == 2
+
+
+def test_progress_lines_without_a_terminal(capsys):
+    """Standard error not a terminal (a batch log): a line per interval and one at the end, with
+    done/total, the failed runs and the ETA."""
+    from hierbal_cli.cli.sweep import _progress
+
+    with _progress("sweep grid", quiet=False, interval=0.0) as progress:
+        progress(2, 10, 0)
+        progress(6, 10, 1)
+    lines = capsys.readouterr().err.splitlines()
+    assert lines[0].startswith("sweep grid: 2/10 runs, 0 failed")
+    assert lines[1].startswith("sweep grid: 6/10 runs, 1 failed") and "ETA" in lines[1]
+    assert len(lines) == 3 and lines[2].startswith("sweep grid: 6/10 runs, 1 failed")  # at the end
+    with _progress("sweep grid", quiet=True) as progress:
+        assert progress is None
