@@ -157,11 +157,17 @@ def _sweep(ctx, plan, json_t, model, build_dir, n, duration, repeats) -> None:
         f"{r['tasks']} runs of {r['duration_s']:g} s, medians of {r['repeats']} (load average "
         f"{', '.join(f'{x:.2f}' for x in r['load_average_1min'])}, {r['cpus']} CPUs)"
     )
-    echo(f"{'way':8s} {'median s':>9s} {'tasks/s':>8s} {'CPU s':>7s}   wall times s")
+    echo(
+        f"{'way':10s} {'median s':>9s} {'runs/s':>8s} {'tasks':>6s} {'tasks/s':>8s} "
+        f"{'gap ms/run':>10s} {'CPU s':>7s}   wall times s"
+    )
     for way, t in r["median_s"].items():
+        n = r["dask_tasks"].get(way, 0)
+        gap = r["dask_gap_per_run_ms"].get(way)
         echo(
-            f"{way:8s} {t:9.2f} {r['tasks_per_s'][way]:8.2f} {r['median_cpu_s'][way]:7.2f}   "
-            + " ".join(f"{x:.2f}" for x in r["times_s"][way])
+            f"{way:10s} {t:9.2f} {r['tasks_per_s'][way]:8.2f} {n or '-':>6} "
+            f"{(n / t if n else 0):8.2f} {('-' if gap is None else f'{gap:.2f}'):>10s} "
+            f"{r['median_cpu_s'][way]:7.2f}   " + " ".join(f"{x:.2f}" for x in r["times_s"][way])
         )
     echo(
         f"speed-up 1 -> 2 workers {r['speedup_1_to_2']:.2f}x; overhead of 1 worker against the plain "
@@ -169,6 +175,11 @@ def _sweep(ctx, plan, json_t, model, build_dir, n, duration, repeats) -> None:
         f"{r['run_wall_ms']:.0f} ms), {r['cpu_overhead_per_task_ms']:.1f} ms CPU "
         f"({r['cpu_overhead_pct']:.1f} %), of which Dask's own gap between runs "
         f"{r['dask_gap_per_task_ms']:.1f} ms; no-op tasks through 2 workers: {r['noop_tasks_per_s']:.0f}/s"
+    )
+    feeds = r["workers_one_scheduler_feeds"]
+    echo(
+        "workers one scheduler keeps busy at these runs (no-op rate x seconds of runs per task): "
+        + ", ".join(f"{w} {x:.0f}" for w, x in feeds.items())
     )
     with plan.staged() as stage:
         if json_t:

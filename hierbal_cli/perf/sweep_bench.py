@@ -7,7 +7,9 @@ length) are made three ways, ``repeats`` times in turn:
 - ``plain``: a :class:`~hierbal_cli.sweep.TaskRunner` in this process, one run after the other,
   nothing written;
 - ``dask-1`` and ``dask-2``: :func:`~hierbal_cli.sweep.run_plan` on a ``LocalCluster`` of 1 and 2
-  worker processes, rows written to a Parquet dataset as in a real sweep.
+  worker processes, rows written to a Parquet dataset by the workers as in a real sweep, the
+  runs batched into Dask tasks as a sweep sizes them;
+- ``dask-1/run`` and ``dask-2/run``: the same with one Dask task per run.
 
 The clusters are started and their workers warmed (model and library loaded, one run each)
 before the clock starts, so the times are those of the runs, their scheduling, transfer and
@@ -26,6 +28,7 @@ import resource
 import statistics
 import tempfile
 import time
+from pathlib import Path
 
 from ..sweep import (
     TaskRunner,
@@ -37,15 +40,18 @@ from ..sweep import (
     run_plan,
 )
 from ..sweep.execute import register_runner
+from ..sweep.results import RESULTS
 
 
 def bench_study(n: int, duration: float) -> dict:
-    """The benchmark's study as a parsed TOML: ``n`` runs of ``duration`` s (n a multiple of 3)."""
-    per = max(1, n // 3)
+    """The benchmark's study as a parsed TOML: exactly ``n`` runs of ``duration`` s (the three
+    hierarchies in turn when ``n`` is a multiple of 3, else Int-over-CoM alone)."""
+    hierarchies = ["int-over-com", "com-over-int", "hro"] if n % 3 == 0 else ["int-over-com"]
+    per = n // len(hierarchies)
     return {
         "study": {"name": "bench", "duration": duration},
         "axes": {
-            "hierarchy": ["int-over-com", "com-over-int", "hro"],
+            "hierarchy": hierarchies,
             "push": {
                 "magnitude": 60.0,
                 "onset": min(0.5, duration / 2),
@@ -91,18 +97,23 @@ def _time_plain(runner: TaskRunner, tasks) -> tuple[float, float]:
     return time.perf_counter() - t0, _cpu_seconds() - c0
 
 
-def _time_dask(plan, runner: TaskRunner, workers: int, build_dir) -> tuple[float, float, float]:
-    """(wall, CPU, runs) seconds of the sweep on a warmed ``LocalCluster``: CPU of this process
-    (client, scheduler, nannies) and of the worker processes; runs: the sum of the runs' own wall
-    times on the workers (what the rows say), so that wall − runs / workers is Dask's share."""
+def _time_dask(
+    plan, runner: TaskRunner, workers: int, build_dir, batch: int | None
+) -> tuple[float, float, float, int]:
+    """(wall, CPU, runs, tasks) of the sweep on a warmed ``LocalCluster``: CPU [s] of this
+    process (client, scheduler, nannies) and of the worker processes; runs: the sum of the runs'
+    own wall times on the workers (what the rows say), so that wall − runs / workers is Dask's
+    share; tasks: the Dask tasks the runs took (``batch`` runs each, None: as a sweep sizes them)."""
     with open_client(workers=workers) as client, tempfile.TemporaryDirectory() as tmp:
         client.wait_for_workers(workers, timeout=120)
-        plugin = register_runner(client, plan.study.model, build_dir, runner.model_hash)
+        results = Path(tmp).resolve() / RESULTS
+        results.mkdir()
+        plugin = register_runner(client, plan.study.model, build_dir, runner.model_hash, results)
         client.run(_warm, plugin.name, plan.tasks[0])
         stored = prepare_output(tmp, plan, runner.model_hash, resume=False)
         w0, c0 = client.run(_cpu_seconds), _cpu_seconds()
         t0 = time.perf_counter()
-        run = run_plan(plan, tmp, client, runner.model_hash, stored, build_dir)
+        run = run_plan(plan, tmp, client, runner.model_hash, stored, build_dir, batch=batch)
         elapsed = time.perf_counter() - t0
         cpu = (
             _cpu_seconds()
@@ -112,7 +123,17 @@ def _time_dask(plan, runner: TaskRunner, workers: int, build_dir) -> tuple[float
         runs = float(sum(read_results(tmp).column("wall_time_s").to_pylist()))
     if run.failures or run.done != plan.total:
         raise RuntimeError(f"the benchmark sweep did not finish: {run.failures[:1]}")
-    return elapsed, cpu, runs
+    return elapsed, cpu, runs, run.tasks
+
+
+#: The ways of running the benchmark's runs: (name, workers, runs per task; None: batched).
+WAYS = (
+    ("plain", 0, None),
+    ("dask-1", 1, None),
+    ("dask-1/run", 1, 1),
+    ("dask-2", 2, None),
+    ("dask-2/run", 2, 1),
+)
 
 
 def bench_sweep(
@@ -129,21 +150,21 @@ def bench_sweep(
         parse_study(bench_study(n, duration)), (runner := TaskRunner(model, build_dir)).robot
     )
     runner.run(plan.tasks[0])
-    times: dict[str, list[float]] = {"plain": [], "dask-1": [], "dask-2": []}
+    times: dict[str, list[float]] = {w: [] for w, _, _ in WAYS}
     cpu: dict[str, list[float]] = {k: [] for k in times}
-    gaps: list[float] = []
+    gaps: dict[str, list[float]] = {k: [] for k in times if k != "plain"}
+    tasks: dict[str, int] = {"plain": 0}
     loads = []
     for r in range(repeats):
         loads.append(os.getloadavg()[0])
-        for way in times:
+        for way, workers, batch in WAYS:
             if progress:
                 progress(f"repeat {r + 1}/{repeats}: {way}")
             if way == "plain":
                 wall, c = _time_plain(runner, plan.tasks)
             else:
-                wall, c, runs = _time_dask(plan, runner, int(way[-1]), build_dir)
-                if way == "dask-1":
-                    gaps.append((wall - runs) / len(plan.tasks))
+                wall, c, runs, tasks[way] = _time_dask(plan, runner, workers, build_dir, batch)
+                gaps[way].append((wall - runs / workers) / len(plan.tasks))
             times[way].append(wall)
             cpu[way].append(c)
     med = {k: statistics.median(v) for k, v in times.items()}
@@ -164,7 +185,14 @@ def bench_sweep(
         "overhead_pct": 100.0 * (med["dask-1"] / med["plain"] - 1.0),
         "cpu_overhead_per_task_ms": 1e3 * (med_cpu["dask-1"] - med_cpu["plain"]) / N,
         "cpu_overhead_pct": 100.0 * (med_cpu["dask-1"] / med_cpu["plain"] - 1.0),
-        "dask_gap_per_task_ms": 1e3 * statistics.median(gaps),
+        "dask_gap_per_task_ms": 1e3 * statistics.median(gaps["dask-1"]),
+        "dask_gap_per_run_ms": {k: 1e3 * statistics.median(v) for k, v in gaps.items()},
+        "dask_tasks": tasks,
+        "dask_tasks_per_s": {k: n / med[k] for k, n in tasks.items() if n},
+        # workers one scheduler can keep busy: its no-op task rate times a task's seconds of runs
+        "workers_one_scheduler_feeds": {
+            k: rate * (N / n) * (med["plain"] / N) for k, n in tasks.items() if n
+        },
         "run_wall_ms": 1e3 * med["plain"] / N,
         "load_average_1min": loads,
         "cpus": os.cpu_count(),
