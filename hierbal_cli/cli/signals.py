@@ -55,6 +55,11 @@ def interrupted_message(signum: int) -> str:
     done = outputs_written()
     if COMMAND[-1:] == ["codegen"]:
         what = "the generated sources or the build may be incomplete: the next `hierbal codegen` repairs them"
+    elif COMMAND[-1:] == ["sweep"]:
+        what = (
+            "the runs finished so far are kept in the --out folder's results; run the same "
+            "command with --resume to make the rest"
+        )
     else:
         what = "the outputs were written before it" if done else "no output was written"
     return f"Error: interrupted by {signal.Signals(signum).name}: {what}"

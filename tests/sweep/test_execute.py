@@ -481,3 +481,39 @@ def test_progress_lines_without_a_terminal(capsys):
     assert len(lines) == 3 and lines[2].startswith("sweep grid: 6/10 runs, 1 failed")  # at the end
     with _progress("sweep grid", quiet=True) as progress:
         assert progress is None
+
+
+def test_ctrl_c_is_one_error_line_and_keeps_the_parts(tmp_path):
+    """SIGINT to the whole process group (what a terminal's Ctrl-C does, workers included): one
+    ``Error:`` line, no worker traceback, the parts written so far kept for --resume."""
+    study = tmp_path / "long.toml"
+    study.write_text(
+        '[study]\nduration = 1.0\n[axes]\nhierarchy = ["int-over-com", "hro"]\n'
+        "push.magnitude = [0, 20, 40, 60, 80, 100]\npush.onset = 0.1\nmass_scale = [0.9, 1.1]\n"
+    )
+    out = tmp_path / "out"
+    p = subprocess.Popen(
+        [sys.executable, "-m", "hierbal_cli.cli.entry", "sweep", str(study), "--out", str(out)]
+        + ["--workers", "2"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    try:
+        deadline = time.monotonic() + 180
+        while time.monotonic() < deadline and not list(out.glob("results/part-*.parquet")):
+            time.sleep(0.2)
+        os.killpg(p.pid, signal.SIGINT)
+        _, err = p.communicate(timeout=120)
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait()
+    assert p.returncode == 128 + signal.SIGINT, err
+    errors = [line for line in err.splitlines() if line.startswith("Error:")]
+    assert len(errors) == 1 and "--resume" in errors[0], err
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
+    assert len(err.splitlines()) <= 6, err  # the start line, a few progress lines, the error
+    assert 1 <= read_results(out).num_rows < 24
+    assert not (out / "report.md").exists() and not (out / "heatmap.png").exists()
