@@ -80,6 +80,12 @@ class StandingBound:
         """Ns, :meth:`force` × duration (→ ``m ω d / cos φ`` for a short push)."""
         return self.force(azimuth_deg, duration, elevation_deg) * duration
 
+    def short_impulse(self, azimuth_deg: float, elevation_deg: float = 0.0) -> float:
+        """Ns, the bound of an instantaneous push, ``m ω d / cos φ`` (what one computes by
+        hand); :meth:`impulse` exceeds it by the factor ``ωT / (1 − e^{−ωT})``."""
+        d = self.distance(azimuth_deg)
+        return self.mass * self.omega * d / max(math.cos(math.radians(elevation_deg)), 1e-12)
+
 
 def standing_bound(robot) -> StandingBound:
     """The LIP bound of ``robot`` (nominal model) at its stance ``q0``."""

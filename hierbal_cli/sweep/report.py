@@ -26,6 +26,9 @@ from .results import as_columns
 from .study import AXES
 from .tasks import Plan, Task
 
+#: m, a run that survives with a CoM error above this has sagged: not standing any more.
+SAG_LIMIT = 0.1
+
 _COLORS = {"int-over-com": "tab:blue", "com-over-int": "tab:red", "hro": "tab:green"}
 
 
@@ -42,11 +45,15 @@ def chain_limits(plan: Plan, cols: dict) -> list[dict]:
     surviving end if none), ``falls`` (the smallest that fell), ``runs`` stored, and
     ``censored``: "≥" when no run fell (the limit may be higher), "≤" when none survived."""
     fell = dict(zip(cols.get("key", []), cols.get("fell", [])))
+    reason = dict(zip(cols.get("key", []), cols.get("fall_reason", [])))
     out = []
     for chain in plan.chains:
-        state, runs = chain.start(), 0
+        state, runs, why = chain.start(), 0, ""
         while state.step < chain.steps and chain.task(state).key in fell:
-            state = state.after(bool(fell[chain.task(state).key]))
+            key = chain.task(state).key
+            if fell[key]:
+                why = reason.get(key, "")  # the last fall tried is the one nearest the limit
+            state = state.after(bool(fell[key]))
             runs += 1
         censored = (
             "" if state.any_fell and state.any_survived else ("≥" if not state.any_fell else "≤")
@@ -60,6 +67,7 @@ def chain_limits(plan: Plan, cols: dict) -> list[dict]:
                 "complete": runs == chain.steps,
                 "censored": censored if runs else "",
                 "resolution": chain.resolution(),
+                "why it fell": why,
             }
         )
     return out
@@ -76,6 +84,8 @@ def _limit_rows(plan: Plan, limits: list[dict], bound: StandingBound | None) -> 
             )
             r["ratio"] = lim["limit"] / r["bound"]
             r["impulse"] = lim["limit"] * lim["push.duration"]
+            r["bound Ns"] = r["bound"] * lim["push.duration"]
+            r["m ω d Ns"] = bound.short_impulse(lim["push.azimuth"], lim["push.elevation"])
         rows.append(r)
     return rows
 
@@ -109,11 +119,16 @@ def _summary_rows(plan: Plan, cols: dict, hierarchy: str) -> list[dict]:
         idx = np.array(idx)
         fell = cols["fell"][idx].astype(bool)
         up = idx[~fell]
+        pushed = cols["push.magnitude"][idx].astype(float) > 0
+        early = fell & pushed & (cols["time_of_fall"][idx] < cols["push.onset"][idx])
+        sag = cols["com_pos_err_max"][up] > SAG_LIMIT
         out.append(
             {
                 **dict(zip(keys, combo)),
                 "runs": len(idx),
                 "survived %": 100.0 * (1 - fell.mean()),
+                "fell before the push": int(early.sum()),
+                f"survived, CoM sag > {1e3 * SAG_LIMIT:g} mm": int(sag.sum()),
                 "t fall median s": float(np.median(cols["time_of_fall"][idx][fell]))
                 if fell.any()
                 else math.nan,
@@ -159,7 +174,8 @@ def _limit_table(plan: Plan, rows: list[dict]) -> list[str]:
     axis = plan.study.bisect_axis
     cols = _group_axes(plan) + ["limit", "resolution", "runs"]
     if axis == "push.magnitude":
-        cols += ["impulse", "bound", "ratio"]
+        cols += ["impulse", "bound", "ratio", "bound Ns", "m ω d Ns"]
+    cols += ["why it fell"]
     shown = []
     for r in rows:
         r = dict(r)
@@ -173,9 +189,63 @@ def _limit_table(plan: Plan, rows: list[dict]) -> list[str]:
     if axis == "push.magnitude":
         head.append(
             "impulse = limit × push duration [Ns]; bound = the capture-point bound of standing "
-            "balance without a step [N]; ratio = limit / bound."
+            "balance without a step for a push of this duration [N] (bound Ns: × duration); "
+            "ratio = limit / bound; m ω d = the bound of an instantaneous push [Ns], what one "
+            "computes by hand"
+            + "".join(
+                f"; for {T:g} s the finite-duration bound is {100 * (x - 1):.0f} % above m ω d"
+                for T, x in sorted(
+                    {
+                        (r["push.duration"], r["bound Ns"] / r["m ω d Ns"])
+                        for r in rows
+                        if "bound Ns" in r
+                    }
+                )[:1]
+            )
+            + "."
         )
+    head.append(
+        "why it fell: the fall reason of the run nearest above the limit (a sole that slid, the "
+        "plant's fall, the contact model left)."
+    )
     return head + [""] + _table(shown, cols)
+
+
+def _compare_table(plan: Plan, rows: list[dict]) -> list[str]:
+    """The controllers side by side: the limit of each hierarchy per point of the other grid
+    axes, the best one, and whether the spread is within the bisection's resolution."""
+    hierarchies = list(plan.study.axes["hierarchy"].values)
+    if len(hierarchies) < 2 or not rows:
+        return []
+    keys = _group_axes(plan)
+    by = defaultdict(dict)
+    for r in rows:
+        by[tuple(r[k] for k in keys)][r["hierarchy"]] = r
+    res = max(r["resolution"] for r in rows)
+    table = []
+    for combo, per in sorted(
+        by.items(), key=lambda kv: tuple((isinstance(x, str), x) for x in kv[0])
+    ):
+        row = dict(zip(keys, combo))
+        lim = {h: per[h]["limit"] for h in hierarchies if h in per}
+        for h in hierarchies:
+            row[h] = f"{per[h]['censored']}{per[h]['limit']:.4g}" if h in per else "-"
+        spread = max(lim.values()) - min(lim.values()) if lim else math.nan
+        best = max(lim, key=lim.get) if lim else "-"
+        row["best"] = best if spread > res else "within resolution"
+        row["spread"] = spread
+        table.append(row)
+    axis = plan.study.bisect_axis
+    return [
+        f"## Controllers side by side: largest {axis} survived [{AXES[axis].unit}]",
+        "",
+        f"Resolution {res:.3g} {AXES[axis].unit} (the bisection's last bracket): a spread of one "
+        "resolution or less between controllers is within the resolution (no controller is "
+        "better there).",
+        "",
+        *_table(table, [*keys, *hierarchies, "spread", "best"]),
+        "",
+    ]
 
 
 def _markdown(
@@ -200,6 +270,8 @@ def _markdown(
             + f", CoM ground projection ({bound.com[0]:.3f}, {bound.com[1]:.3f}).",
             "",
         ]
+    if plan.chains:
+        lines += _compare_table(plan, limit_rows)
     for h in s.axes["hierarchy"].values:
         lines += [f"## {h}", ""]
         if plan.chains:

@@ -105,3 +105,44 @@ def test_report_of_random_axes(tmp_path, runner):
     assert text.count("| 0.9 | 6 |") == 2 and "Worst case (`worst.rrd`)" in text
     assert (tmp_path / "heatmap.png").is_file() and (tmp_path / "worst.rrd").is_file()
     assert not (tmp_path / "polar.png").exists()
+
+
+def test_both_bounds_and_the_controllers_side_by_side(runner):
+    """The finite-duration bound against the instantaneous m ω d (computed here from the LIP's
+    parameters), and the comparison table's resolution rule."""
+    import math
+
+    from hierbal_cli.sweep.report import _compare_table
+
+    b = standing_bound(runner.robot)
+    for az in (0.0, 90.0, 180.0):
+        hand = b.mass * math.sqrt(9.81 / b.height) * b.distance(az)
+        assert b.short_impulse(az) == pytest.approx(hand, rel=1e-12)
+        wT = b.omega * 0.1
+        assert b.impulse(az, 0.1) / b.short_impulse(az) == pytest.approx(wT / (1 - math.exp(-wT)))
+    assert [round(b.short_impulse(a), 1) for a in (0.0, 180.0, 90.0)] == [25.0, 29.6, 40.5]
+    assert round(100 * (b.impulse(0.0, 0.1) / b.short_impulse(0.0) - 1)) == 18
+
+    plan = build_plan(
+        parse_study(
+            {
+                "axes": {
+                    "hierarchy": ["int-over-com", "hro"],
+                    "push": {"azimuth": [0, 90], "magnitude": {"bisect": [0, 640], "steps": 7}},
+                }
+            }
+        ),
+        runner.robot,
+    )
+    rows = [
+        {"hierarchy": h, "push.azimuth": az, "limit": lim, "censored": "", "resolution": 5.0}
+        for h, az, lim in [
+            ("int-over-com", 0.0, 160.0),
+            ("hro", 0.0, 120.0),
+            ("int-over-com", 90.0, 175.0),
+            ("hro", 90.0, 170.0),
+        ]
+    ]
+    text = "\n".join(_compare_table(plan, rows))
+    assert "| 0 | 160 | 120 | 40 | int-over-com |" in text
+    assert "| 90 | 175 | 170 | 5 | within resolution |" in text
