@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..control import HIERARCHIES
 from ..errors import HierbalError, SweepError
 from ..io.files import atomic_write_bytes, write_json
 from ..io.recording import write_rrd
@@ -351,20 +352,34 @@ def plot_polar(path: Path, plan: Plan, limit_rows: list[dict], bound: StandingBo
     return True
 
 
-def _bins(values: np.ndarray, n_max: int = 12) -> tuple[np.ndarray, list[str]]:
-    """Cell index per value and the cell labels: the distinct values, or 8 equal-width bins."""
+#: Runs per heat-map cell that a binned (random) axis aims at: one run per cell is noise.
+RUNS_PER_CELL = 10
+
+
+def _bins(values: np.ndarray, n_max: int = 12, others: int = 1) -> tuple[np.ndarray, list[str]]:
+    """Cell index per value and the cell labels: the distinct values (at most ``n_max``), else
+    bins of equal counts (quantiles), as many as keep ~:data:`RUNS_PER_CELL` runs per cell
+    when the other axis has ``others`` cells (2 to 8 bins)."""
     if values.dtype.kind in "OUS" or len(np.unique(values)) <= n_max:
         uniq = sorted(set(values.tolist()), key=lambda v: (isinstance(v, str), v))
         index = {v: i for i, v in enumerate(uniq)}
         return np.array([index[v] for v in values.tolist()]), [_fmt(v) for v in uniq]
-    edges = np.linspace(float(values.min()), float(values.max()), 9)
-    idx = np.clip(np.searchsorted(edges, values, side="right") - 1, 0, 7)
-    return idx, [f"{0.5 * (edges[i] + edges[i + 1]):.3g}" for i in range(8)]
+    k = int(np.clip(len(values) // (RUNS_PER_CELL * max(others, 1)), 2, 8))
+    edges = np.quantile(values.astype(float), np.linspace(0.0, 1.0, k + 1))
+    idx = np.clip(np.searchsorted(edges, values, side="right") - 1, 0, k - 1)
+    return idx, [f"{edges[i]:.3g}..{edges[i + 1]:.3g}" for i in range(k)]
+
+
+def _axis_label(name: str) -> str:
+    unit = AXES[name].unit
+    return f"{name} [{unit}]" if unit and unit != "-" else name
 
 
 def plot_heatmaps(path: Path, plan: Plan, cols: dict, limit_rows: list[dict]) -> bool:
-    """One panel per hierarchy over the study's two heat-map axes: the share of runs survived,
-    or for a bisection study whose bisected axis is not one of the two, the mean limit."""
+    """One panel per hierarchy (titled with the paper's name) over the study's two heat-map
+    axes, all panels on one colour scale, each cell's value written in it: the share of runs
+    survived [%], or for a bisection study whose bisected axis is not one of the two, the mean
+    limit [its unit]. A random axis is binned in equal-count bins that keep several runs per cell."""
     if plan.study.heatmap is None or not len(cols["key"]):
         return False
     import matplotlib
@@ -377,13 +392,16 @@ def plot_heatmaps(path: Path, plan: Plan, cols: dict, limit_rows: list[dict]) ->
     if use_limits:  # one value per chain: its limit
         data = {k: np.array([r[k] for r in limit_rows]) for k in (a, b, "hierarchy")}
         values = np.array([r["limit"] for r in limit_rows], dtype=float)
+        label = f"mean largest {_axis_label(plan.study.bisect_axis)}"
     else:  # one value per run: survived or not
-        data, values = cols, 1.0 - cols["fell"].astype(float)
+        data, values = cols, 100.0 * (1.0 - cols["fell"].astype(float))
+        label = "survived [%]"
     panels = [None] if "hierarchy" in (a, b) else list(plan.study.axes["hierarchy"].values)
-    ia, la = _bins(np.asarray(data[a]))
-    ib, lb = _bins(np.asarray(data[b]))
-    fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels) + 1, 3.8), squeeze=False)
-    for ax, h in zip(axes[0], panels):
+    n_b = len(np.unique(np.asarray(data[b]))) if np.asarray(data[b]).dtype.kind in "OUS" else 1
+    ia, la = _bins(np.asarray(data[a]), others=min(n_b, 12) * len(panels))
+    ib, lb = _bins(np.asarray(data[b]), others=len(la) * len(panels))
+    grids = []
+    for h in panels:
         sel = np.ones(len(values), bool) if h is None else np.asarray(data["hierarchy"]) == h
         grid = np.full((len(lb), len(la)), np.nan)
         for j in range(len(lb)):
@@ -391,23 +409,33 @@ def plot_heatmaps(path: Path, plan: Plan, cols: dict, limit_rows: list[dict]) ->
                 cell = sel & (ia == i) & (ib == j)
                 if cell.any():
                     grid[j, i] = np.mean(values[cell])
+        grids.append(grid)
+    finite = np.concatenate([g[np.isfinite(g)] for g in grids])
+    vmin, vmax = (
+        (float(finite.min()), float(finite.max())) if use_limits and finite.size else (0.0, 100.0)
+    )
+    fig, axes = plt.subplots(
+        1, len(panels), figsize=(4.2 * len(panels) + 1, 3.8), squeeze=False, layout="constrained"
+    )
+    for ax, h, grid in zip(axes[0], panels, grids):
         im = ax.imshow(
             grid,
             origin="lower",
             aspect="auto",
             cmap="viridis" if use_limits else "RdYlGn",
-            vmin=None if use_limits else 0.0,
-            vmax=None if use_limits else 1.0,
+            vmin=vmin,
+            vmax=vmax,
         )
+        for j in range(len(lb)):
+            for i in range(len(la)):
+                if np.isfinite(grid[j, i]):
+                    ax.text(i, j, f"{grid[j, i]:.3g}", ha="center", va="center", fontsize=6)
         ax.set_xticks(range(len(la)), la, rotation=60, fontsize=7)
         ax.set_yticks(range(len(lb)), lb, fontsize=7)
-        ax.set_xlabel(a)
-        ax.set_ylabel(b)
-        ax.set_title(h or "all", fontsize=9)
-        fig.colorbar(
-            im, ax=ax, label=f"mean largest {plan.study.bisect_axis}" if use_limits else "survived"
-        )
-    fig.tight_layout()
+        ax.set_xlabel(_axis_label(a))
+        ax.set_ylabel(_axis_label(b))
+        ax.set_title("all" if h is None else HIERARCHIES[h].label, fontsize=9)
+    fig.colorbar(im, ax=list(axes[0]), label=label)
     _savefig(fig, path)
     return True
 

@@ -146,3 +146,20 @@ def test_both_bounds_and_the_controllers_side_by_side(runner):
     text = "\n".join(_compare_table(plan, rows))
     assert "| 0 | 160 | 120 | 40 | int-over-com |" in text
     assert "| 90 | 175 | 170 | 5 | within resolution |" in text
+
+
+def test_heat_map_bins_keep_several_runs_per_cell():
+    """64 random samples are not binned 8 × 8 (one run per cell): equal-count bins that keep
+    ~10 runs per cell; a grid axis keeps its distinct values."""
+    import numpy as np
+
+    from hierbal_cli.sweep.report import RUNS_PER_CELL, _bins
+
+    x = np.random.default_rng(3).uniform(0.8, 1.2, 64)
+    for others in (1, 2, 4):
+        idx, labels = _bins(x, others=others)
+        counts = np.bincount(idx, minlength=len(labels))
+        assert 2 <= len(labels) <= 8 and counts.min() * others >= RUNS_PER_CELL * 0.8, counts
+    assert len(_bins(x, others=8)[1]) == 2
+    idx, labels = _bins(np.array([0.0, 60.0, 0.0, 60.0]))
+    assert labels == ["0", "60"] and idx.tolist() == [0, 1, 0, 1]
