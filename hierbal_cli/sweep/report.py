@@ -137,7 +137,7 @@ def _summary_rows(plan: Plan, cols: dict, hierarchy: str) -> list[dict]:
                 "hand err max mm": worst("hand_pos_err_max", up, np.nanmax),
                 "CoP margin min mm": worst("cop_margin_min", up, np.nanmin),
                 "sole slide max mm": worst("foot_slide_max", up, np.nanmax),
-                "relaxed steps mean": worst("qp_relaxed_steps", up, np.mean, 1.0),
+                "relaxed steps mean": worst("steps_relaxed", up, np.mean, 1.0),
             }
         )
     return out

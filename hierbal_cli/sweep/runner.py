@@ -42,10 +42,12 @@ ERROR_METRICS = (
 LOADED = 1.0
 #: Every n-th step of a run at which the soles' slide is evaluated (10 ms at 1 kHz).
 SLIDE_DECIMATION = 10
-#: Step counters of a run kept in its row (:class:`~hierbal_cli.sim.SimResult.counts`).
+#: Step counters of a run kept in its row (:class:`~hierbal_cli.sim.SimResult.counts`). The
+#: steps per status of the step are the ``steps_<status>`` columns (``steps_relaxed``: the QP
+#: scaled a lower task down); the simulation's ``qp_relaxed_steps``, which pools several
+#: statuses under a name that reads like ``steps_relaxed``, is not a column of its own.
 COUNT_METRICS = (
     "contact_violations",
-    "qp_relaxed_steps",
     "qp_failures",
     "nan_steps",
     "singular_steps",
