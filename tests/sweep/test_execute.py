@@ -99,7 +99,7 @@ def test_killed_worker_loses_no_row_and_duplicates_none(tmp_path, robot, client2
     client2.wait_for_workers(2, timeout=60)  # the nanny restarted it
 
 
-class _Stop(Exception):
+class _StopError(Exception):
     pass
 
 
@@ -111,9 +111,9 @@ def test_resume_after_an_interrupted_run(tmp_path, robot, client2):
     def stop_after_three_chains(results):
         seen.extend(k for k, *_ in results)
         if len(seen) == 9:
-            raise _Stop
+            raise _StopError
 
-    with pytest.raises(_Stop):
+    with pytest.raises(_StopError):
         run_plan(
             plan,
             tmp_path,
@@ -412,9 +412,9 @@ def test_study_at_the_size_cap_starts_at_once_with_bounded_memory(tmp_path, robo
         )
         seen["rss"] = proc.memory_info().rss
         seen["first_s"] = time.monotonic() - t0
-        raise _Stop
+        raise _StopError
 
-    with pytest.raises(_Stop):
+    with pytest.raises(_StopError):
         run_plan(
             plan, tmp_path, client2, h, prepare_output(tmp_path, plan, h, False), on_task=first_task
         )
