@@ -1,21 +1,22 @@
-"""The results of a sweep: one row per task in a Parquet dataset, written as the tasks finish.
+"""The results of a sweep: one row per run in a Parquet dataset, written as the tasks finish.
 
 Layout of an output folder ``DIR``::
 
+    DIR/.sweep.lock       held by the sweep that writes into DIR (see execute.output_lock)
     DIR/study.toml        the study file as given (copied at the start)
     DIR/study.json        the parsed study, its hash, the model hash and the hierbal version
-    DIR/results/          the dataset: part-<n>-<id>.parquet, one per flush, every row's schema
-                          :data:`SCHEMA` (read it with pyarrow.dataset or pandas.read_parquet(DIR/results))
+    DIR/results/          the dataset: part-<id>.parquet, one per Dask task, written by the worker
+                          that ran it, every row's schema :data:`SCHEMA` (read it with
+                          :func:`read_results`: one row per key)
     DIR/report.md, ...    written when the sweep is done (see :mod:`hierbal_cli.sweep.report`)
 
-The dataset is incremental by design: :class:`ResultsWriter` buffers the rows of finished tasks
-and writes them as a new part file every :attr:`~ResultsWriter.batch` rows or
-:attr:`~ResultsWriter.interval` seconds, each part atomically (a hidden temporary file renamed
-into place, which pyarrow's dataset discovery skips). A run that is stopped or killed leaves the
-parts written so far, every one whole; the rows still in the buffer are lost and their tasks run
-again with ``--resume``, which reads the keys of the stored rows and skips those tasks. A row is
-written once per key: the writer drops a key it has already written (a task that Dask ran twice
-because a worker died after finishing it).
+The dataset is incremental by design: each task's rows are one part file (:func:`write_part`),
+written atomically (a hidden temporary file renamed into place, which pyarrow's dataset
+discovery skips) before the task reports back. A run that is stopped or killed leaves the parts
+written so far, every one whole; the runs of unfinished tasks run again with ``--resume``, which
+reads the keys of the stored rows and skips those runs. A task that Dask ran twice (its worker
+died after writing) wrote its rows twice: :func:`read_results` keeps one row per key, and refuses
+a part whose columns are not :data:`SCHEMA`.
 """
 
 from __future__ import annotations
