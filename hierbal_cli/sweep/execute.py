@@ -123,8 +123,8 @@ class RunnerPlugin(WorkerPlugin):
         if self.error:
             self.runner = None
             worker.log_event(REFUSAL_TOPIC, {"worker": worker.address, "error": self.error})
-            return
-        await worker.set_resources(**{self.name: worker.state.nthreads})
+        # none of the resource where the study cannot run (also a worker that could before)
+        await worker.set_resources(**{self.name: 0 if self.error else worker.state.nthreads})
 
 
 def register_runner(
@@ -450,7 +450,9 @@ class _Cluster:
         self._events = len(events)
         info = self.client.scheduler_info(n_workers=-1)["workers"]
         self.workers = list(info)
-        self.ready = [a for a, w in info.items() if self.plugin in (w.get("resources") or {})]
+        self.ready = [
+            a for a, w in info.items() if (w.get("resources") or {}).get(self.plugin, 0) > 0
+        ]
         if self.ready:
             self._none_since = None
             return
@@ -590,4 +592,6 @@ def run_plan(
         run.wall_time_s = time.perf_counter() - t0
         run.workers = len(cluster.ready)
         run.refused = dict(cluster.refused)
+        with contextlib.suppress(Exception):  # a long-lived cluster keeps no runner per sweep
+            client.unregister_worker_plugin(plugin.name)
     return run

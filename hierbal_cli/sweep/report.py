@@ -232,7 +232,8 @@ def _compare_table(plan: Plan, rows: list[dict]) -> list[str]:
         for h in hierarchies:
             row[h] = f"{per[h]['censored']}{per[h]['limit']:.4g}" if h in per else "-"
         spread = max(lim.values()) - min(lim.values()) if lim else math.nan
-        best = max(lim, key=lim.get) if lim else "-"
+        top = max(lim.values()) if lim else math.nan
+        best = " = ".join(h for h in lim if top - lim[h] <= res)  # the best, within resolution
         row["best"] = best if spread > res else "within resolution"
         row["spread"] = spread
         table.append(row)

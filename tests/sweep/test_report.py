@@ -141,11 +141,14 @@ def test_both_bounds_and_the_controllers_side_by_side(runner):
             ("hro", 0.0, 120.0),
             ("int-over-com", 90.0, 175.0),
             ("hro", 90.0, 170.0),
+            ("int-over-com", 180.0, 160.0),
+            ("hro", 180.0, 165.0),
         ]
     ]
     text = "\n".join(_compare_table(plan, rows))
     assert "| 0 | 160 | 120 | 40 | int-over-com |" in text
     assert "| 90 | 175 | 170 | 5 | within resolution |" in text
+    assert "| 180 | 160 | 165 | 5 | within resolution |" in text
 
 
 def test_heat_map_bins_keep_several_runs_per_cell():
