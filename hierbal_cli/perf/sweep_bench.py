@@ -55,7 +55,7 @@ def bench_study(n: int, duration: float) -> dict:
             "push": {
                 "magnitude": 60.0,
                 "onset": min(0.5, duration / 2),
-                "duration": 0.1,
+                "duration": min(0.1, duration / 4),
                 "azimuth": {"start": 0.0, "stop": 360.0 * (per - 1) / per, "num": per},
             },
         },
