@@ -26,6 +26,7 @@ from ..sweep import (
     standing_bound,
     write_report,
 )
+from ..sweep.execute import scheduler_file_address
 from .options import NonEmptyPath, build_dir_option, check_outputs, dask_logging, int_range
 
 #: s between two progress lines when standard error is not a terminal (a batch log).
@@ -157,6 +158,8 @@ def command(ctx, study_path, out_dir, scheduler, scheduler_file, workers, resume
             "--workers sizes the local cluster; with --scheduler the cluster's own workers "
             "run the study: give one of the two"
         )
+    if scheduler_file is not None:  # its address, before anything starts
+        scheduler, scheduler_file = scheduler_file_address(scheduler_file), None
     outputs = OutputPlan(inputs=[study_path])
     outputs.add_folder(out_dir, "--out", ["study.json", "study.toml", "report.md", "report.json"])
     dask_logging()

@@ -162,6 +162,19 @@ def _bad_values(param: click.Option, opt: str):
         return st.sampled_from(
             ["abc", "tcp://127.0.0.1:{port}", "tcp://", "inproc://x", "tcp://256.0.0.1:1"]
         )
+    if opt == "--scheduler-file":
+        return st.sampled_from(
+            [
+                "{tmp}/afile",
+                "{tmp}/fifo.json",
+                "{tmp}/d.dir.json",
+                "{tmp}/missing.json",
+                "{tmp}/loop",
+                "/proc/hierbal-scheduler.json",
+                "",
+                "{toml_as_json}",
+            ]
+        )
     if opt == "--build-dir":
         return st.sampled_from(
             [
