@@ -54,7 +54,7 @@ def _progress(label: str, quiet: bool, interval: float | None = None):
             yield bar
         return
     every = PROGRESS_LINE_SECONDS if interval is None else interval
-    state = {"t0": None, "first": 0, "next": 0.0, "last": None}
+    state: dict = {"t0": None, "first": 0, "next": 0.0, "last": None}
 
     def line(done, total, failed) -> None:
         now = time.monotonic()
@@ -85,7 +85,7 @@ def _progress(label: str, quiet: bool, interval: float | None = None):
 
 @contextlib.contextmanager
 def _progress_bar(label: str):
-    state = {"bar": None, "first": None, "last": 0}
+    state: dict = {"bar": None, "first": None, "last": 0}
 
     def progress(done, total, failed=0):
         if state["bar"] is None:

@@ -110,17 +110,17 @@ def _time_dask(
         results.mkdir()
         plugin = register_runner(client, plan.study.model, build_dir, runner.model_hash, results)
         client.run(_warm, plugin.name, plan.tasks[0])
-        stored = prepare_output(tmp, plan, runner.model_hash, resume=False)
+        stored = prepare_output(Path(tmp), plan, runner.model_hash, resume=False)
         w0, c0 = client.run(_cpu_seconds), _cpu_seconds()
         t0 = time.perf_counter()
-        run = run_plan(plan, tmp, client, runner.model_hash, stored, build_dir, batch=batch)
+        run = run_plan(plan, Path(tmp), client, runner.model_hash, stored, build_dir, batch=batch)
         elapsed = time.perf_counter() - t0
         cpu = (
             _cpu_seconds()
             - c0
             + sum(c - w0.get(w, 0.0) for w, c in client.run(_cpu_seconds).items())
         )
-        runs = float(sum(read_results(tmp).column("wall_time_s").to_pylist()))
+        runs = float(sum(read_results(Path(tmp)).column("wall_time_s").to_pylist()))
     if run.failures or run.done != plan.total:
         raise RuntimeError(f"the benchmark sweep did not finish: {run.failures[:1]}")
     return elapsed, cpu, runs, run.tasks

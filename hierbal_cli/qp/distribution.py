@@ -106,7 +106,9 @@ class WrenchDistributionQP:
         if settings is not None:
             instance(settings, Mapping, "settings", QPError, "a dict of the backend's settings")
         if not isinstance(backend, str) or backend not in QP_SOLVERS:
-            raise QPError(f"unknown QP backend {shown(backend)}: use one of {', '.join(QP_SOLVERS)}")
+            raise QPError(
+                f"unknown QP backend {shown(backend)}: use one of {', '.join(QP_SOLVERS)}"
+            )
         if friction is None:
             friction = "cone" if backend == "clarabel" else "pyramid"
         if not isinstance(friction, str) or friction not in FRICTION_MODELS:

@@ -106,7 +106,7 @@ class RunnerPlugin(WorkerPlugin):
         self.out_dir = out_dir
         where = zlib.crc32(f"{build_dir}|{out_dir}".encode())
         self.name = f"hierbal-sweep-{model_hash[:16]}-{where:08x}"
-        self.runner = None
+        self.runner: TaskRunner | None = None
         self.error = ""
 
     async def setup(self, worker) -> None:
@@ -153,7 +153,7 @@ def worker_states(client: Client, plugin: str) -> tuple[list[str], dict[str, str
 
 
 def _runner(plugin: str) -> TaskRunner:
-    runner = get_worker().plugins[plugin].runner
+    runner = getattr(get_worker().plugins[plugin], "runner", None)
     if runner is None:  # the resource keeps such a worker from taking tasks: a guard only
         raise SweepError(f"worker {get_worker().address} cannot run the study")
     return runner
