@@ -108,7 +108,7 @@ class SimOptions:
             number(self.mass_scale, "mass_scale", SimulationError, *MASS_SCALE_RANGE)
         for key in ("viscous_friction", "coulomb_friction"):
             value = getattr(self, key)
-            if np.ndim(value) == 0:  # a per-joint array is the plant's to check
+            if not isinstance(value, (list, tuple, np.ndarray)):  # an array: the plant checks it
                 number(value, key, SimulationError, 0.0, MAX_JOINT_FRICTION)
         if self.contact_mu is not None:
             number(
