@@ -66,9 +66,9 @@ from ..arguments import NotNumbers, float_array, instance, shown
 from ..errors import QPError
 from .backends import make_backend
 from .params import (
-    QP_SOLVERS,
     CERT_REL_TOL,
     FRICTION_MODELS,
+    QP_SOLVERS,
     RELAXED_TOL,
     S_CLIP_TOL,
     TASKS,

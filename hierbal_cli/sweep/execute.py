@@ -307,7 +307,9 @@ def output_lock(out_dir: Path):
         os.close(fd)
 
 
-def prepare_output(out_dir: Path, plan: Plan, model_hash: str, resume: bool) -> dict[str, bool]:
+def prepare_output(
+    out_dir: Path | str, plan: Plan, model_hash: str, resume: bool
+) -> dict[str, bool]:
     """Check ``out_dir`` before anything starts (nothing is written here); return the stored
     rows' ``{key: fell}`` (empty unless resuming). A folder with results is continued only with
     ``resume`` and the same study and model."""
@@ -488,7 +490,7 @@ def _batch_size(mean_run_s: float | None, remaining: int, workers: int) -> int:
 
 def run_plan(
     plan: Plan,
-    out_dir: Path,
+    out_dir: Path | str,
     client: Client,
     model_hash: str,
     stored: dict[str, bool],

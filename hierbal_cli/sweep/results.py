@@ -27,6 +27,7 @@ import os
 import socket
 import time
 import uuid
+from collections.abc import Set as AbstractSet
 from pathlib import Path
 
 import numpy as np
@@ -133,7 +134,11 @@ class ResultsWriter:
     """
 
     def __init__(
-        self, out_dir: Path, done: set[str] = frozenset(), batch: int = 64, interval: float = 2.0
+        self,
+        out_dir: Path | str,
+        done: AbstractSet[str] = frozenset(),
+        batch: int = 64,
+        interval: float = 2.0,
     ):
         self.dir = Path(out_dir) / RESULTS
         self.dir.mkdir(parents=True, exist_ok=True)
@@ -163,7 +168,7 @@ class ResultsWriter:
         self._rows.clear()
 
 
-def read_results(out_dir: Path) -> pa.Table:
+def read_results(out_dir: Path | str) -> pa.Table:
     """Every stored run of ``DIR/results``, one row per key (a task that Dask ran twice, or a
     part copied in twice, wrote some rows twice: the first one is kept); an empty table with
     :data:`SCHEMA` if none. A part file whose columns are not :data:`SCHEMA` (another version's,

@@ -13,7 +13,10 @@ from .clarabel_ import ClarabelBackend
 from .daqp_ import DaqpBackend
 
 #: backend name -> class (the names of :data:`hierbal_cli.qp.params.QP_SOLVERS`)
-BACKEND_CLASSES = {"clarabel": ClarabelBackend, "daqp": DaqpBackend}
+BACKEND_CLASSES: dict[str, type[ClarabelBackend] | type[DaqpBackend]] = {
+    "clarabel": ClarabelBackend,
+    "daqp": DaqpBackend,
+}
 
 __all__ = [
     "BACKEND_CLASSES",
