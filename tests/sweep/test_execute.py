@@ -133,9 +133,9 @@ def test_resume_after_an_interrupted_run(tmp_path, robot, client2):
         prepare_output(tmp_path, other, h, resume=True)
 
     stored = prepare_output(tmp_path, plan, h, resume=True)
-    assert set(stored) == set(counts)
+    assert set(counts) <= set(stored)  # (a cancelled task that was running may write later)
     run = run_plan(plan, tmp_path, client2, h, stored)
-    assert run.skipped == len(counts) and run.done == plan.total - len(counts)
+    assert run.skipped == len(stored) and run.done == plan.total - len(stored)
     assert not run.failures
     counts, fell = _rows(tmp_path)
     assert max(counts.values()) == 1 and set(counts) == _expected_keys(plan, fell)
