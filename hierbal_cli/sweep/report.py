@@ -221,7 +221,7 @@ def _compare_table(plan: Plan, rows: list[dict]) -> list[str]:
     if len(hierarchies) < 2 or not rows:
         return []
     keys = _group_axes(plan)
-    by = defaultdict(dict)
+    by: defaultdict[tuple, dict] = defaultdict(dict)
     for r in rows:
         by[tuple(r[k] for k in keys)][r["hierarchy"]] = r
     res = max(r["resolution"] for r in rows)
@@ -240,6 +240,8 @@ def _compare_table(plan: Plan, rows: list[dict]) -> list[str]:
         row["spread"] = spread
         table.append(row)
     axis = plan.study.bisect_axis
+    if axis is None:  # no chains, no limits to compare
+        return []
     return [
         f"## Controllers side by side: largest {axis} survived [{AXES[axis].unit}]",
         "",
@@ -393,11 +395,12 @@ def plot_heatmaps(path: Path, plan: Plan, cols: dict, limit_rows: list[dict]) ->
     import matplotlib.pyplot as plt
 
     a, b = plan.study.heatmap
-    use_limits = bool(plan.chains) and plan.study.bisect_axis not in (a, b)
-    if use_limits:  # one value per chain: its limit
+    bisect = plan.study.bisect_axis
+    use_limits = bool(plan.chains) and bisect is not None and bisect not in (a, b)
+    if use_limits and bisect is not None:  # one value per chain: its limit
         data = {k: np.array([r[k] for r in limit_rows]) for k in (a, b, "hierarchy")}
         values = np.array([r["limit"] for r in limit_rows], dtype=float)
-        label = f"mean largest {_axis_label(plan.study.bisect_axis)}"
+        label = f"mean largest {_axis_label(bisect)}"
     else:  # one value per run: survived or not
         data, values = cols, 100.0 * (1.0 - cols["fell"].astype(float))
         label = "survived [%]"

@@ -194,7 +194,8 @@ class Plan:
     @property
     def total(self) -> int:
         """The number of runs."""
-        steps = self.study.axes[self.study.bisect_axis].steps if self.chains else 0
+        axis = self.study.bisect_axis
+        steps = self.study.axes[axis].steps if self.chains and axis is not None else 0
         return len(self.tasks) + steps * len(self.chains)
 
     def axis_values(self, name: str) -> list:
