@@ -52,6 +52,7 @@ from .plant_base import (
     control_period,
     external_wrenches,
     frame_id,
+    ground_friction,
     joint_torques,
     joint_vector,
     mass_factors,
@@ -76,10 +77,6 @@ __all__ = [
 
 #: Values of :attr:`MujocoPlant.fall_reason`.
 FALL_REASONS = ("height", "tilt", "foot_airborne")
-
-
-def _positive(value, what: str) -> float:
-    return number(value, what, PlantError, 0.0, 1e6, open_lo=True)
 
 
 class MujocoPlant(PlantBase):
@@ -172,7 +169,7 @@ class MujocoPlant(PlantBase):
         self.coulomb_friction = joint_vector(coulomb_friction, self._n, "coulomb_friction")
 
         self.f_min, self.mu, self.px, self.py = contact_model(robot)
-        self.friction = self.mu if friction is None else _positive(friction, "friction")
+        self.friction = self.mu if friction is None else ground_friction(friction)
         if solref is None:
             solref = (max(0.005, 2.0 * self.h), 1.0)
         ref = array(solref, (2,), "solref (timeconst, dampratio)", PlantError)

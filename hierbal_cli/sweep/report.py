@@ -11,11 +11,14 @@ from __future__ import annotations
 
 import io
 import math
+import os
+import shutil
 from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
 
+from ..control import HIERARCHIES
 from ..errors import HierbalError, SweepError
 from ..io.files import atomic_write_bytes, write_json
 from ..io.recording import write_rrd
@@ -23,6 +26,9 @@ from .bound import StandingBound
 from .results import as_columns
 from .study import AXES
 from .tasks import Plan, Task
+
+#: m, a run that survives with a CoM error above this has sagged: not standing any more.
+SAG_LIMIT = 0.1
 
 _COLORS = {"int-over-com": "tab:blue", "com-over-int": "tab:red", "hro": "tab:green"}
 
@@ -40,11 +46,15 @@ def chain_limits(plan: Plan, cols: dict) -> list[dict]:
     surviving end if none), ``falls`` (the smallest that fell), ``runs`` stored, and
     ``censored``: "≥" when no run fell (the limit may be higher), "≤" when none survived."""
     fell = dict(zip(cols.get("key", []), cols.get("fell", [])))
+    reason = dict(zip(cols.get("key", []), cols.get("fall_reason", [])))
     out = []
     for chain in plan.chains:
-        state, runs = chain.start(), 0
+        state, runs, why = chain.start(), 0, ""
         while state.step < chain.steps and chain.task(state).key in fell:
-            state = state.after(bool(fell[chain.task(state).key]))
+            key = chain.task(state).key
+            if fell[key]:
+                why = reason.get(key, "")  # the last fall tried is the one nearest the limit
+            state = state.after(bool(fell[key]))
             runs += 1
         censored = (
             "" if state.any_fell and state.any_survived else ("≥" if not state.any_fell else "≤")
@@ -58,6 +68,7 @@ def chain_limits(plan: Plan, cols: dict) -> list[dict]:
                 "complete": runs == chain.steps,
                 "censored": censored if runs else "",
                 "resolution": chain.resolution(),
+                "why it fell": why,
             }
         )
     return out
@@ -74,6 +85,8 @@ def _limit_rows(plan: Plan, limits: list[dict], bound: StandingBound | None) -> 
             )
             r["ratio"] = lim["limit"] / r["bound"]
             r["impulse"] = lim["limit"] * lim["push.duration"]
+            r["bound Ns"] = r["bound"] * lim["push.duration"]
+            r["m ω d Ns"] = bound.short_impulse(lim["push.azimuth"], lim["push.elevation"])
         rows.append(r)
     return rows
 
@@ -107,11 +120,16 @@ def _summary_rows(plan: Plan, cols: dict, hierarchy: str) -> list[dict]:
         idx = np.array(members)
         fell = cols["fell"][idx].astype(bool)
         up = idx[~fell]
+        pushed = cols["push.magnitude"][idx].astype(float) > 0
+        early = fell & pushed & (cols["time_of_fall"][idx] < cols["push.onset"][idx])
+        sag = cols["com_pos_err_max"][up] > SAG_LIMIT
         out.append(
             {
                 **dict(zip(keys, combo)),
                 "runs": len(idx),
                 "survived %": 100.0 * (1 - fell.mean()),
+                "fell before the push": int(early.sum()),
+                f"survived, CoM sag > {1e3 * SAG_LIMIT:g} mm": int(sag.sum()),
                 "t fall median s": float(np.median(cols["time_of_fall"][idx][fell]))
                 if fell.any()
                 else math.nan,
@@ -119,7 +137,7 @@ def _summary_rows(plan: Plan, cols: dict, hierarchy: str) -> list[dict]:
                 "hand err max mm": worst("hand_pos_err_max", up, np.nanmax),
                 "CoP margin min mm": worst("cop_margin_min", up, np.nanmin),
                 "sole slide max mm": worst("foot_slide_max", up, np.nanmax),
-                "relaxed steps mean": worst("qp_relaxed_steps", up, np.mean, 1.0),
+                "relaxed steps mean": worst("steps_relaxed", up, np.mean, 1.0),
             }
         )
     return out
@@ -159,7 +177,8 @@ def _limit_table(plan: Plan, rows: list[dict]) -> list[str]:
         raise SweepError("the study bisects no axis, so it has no limit table")
     cols = _group_axes(plan) + ["limit", "resolution", "runs"]
     if axis == "push.magnitude":
-        cols += ["impulse", "bound", "ratio"]
+        cols += ["impulse", "bound", "ratio", "bound Ns", "m ω d Ns"]
+    cols += ["why it fell"]
     shown = []
     for r in rows:
         r = dict(r)
@@ -173,9 +192,66 @@ def _limit_table(plan: Plan, rows: list[dict]) -> list[str]:
     if axis == "push.magnitude":
         head.append(
             "impulse = limit × push duration [Ns]; bound = the capture-point bound of standing "
-            "balance without a step [N]; ratio = limit / bound."
+            "balance without a step for a push of this duration [N] (bound Ns: × duration); "
+            "ratio = limit / bound; m ω d = the bound of an instantaneous push [Ns], what one "
+            "computes by hand"
+            + "".join(
+                f"; for {T:g} s the finite-duration bound is {100 * (x - 1):.0f} % above m ω d"
+                for T, x in sorted(
+                    {
+                        (r["push.duration"], r["bound Ns"] / r["m ω d Ns"])
+                        for r in rows
+                        if "bound Ns" in r
+                    }
+                )[:1]
+            )
+            + "."
         )
+    head.append(
+        "why it fell: the fall reason of the run nearest above the limit (a sole that slid, the "
+        "plant's fall, the contact model left)."
+    )
     return head + [""] + _table(shown, cols)
+
+
+def _compare_table(plan: Plan, rows: list[dict]) -> list[str]:
+    """The controllers side by side: the limit of each hierarchy per point of the other grid
+    axes, the best one, and whether the spread is within the bisection's resolution."""
+    hierarchies = list(plan.study.axes["hierarchy"].values)
+    if len(hierarchies) < 2 or not rows:
+        return []
+    keys = _group_axes(plan)
+    by: defaultdict[tuple, dict] = defaultdict(dict)
+    for r in rows:
+        by[tuple(r[k] for k in keys)][r["hierarchy"]] = r
+    res = max(r["resolution"] for r in rows)
+    table = []
+    for combo, per in sorted(
+        by.items(), key=lambda kv: tuple((isinstance(x, str), x) for x in kv[0])
+    ):
+        row = dict(zip(keys, combo))
+        lim = {h: per[h]["limit"] for h in hierarchies if h in per}
+        for h in hierarchies:
+            row[h] = f"{per[h]['censored']}{per[h]['limit']:.4g}" if h in per else "-"
+        spread = max(lim.values()) - min(lim.values()) if lim else math.nan
+        top = max(lim.values()) if lim else math.nan
+        best = " = ".join(h for h in lim if top - lim[h] <= res)  # the best, within resolution
+        row["best"] = best if spread > res else "within resolution"
+        row["spread"] = spread
+        table.append(row)
+    axis = plan.study.bisect_axis
+    if axis is None:  # no chains, no limits to compare
+        return []
+    return [
+        f"## Controllers side by side: largest {axis} survived [{AXES[axis].unit}]",
+        "",
+        f"Resolution {res:.3g} {AXES[axis].unit} (the bisection's last bracket): a spread of one "
+        "resolution or less between controllers is within the resolution (no controller is "
+        "better there).",
+        "",
+        *_table(table, [*keys, *hierarchies, "spread", "best"]),
+        "",
+    ]
 
 
 def _markdown(
@@ -200,6 +276,8 @@ def _markdown(
             + f", CoM ground projection ({bound.com[0]:.3f}, {bound.com[1]:.3f}).",
             "",
         ]
+    if plan.chains:
+        lines += _compare_table(plan, limit_rows)
     for h in s.axes["hierarchy"].values:
         lines += [f"## {h}", ""]
         if plan.chains:
@@ -281,20 +359,34 @@ def plot_polar(path: Path, plan: Plan, limit_rows: list[dict], bound: StandingBo
     return True
 
 
-def _bins(values: np.ndarray, n_max: int = 12) -> tuple[np.ndarray, list[str]]:
-    """Cell index per value and the cell labels: the distinct values, or 8 equal-width bins."""
+#: Runs per heat-map cell that a binned (random) axis aims at: one run per cell is noise.
+RUNS_PER_CELL = 10
+
+
+def _bins(values: np.ndarray, n_max: int = 12, others: int = 1) -> tuple[np.ndarray, list[str]]:
+    """Cell index per value and the cell labels: the distinct values (at most ``n_max``), else
+    bins of equal counts (quantiles), as many as keep ~:data:`RUNS_PER_CELL` runs per cell
+    when the other axis has ``others`` cells (2 to 8 bins)."""
     if values.dtype.kind in "OUS" or len(np.unique(values)) <= n_max:
         uniq = sorted(set(values.tolist()), key=lambda v: (isinstance(v, str), v))
         index = {v: i for i, v in enumerate(uniq)}
         return np.array([index[v] for v in values.tolist()]), [_fmt(v) for v in uniq]
-    edges = np.linspace(float(values.min()), float(values.max()), 9)
-    idx = np.clip(np.searchsorted(edges, values, side="right") - 1, 0, 7)
-    return idx, [f"{0.5 * (edges[i] + edges[i + 1]):.3g}" for i in range(8)]
+    k = int(np.clip(len(values) // (RUNS_PER_CELL * max(others, 1)), 2, 8))
+    edges = np.quantile(values.astype(float), np.linspace(0.0, 1.0, k + 1))
+    idx = np.clip(np.searchsorted(edges, values, side="right") - 1, 0, k - 1)
+    return idx, [f"{edges[i]:.3g}..{edges[i + 1]:.3g}" for i in range(k)]
+
+
+def _axis_label(name: str) -> str:
+    unit = AXES[name].unit
+    return f"{name} [{unit}]" if unit and unit != "-" else name
 
 
 def plot_heatmaps(path: Path, plan: Plan, cols: dict, limit_rows: list[dict]) -> bool:
-    """One panel per hierarchy over the study's two heat-map axes: the share of runs survived,
-    or for a bisection study whose bisected axis is not one of the two, the mean limit."""
+    """One panel per hierarchy (titled with the paper's name) over the study's two heat-map
+    axes, all panels on one colour scale, each cell's value written in it: the share of runs
+    survived [%], or for a bisection study whose bisected axis is not one of the two, the mean
+    limit [its unit]. A random axis is binned in equal-count bins that keep several runs per cell."""
     if plan.study.heatmap is None or not len(cols["key"]):
         return False
     import matplotlib
@@ -303,17 +395,21 @@ def plot_heatmaps(path: Path, plan: Plan, cols: dict, limit_rows: list[dict]) ->
     import matplotlib.pyplot as plt
 
     a, b = plan.study.heatmap
-    use_limits = bool(plan.chains) and plan.study.bisect_axis not in (a, b)
-    if use_limits:  # one value per chain: its limit
+    bisect = plan.study.bisect_axis
+    use_limits = bool(plan.chains) and bisect is not None and bisect not in (a, b)
+    if use_limits and bisect is not None:  # one value per chain: its limit
         data = {k: np.array([r[k] for r in limit_rows]) for k in (a, b, "hierarchy")}
         values = np.array([r["limit"] for r in limit_rows], dtype=float)
+        label = f"mean largest {_axis_label(bisect)}"
     else:  # one value per run: survived or not
-        data, values = cols, 1.0 - cols["fell"].astype(float)
+        data, values = cols, 100.0 * (1.0 - cols["fell"].astype(float))
+        label = "survived [%]"
     panels = [None] if "hierarchy" in (a, b) else list(plan.study.axes["hierarchy"].values)
-    ia, la = _bins(np.asarray(data[a]))
-    ib, lb = _bins(np.asarray(data[b]))
-    fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels) + 1, 3.8), squeeze=False)
-    for ax, h in zip(axes[0], panels):
+    n_b = len(np.unique(np.asarray(data[b]))) if np.asarray(data[b]).dtype.kind in "OUS" else 1
+    ia, la = _bins(np.asarray(data[a]), others=min(n_b, 12) * len(panels))
+    ib, lb = _bins(np.asarray(data[b]), others=len(la) * len(panels))
+    grids = []
+    for h in panels:
         sel = np.ones(len(values), bool) if h is None else np.asarray(data["hierarchy"]) == h
         grid = np.full((len(lb), len(la)), np.nan)
         for j in range(len(lb)):
@@ -321,23 +417,33 @@ def plot_heatmaps(path: Path, plan: Plan, cols: dict, limit_rows: list[dict]) ->
                 cell = sel & (ia == i) & (ib == j)
                 if cell.any():
                     grid[j, i] = np.mean(values[cell])
+        grids.append(grid)
+    finite = np.concatenate([g[np.isfinite(g)] for g in grids])
+    vmin, vmax = (
+        (float(finite.min()), float(finite.max())) if use_limits and finite.size else (0.0, 100.0)
+    )
+    fig, axes = plt.subplots(
+        1, len(panels), figsize=(4.2 * len(panels) + 1, 3.8), squeeze=False, layout="constrained"
+    )
+    for ax, h, grid in zip(axes[0], panels, grids):
         im = ax.imshow(
             grid,
             origin="lower",
             aspect="auto",
             cmap="viridis" if use_limits else "RdYlGn",
-            vmin=None if use_limits else 0.0,
-            vmax=None if use_limits else 1.0,
+            vmin=vmin,
+            vmax=vmax,
         )
+        for j in range(len(lb)):
+            for i in range(len(la)):
+                if np.isfinite(grid[j, i]):
+                    ax.text(i, j, f"{grid[j, i]:.3g}", ha="center", va="center", fontsize=6)
         ax.set_xticks(range(len(la)), la, rotation=60, fontsize=7)
         ax.set_yticks(range(len(lb)), lb, fontsize=7)
-        ax.set_xlabel(a)
-        ax.set_ylabel(b)
-        ax.set_title(h or "all", fontsize=9)
-        fig.colorbar(
-            im, ax=ax, label=f"mean largest {plan.study.bisect_axis}" if use_limits else "survived"
-        )
-    fig.tight_layout()
+        ax.set_xlabel(_axis_label(a))
+        ax.set_ylabel(_axis_label(b))
+        ax.set_title("all" if h is None else HIERARCHIES[h].label, fontsize=9)
+    fig.colorbar(im, ax=list(axes[0]), label=label)
     _savefig(fig, path)
     return True
 
@@ -388,8 +494,26 @@ def write_report(
     runner=None,
 ) -> Path:
     """Write ``report.md``, ``report.json``, ``polar.png``, ``heatmap.png`` and (with a
-    ``runner``) ``worst.rrd`` into ``out_dir`` from the stored rows ``table``."""
+    ``runner``) ``worst.rrd`` into ``out_dir`` from the stored rows ``table``.
+
+    Everything is made in a hidden staging folder of ``out_dir`` first and moved into place only
+    when all of it is made, ``report.md`` last, so that a stop while the report is made (Ctrl-C,
+    a full disk) leaves the previous report or none, never figures without their report."""
     out_dir = Path(out_dir)
+    stage = out_dir / f".report-{os.getpid()}"
+    shutil.rmtree(stage, ignore_errors=True)
+    stage.mkdir()
+    try:
+        made = _make_report(stage, plan, table, run_info, bound, runner)
+        for name in sorted(made, key=lambda n: n == "report.md"):
+            os.replace(stage / name, out_dir / name)
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+    return out_dir / "report.md"
+
+
+def _make_report(out_dir: Path, plan, table, run_info, bound, runner) -> list[str]:
+    """The report's files, written into ``out_dir``; returns their names."""
     cols = as_columns(table)
     limits = _limit_rows(plan, chain_limits(plan, cols), bound) if plan.chains else []
     figures = [
@@ -402,6 +526,7 @@ def write_report(
     ]
     worst = worst_row(plan, cols)
     info = dict(run_info)
+    rrd = []
     if worst is not None:
         task = task_of_row(cols, worst)
         info["worst"] = {
@@ -412,9 +537,9 @@ def write_report(
             "fall_reason": cols["fall_reason"][worst],
         }
         if runner is not None:
-            info["worst"]["rrd"] = (
-                _write_worst_rrd(out_dir / "worst.rrd", runner, task) or "worst.rrd"
-            )
+            why = _write_worst_rrd(out_dir / "worst.rrd", runner, task)
+            info["worst"]["rrd"] = why or "worst.rrd"
+            rrd = [] if why else ["worst.rrd"]
     text = _markdown(plan, cols, limits, bound, info, figures)
     if worst is not None:
         w = info["worst"]
@@ -430,7 +555,7 @@ def write_report(
         )
     write_json(out_dir / "report.json", {"study": plan.study.as_dict(), **info, "limits": limits})
     atomic_write_bytes(out_dir / "report.md", text.encode())
-    return out_dir / "report.md"
+    return [*figures, *rrd, "report.json", "report.md"]
 
 
 def _write_worst_rrd(path: Path, runner, task: Task) -> str:

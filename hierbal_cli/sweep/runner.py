@@ -43,10 +43,12 @@ ERROR_METRICS = (
 LOADED = 1.0
 #: Every n-th step of a run at which the soles' slide is evaluated (10 ms at 1 kHz).
 SLIDE_DECIMATION = 10
-#: Step counters of a run kept in its row (:class:`~hierbal_cli.sim.SimResult.counts`).
+#: Step counters of a run kept in its row (:class:`~hierbal_cli.sim.SimResult.counts`). The
+#: steps per status of the step are the ``steps_<status>`` columns (``steps_relaxed``: the QP
+#: scaled a lower task down); the simulation's ``qp_relaxed_steps``, which pools several
+#: statuses under a name that reads like ``steps_relaxed``, is not a column of its own.
 COUNT_METRICS = (
     "contact_violations",
-    "qp_relaxed_steps",
     "qp_failures",
     "nan_steps",
     "singular_steps",
@@ -131,14 +133,7 @@ class TaskRunner:
             "gain_scale.com": "gain_scale_com",
             "gain_scale.posture": "gain_scale_posture",
         }
-        values: dict[str, set[float]] = {n: set() for n in names}
-        for task in [*plan.tasks, *(c.base for c in plan.chains)]:
-            for n in names:
-                if task[n] is not None:
-                    values[n].add(float(task[n]))
-        for chain in plan.chains:
-            if chain.axis in names:
-                values[chain.axis] |= {float(chain.survives), float(chain.falls)}
+        values = {n: [float(v) for v in plan.axis_values(n)] for n in names}
         for pick in (min, max):
             scales = {n: pick(v) for n, v in values.items() if v}
             kw: dict[str, Any] = {names[n]: s for n, s in scales.items()}

@@ -106,3 +106,64 @@ def test_report_of_random_axes(tmp_path, runner):
     assert text.count("| 0.9 | 6 |") == 2 and "Worst case (`worst.rrd`)" in text
     assert (tmp_path / "heatmap.png").is_file() and (tmp_path / "worst.rrd").is_file()
     assert not (tmp_path / "polar.png").exists()
+
+
+def test_both_bounds_and_the_controllers_side_by_side(runner):
+    """The finite-duration bound against the instantaneous m ω d (computed here from the LIP's
+    parameters), and the comparison table's resolution rule."""
+    import math
+
+    from hierbal_cli.sweep.report import _compare_table
+
+    b = standing_bound(runner.robot)
+    for az in (0.0, 90.0, 180.0):
+        hand = b.mass * math.sqrt(9.81 / b.height) * b.distance(az)
+        assert b.short_impulse(az) == pytest.approx(hand, rel=1e-12)
+        wT = b.omega * 0.1
+        assert b.impulse(az, 0.1) / b.short_impulse(az) == pytest.approx(wT / (1 - math.exp(-wT)))
+    assert [round(b.short_impulse(a), 1) for a in (0.0, 180.0, 90.0)] == [25.0, 29.6, 40.5]
+    assert round(100 * (b.impulse(0.0, 0.1) / b.short_impulse(0.0) - 1)) == 18
+
+    plan = build_plan(
+        parse_study(
+            {
+                "axes": {
+                    "hierarchy": ["int-over-com", "hro"],
+                    "push": {"azimuth": [0, 90], "magnitude": {"bisect": [0, 640], "steps": 7}},
+                }
+            }
+        ),
+        runner.robot,
+    )
+    rows = [
+        {"hierarchy": h, "push.azimuth": az, "limit": lim, "censored": "", "resolution": 5.0}
+        for h, az, lim in [
+            ("int-over-com", 0.0, 160.0),
+            ("hro", 0.0, 120.0),
+            ("int-over-com", 90.0, 175.0),
+            ("hro", 90.0, 170.0),
+            ("int-over-com", 180.0, 160.0),
+            ("hro", 180.0, 165.0),
+        ]
+    ]
+    text = "\n".join(_compare_table(plan, rows))
+    assert "| 0 | 160 | 120 | 40 | int-over-com |" in text
+    assert "| 90 | 175 | 170 | 5 | within resolution |" in text
+    assert "| 180 | 160 | 165 | 5 | within resolution |" in text
+
+
+def test_heat_map_bins_keep_several_runs_per_cell():
+    """64 random samples are not binned 8 × 8 (one run per cell): equal-count bins that keep
+    ~10 runs per cell; a grid axis keeps its distinct values."""
+    import numpy as np
+
+    from hierbal_cli.sweep.report import RUNS_PER_CELL, _bins
+
+    x = np.random.default_rng(3).uniform(0.8, 1.2, 64)
+    for others in (1, 2, 4):
+        idx, labels = _bins(x, others=others)
+        counts = np.bincount(idx, minlength=len(labels))
+        assert 2 <= len(labels) <= 8 and counts.min() * others >= RUNS_PER_CELL * 0.8, counts
+    assert len(_bins(x, others=8)[1]) == 2
+    idx, labels = _bins(np.array([0.0, 60.0, 0.0, 60.0]))
+    assert labels == ["0", "60"] and idx.tolist() == [0, 1, 0, 1]
