@@ -2,7 +2,7 @@
 //
 // Model-agnostic: the dimensions, the symbol prefix, the buffer layouts, the contract (status
 // codes, variant table, constants) and the parameter defaults come from the generated header
-// `hb_model.h` of one model (emitted by codegen/generate.py from hierbal_cli/base/contract.py). One model
+// `hb_model.h` of one model (emitted by codegen/c_headers.py from hierbal_cli/base/contract.py). One model
 // per build; every size below is a compile-time constant, so the step allocates nothing.
 //
 // Per model: the internals live in the namespace HB_NS of `hb_model.h` (`hb_<model>`), aliased

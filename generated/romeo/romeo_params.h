@@ -3,13 +3,13 @@
 #ifndef ROMEO_PARAMS_H
 #define ROMEO_PARAMS_H
 
-#define ROMEO_HB_HASH "1fb58268029c9c2b92ffeb3bc8a356ab9603b658dd2c13704a7f0f22e2e0fe8d"  /* formulation hash (manifest.json: hash) */
+#define ROMEO_HB_HASH "17dbb25ae7e1721e0da3ec99e9464a5fbd4cb7b6c200c1370162b3b687079414"  /* formulation hash (manifest.json: hash) */
 #define ROMEO_HB_MODEL_NAME "romeo"
 #define ROMEO_HB_MASS 40.52936999999999  /* kg, total mass (F_bal^d default, certificate scales) */
 #define ROMEO_HB_Q0 {-0.046348966023336914, 0.0, 0.817712732435133, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, -0.45, 0.9, -0.45, 0.0, 0.0, 0.0, -0.45, 0.9, -0.45, 0.0, 0.0, 0.8, 0.5, -0.5, -1.0, 0.0, 0.0, 0.0, 0.8, -0.5, 0.5, 1.0, 0.0, 0.0, 0.0}  /* nominal stance q0 (nq) */
 #define ROMEO_HB_PARAMS_DEFAULT {300.0, 300.0, 300.0, 300.0, 300.0, 300.0, 30.0, 30.0, 30.0, 30.0, 30.0, 30.0, 2.0, 2.0, 2.0, 2.0, 2.0, 2.0, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 450.0, 450.0, 450.0, 190.0, 190.0, 190.0, 80.0, 80.0, 80.0, 13.0, 13.0, 13.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 2.0, 2.0, 2.0, 10.0, 10.0, 10.0, 10.0, 2.0, 2.0, 2.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.2, 0.2, 0.2, 1.0, 1.0, 1.0, 1.0, 0.2, 0.2, 0.2, 0.1, 0.1, 1e-12, 0.001, 0.001, 0.001, 1.0, 1.0, 1.0, 20.0, 0.4, -0.1, 0.1, -0.05, 0.05, 9.2, 46.6, 46.6, 38.17, 25.76, 25.76, 9.2, 46.6, 46.6, 38.17, 25.76, 25.76, 80.902, 19.095, 9.031, 7.404, 6.02, 2.177, 0.862, 0.6, 19.095, 9.031, 7.404, 6.02, 2.177, 0.862, 0.6, 1000000.0, 100000000.0, 10000.0, 0.0, 0.0}  /* default params buffer (from the TOML) */
 #define ROMEO_HB_F_MIN_MAX 198.79655984999997  /* N, the largest f_min: the weight per sole m g / N_SOLES */
-#define ROMEO_HB_CTX_MAGIC 0x1fb58268029c9c2bULL  /* first 8 bytes of a live context of this build */
+#define ROMEO_HB_CTX_MAGIC 0x17dbb25ae7e1721fULL  /* first 8 bytes of a live context of this build */
 #define ROMEO_HB_PASSIVE_JOINTS {0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1}  /* joints F_bal cannot reach (limits released) */
 #define ROMEO_HB_JOINT_NAMES {"LHipYaw", "LHipRoll", "LHipPitch", "LKneePitch", "LAnklePitch", "LAnkleRoll", "RHipYaw", "RHipRoll", "RHipPitch", "RKneePitch", "RAnklePitch", "RAnkleRoll", "TrunkYaw", "LShoulderPitch", "LShoulderYaw", "LElbowRoll", "LElbowYaw", "LWristRoll", "LWristYaw", "LWristPitch", "RShoulderPitch", "RShoulderYaw", "RElbowRoll", "RElbowYaw", "RWristRoll", "RWristYaw", "RWristPitch"}  /* actuated joints in v order */
 

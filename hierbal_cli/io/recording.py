@@ -31,7 +31,7 @@ import numpy as np
 
 from ..arguments import shown
 from ..errors import OutputError
-from ..sim import get_experiment
+from ..sim import SERIES_KEYS, get_experiment
 from .quantities import label_of
 from .rerun_layout import (
     analysis_application_id,
@@ -89,24 +89,10 @@ HIERARCHY_COLORS = {
     "hro": (44, 160, 44),
 }
 _FALLBACK_COLORS = ((255, 127, 14), (148, 103, 189), (140, 86, 75), (227, 119, 194), (23, 190, 207))
-_REQUIRED = (
-    "t",
-    "q",
-    "tau",
-    "F_bal",
-    "F_sole",
-    "cop_world",
-    "s",
-    "status",
-    "e_int",
-    "e_c",
-    "hand_pos",
-    "hand_pos_d",
-    "hand_quat_d",
-    "hip_quat_d",
-    "com",
-    "com_d",
-    "violated",
+#: The series a recording draws (all the run keeps but the potentials, the timings and the pushes,
+#: which it draws when they are there).
+_REQUIRED = tuple(
+    k for k in SERIES_KEYS if k not in ("V", "core_us", "qp_us", "push_force", "push_point")
 )
 #: Wall time between two sends of a live run [s]: a send costs ~30 ms whatever its length (one
 #: chunk per entity), so that twice a second leaves the loop's real-time factor unchanged (com-rotation

@@ -9,6 +9,7 @@ closed loop.
 from .closed_loop import (
     MAX_DURATION,
     PLANTS,
+    SERIES_KEYS,
     STATUS_CODES,
     SimOptions,
     SimResult,
@@ -27,6 +28,7 @@ __all__ = [
     "MAX_DURATION",
     "MujocoPlant",
     "PLANTS",
+    "SERIES_KEYS",
     "PlantStep",
     "Profile",
     "Push",

@@ -486,3 +486,7 @@ def metrics(S: dict, t_start: float) -> dict[str, float]:
         out[f"{key}_rms"] = float(np.sqrt(np.mean(v**2))) if v.size else 0.0
         out[f"{key}_steady"] = float(np.mean(val[last])) if last.any() else 0.0
     return out
+
+
+#: The series a run keeps (:attr:`SimResult.series`), in their order.
+SERIES_KEYS: tuple[str, ...] = _Recorder.KEYS

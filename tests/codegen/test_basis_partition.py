@@ -14,7 +14,7 @@ import scipy.linalg
 
 from hierbal_cli.base.paths import project_root
 from hierbal_cli.model import known_models, load_model
-from hierbal_codegen.generate import basis_partition, pivot_columns
+from hierbal_codegen.model_values import basis_partition, pivot_columns
 
 
 def test_agrees_with_lapack_without_ties():

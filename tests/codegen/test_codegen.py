@@ -11,7 +11,8 @@ from hierbal_cli.base import contract
 from hierbal_cli.base.paths import project_root
 from hierbal_cli.model import known_models, load_model
 from hierbal_codegen.build import STAMP, is_up_to_date
-from hierbal_codegen.generate import formulation_hash, generate, params_vector
+from hierbal_codegen.generate import formulation_hash, generate
+from hierbal_codegen.model_values import params_vector
 
 
 @pytest.mark.parametrize("name", known_models())

@@ -10,7 +10,7 @@ import pytest
 from hierbal_cli.base import contract
 from hierbal_cli.base.paths import project_root
 from hierbal_cli.model import known_models, load_model
-from hierbal_codegen.generate import enum_names
+from hierbal_codegen.c_headers import enum_names
 
 
 @pytest.mark.parametrize("name", known_models())

@@ -20,7 +20,7 @@ from hierbal_cli.errors import ConfigError, ModelError, UnknownModelError
 from hierbal_cli.model import SCHEMA, load_model, models_dir, parse_config, resolve_toml, workspace
 from hierbal_cli.model.amplitudes import PAPER
 from hierbal_cli.model.resources import chosen_folder
-from hierbal_codegen.generate import params_vector
+from hierbal_codegen.model_values import params_vector
 
 TALOS_TEXT = (models_dir() / "talos.toml").read_text()
 TALOS = tomllib.loads(TALOS_TEXT)
