@@ -41,6 +41,7 @@ def test_chunked_writes_give_the_columns_of_the_run(short_runs, tmp_path, monkey
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no staged file left
 
 
+@pytest.mark.slow  # tracemalloc traces every allocation of a 30 s series: about a minute
 def test_a_write_adds_a_chunk_not_a_copy_of_the_series(short_runs, tmp_path, monkeypatch):
     """The NumPy memory a CSV write allocates at its peak (traced) is a small part of the series'
     size when the chunk is a tenth of the run: here 30 s of series (the short run's rows
