@@ -1,14 +1,14 @@
 """The contract between the generated library and every caller, declared once.
 
 Everything a caller of ``libhierbal_<m>`` must agree on lives here and nowhere else: the
-operational frames, the task and level names, the hierarchy variants (as a table of data), the
 status codes of a step and their meaning, the reasons for refusing an input, the flat buffer
-layouts, the run-time parameters with their TOML sources and their ranges (the one set of ranges
-the TOML schema, the Python controller and the C library check), the reasons for refusing a
-parameter vector, and the numerical constants of the QP
-certificate and of the degradation ladder. :mod:`hierbal_codegen.generate` emits all of it into the
-generated headers (``<m>_hierbal.h`` for C users, ``hb_model.h`` for the core) and into
-``manifest.json``; the Python runtime reads it back from the manifest. This module imports
+layouts as functions of the model's structure (its contacts, tasks and hierarchies,
+:mod:`.structure`), the run-time parameters with their ranges by kind (the one set of ranges the
+TOML schema, the Python controller and the C library check) and their relations, the reasons for
+refusing a parameter vector, and the numerical constants of the QP certificate and of the
+degradation ladder. :mod:`hierbal_codegen.generate` emits all of it into the generated headers
+(``<m>_hierbal.h`` for C users, ``hb_model.h`` for the core) and into ``manifest.json``; the
+Python runtime reads it back from the manifest. This module imports
 nothing but the standard library.
 
 Buffers (all ``double``, matrices column-major):
@@ -26,6 +26,8 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+
+from .structure import CONTACT_TYPES, TASK_TYPES, Structure, Task
 
 #: Version of the manifest's format (a reader refuses any other).
 MANIFEST_VERSION = 3
@@ -48,40 +50,8 @@ def version_number() -> int:
     return major * 10000 + minor * 100 + patch
 
 
-#: Operational frames in the order the generated ``frames`` function returns them.
-FRAME_KEYS: tuple[str, ...] = ("sole_l", "sole_r", "hand_l", "hand_r", "hip")
-
-#: The four levels of the hierarchy (Sec. II-C) by name; level 1 is always the balance.
-LEVELS: tuple[str, ...] = ("balance", "interaction", "com", "posture")
-
-#: The lower task wrenches the QP may scale (columns of ``W``, entries of ``s``), in this order.
-TASKS: tuple[str, ...] = ("interaction", "com", "posture")
-
-
-@dataclass(frozen=True)
-class Variant:
-    """A controller variant as data: its level order and whether the lower levels are projected.
-
-    ``projected`` False is the HRO baseline of Sec. II-F: ``N_2 = N_3 = I``, ``N_4 = 0``, and the
-    posture through ``N_null`` of eq. (21) after the optimisation.
-    """
-
-    name: str  # C identifier (the CLI spells it with dashes)
-    index: int
-    levels: tuple[str, str, str, str]
-    projected: bool
-    label: str  # the paper's name
-
-    @property
-    def cli_name(self) -> str:
-        return self.name.replace("_", "-")
-
-
-VARIANTS: tuple[Variant, ...] = (
-    Variant("int_over_com", 0, ("balance", "interaction", "com", "posture"), True, "Int. over CoM"),
-    Variant("com_over_int", 1, ("balance", "com", "interaction", "posture"), True, "CoM over Int."),
-    Variant("hro", 2, ("balance", "interaction", "com", "posture"), False, "HRO"),
-)
+#: Version of the structure tables (contacts, tasks, hierarchies) of the manifest.
+STRUCTURE_VERSION = 1
 
 #: Status of one step, by code. The order of the ladder (see ``csrc/hb_step.cpp``): the QP
 #: scales the lower task wrenches down (``relaxed``); the torque limits of joints that ``F_bal``
@@ -126,10 +96,10 @@ BAD_INPUT: tuple[tuple[str, str], ...] = (
     ),
     ("base_quat_zero", "the base quaternion q[3:7] is zero"),
     ("base_quat_norm", "the base quaternion q[3:7] is not unit (|norm - 1| > {quat_norm_tol})"),
-    ("ref_quat_zero", "a reference quaternion (hand_quat or hip_quat) is zero"),
+    ("ref_quat_zero", "a reference quaternion (a task's _quat field) is zero"),
     (
         "ref_quat_norm",
-        "a reference quaternion (hand_quat or hip_quat) is not unit (|norm - 1| > {quat_norm_tol})",
+        "a reference quaternion (a task's _quat field) is not unit (|norm - 1| > {quat_norm_tol})",
     ),
     ("null_pointer", "a null pointer was given for q, v or the references (C API)"),
     (
@@ -240,116 +210,63 @@ class Layout:
         return {k: list(v) for k, v in self.offsets.items()} | {"size": self.size}
 
 
-def ref_layout(n: int) -> Layout:
-    """References: desired hand poses/twists, CoM frame C (CoM position, hip orientation), posture.
+def _task_ref_fields(t: Task, n: int) -> list[tuple[str, int]]:
+    if t.type == "posture":
+        return [(f"{t.name}_theta_d", n)]
+    return [(f"{t.name}_{kind}", size * max(1, t.n_frames)) for kind, size in t.kind.refs]
 
-    Hands are stacked left then right (``hand_pos`` is a (2, 3) block). Quaternions are
-    ``(x, y, z, w)``; twists are ``LOCAL_WORLD_ALIGNED`` (linear, angular). ``ff_int``, ``ff_c``:
-    feed-forward wrenches added to the task wrenches (tracking option, zero by default).
-    ``F_bal_d``: the desired sole wrench distribution of eq. (12).
+
+def ref_layout(st: Structure, n: int) -> Layout:
+    """References of one step, per task in declaration order, then ``F_bal_d``.
+
+    A ``frame6d`` or ``com_frame`` task has ``<task>_pos`` (3 per frame; ``com_frame``: the CoM),
+    ``_quat`` (4 per frame, ``(x, y, z, w)``), ``_twist`` (6 per frame, LOCAL_WORLD_ALIGNED
+    (linear, angular); ``com_frame``: CoM velocity, hip angular velocity) and ``_ff`` (6 per
+    frame: a feed-forward wrench added to the task wrench of eq. 7, zero by default); a
+    ``position3d`` task ``_pos``, ``_vel``, ``_ff`` (3 per frame); an ``orientation3d`` task
+    ``_quat``, ``_omega``, ``_ff`` (a moment); the posture ``_theta_d`` (n). ``F_bal_d``: the
+    desired contact forces of eq. (12), per contact in declaration order (world axes at the
+    contact: ``(f, m)`` for a sole, ``f`` for a point).
     """
-    return Layout(
-        "ref",
-        (
-            ("hand_pos", 6),
-            ("hand_quat", 8),
-            ("hand_twist", 12),
-            ("com_pos", 3),
-            ("com_vel", 3),
-            ("hip_quat", 4),
-            ("hip_omega", 3),
-            ("theta_d", n),
-            ("ff_int", 12),
-            ("ff_c", 6),
-            ("F_bal_d", 12),
-        ),
-    )
+    fields: list[tuple[str, int]] = []
+    for t in st.tasks:
+        fields += _task_ref_fields(t, n)
+    fields.append(("F_bal_d", st.n_force))
+    return Layout("ref", tuple(fields))
 
 
-#: Range class of each reference field (the ``max_*`` constants above).
-REF_RANGES: dict[str, str] = {
-    "hand_pos": "max_position",
-    "hand_quat": "quat",
-    "hand_twist": "max_velocity",
-    "com_pos": "max_position",
-    "com_vel": "max_velocity",
-    "hip_quat": "quat",
-    "hip_omega": "max_velocity",
+#: Range class of each kind of reference field (the ``max_*`` constants above; ``quat``: a unit
+#: quaternion per 4 entries).
+REF_RANGE_KINDS: dict[str, str] = {
+    "pos": "max_position",
+    "quat": "quat",
+    "twist": "max_velocity",
+    "vel": "max_velocity",
+    "omega": "max_velocity",
+    "ff": "max_wrench",
     "theta_d": "max_angle",
-    "ff_int": "max_wrench",
-    "ff_c": "max_wrench",
-    "F_bal_d": "max_wrench",
 }
 
 
-def params_layout(n: int) -> Layout:
-    """Run-time parameters of one controller (defaults from the model TOML).
-
-    Diagonal gains of eq. (7) and Table II: hands (left 3, right 3) ``K_h`` [N/m], ``D_h``
-    [Ns/m], ``L_h`` [Nm/rad], ``B_h`` [Nms/rad]; CoM frame ``K_c``, ``D_c``, ``L_c``, ``B_c``;
-    posture ``K_pose``, ``D_pose`` (n each); ``e_max`` (hands, CoM) [m] where the translational
-    springs saturate (0: never); ``cond_min`` the smallest accepted conditioning of
-    ``J_aug M⁻¹ J_augᵀ`` (the estimate of its reciprocal condition number in the 1-norm from its
-    Cholesky factor, Eigen's ``LLT::rcond``; for HRO also of ``J_h J_hᵀ`` of eq. (21)) before the
-    hierarchy is declared singular. Wrench distribution, eqs. (12)–(16):
-    ``Q_sole`` (6) the per-sole weight of (f, m); ``f_min`` [N], ``mu``, ``px``, ``py`` [m] the
-    contact model of each sole; ``tau_max`` (n) [Nm]; ``relax_w`` (3) the soft-constraint weight
-    of each task of :data:`TASKS` (the lowest is given up first); ``relax_linear`` an optional
-    exact-penalty term (0 by default, see :class:`hierbal_cli.qp.QPParams`); ``watchdog_steps``
-    the steps in a row that may hold the last torque (``bad_input``, ``qp_fallback``) before the
-    watchdog gives the safe output (status ``watchdog``, see :data:`STATUSES`); 0 (the default):
-    no watchdog, the torque is held as long as the faults last.
-    """
-    return Layout(
-        "params",
-        (
-            ("K_h", 6),
-            ("D_h", 6),
-            ("L_h", 6),
-            ("B_h", 6),
-            ("K_c", 3),
-            ("D_c", 3),
-            ("L_c", 3),
-            ("B_c", 3),
-            ("K_pose", n),
-            ("D_pose", n),
-            ("e_max", 2),
-            ("cond_min", 1),
-            ("Q_sole", 6),
-            ("f_min", 1),
-            ("mu", 1),
-            ("px", 2),
-            ("py", 2),
-            ("tau_max", n),
-            ("relax_w", 3),
-            ("relax_linear", 1),
-            ("watchdog_steps", 1),
-        ),
-    )
-
-
-#: Soles carrying the robot (level 1): standing still they share the weight m g, so the least
-#: normal force f_min of eq. (13) can be at most m g / N_SOLES.
-N_SOLES = 2
-
-
-def f_min_max(mass: float) -> float:
-    """The largest ``f_min`` [N] of eq. (13) a standing robot of ``mass`` [kg] can meet: its weight
-    shared by the soles, ``m g / N_SOLES``."""
-    return mass * CONSTANTS["gravity"] / N_SOLES
+def ref_ranges(st: Structure, n: int) -> dict[str, str]:
+    """The range class of every reference field (:data:`REF_RANGE_KINDS`)."""
+    out = {}
+    for t in st.tasks:
+        for fname, _ in _task_ref_fields(t, n):
+            out[fname] = REF_RANGE_KINDS[fname[len(t.name) + 1 :]]
+    out["F_bal_d"] = "max_wrench"
+    return out
 
 
 @dataclass(frozen=True)
 class ParamRange:
-    """The range of every entry of one params field: ``lo < x <= hi`` if ``lo_open``, else
-    ``lo <= x <= hi`` (always finite). ``toml``: the model-TOML keys the field comes from (none:
-    not from the TOML); ``doc``: what it is."""
+    """The range of every entry of one kind of params field: ``lo < x <= hi`` if ``lo_open``,
+    else ``lo <= x <= hi`` (always finite)."""
 
     lo: float
     hi: float
     lo_open: bool
     unit: str
-    toml: tuple[str, ...]
     doc: str
 
     def contains(self, x: float) -> bool:
@@ -365,84 +282,144 @@ class ParamRange:
 
 _GAIN_MAX = 1e6  # every gain: far beyond what a 1 kHz loop can use
 
-
-def _gain(unit: str, key: str, doc: str) -> ParamRange:
-    return ParamRange(0.0, _GAIN_MAX, True, unit, (key,), doc)
-
-
-#: The range of each params field (:func:`params_layout`), in its order. Cross-checks of a whole
-#: vector, after the ranges (:data:`PARAMS_REFUSALS`): CoP min < max (eq. 15), f_min at most
-#: :func:`f_min_max` (eq. 13), the soft-constraint weights distinct (their order is the order the
-#: tasks are given up) and each above every Q_sole entry (giving up a task must cost more than
-#: moving the sole wrenches). ``tau_max`` stays below ``released_tau``, the limit a released joint
-#: gets; ``Q_sole`` at most 1e12 apart keeps eq. (12)'s projection of F_bal^d well posed.
+#: The range of each *kind* of params field (:func:`params_fields` gives every field its kind).
+#: ``tau_max`` stays below ``released_tau``, the limit a released joint gets; ``Q`` at most 1e12
+#: apart keeps eq. (12)'s projection of F_bal^d well posed.
 PARAM_RANGES: dict[str, ParamRange] = {
-    "K_h": _gain("N/m", "gains.hands.K", "hand translational stiffness"),
-    "D_h": _gain("Ns/m", "gains.hands.D", "hand translational damping"),
-    "L_h": _gain("Nm/rad", "gains.hands.L", "hand rotational stiffness"),
-    "B_h": _gain("Nms/rad", "gains.hands.B", "hand rotational damping"),
-    "K_c": _gain("N/m", "gains.com.K", "CoM translational stiffness"),
-    "D_c": _gain("Ns/m", "gains.com.D", "CoM translational damping"),
-    "L_c": _gain("Nm/rad", "gains.com.L", "hip rotational stiffness"),
-    "B_c": _gain("Nms/rad", "gains.com.B", "hip rotational damping"),
-    "K_pose": _gain("Nm/rad", "gains.posture.K", "joint stiffness"),
-    "D_pose": _gain("Nms/rad", "gains.posture.D", "joint damping"),
-    "e_max": ParamRange(
-        0.0,
-        10.0,
-        False,
-        "m",
-        ("gains.hands.e_max", "gains.com.e_max"),
-        "spring saturation error (hands, CoM; 0: never)",
-    ),
-    "cond_min": ParamRange(0.0, 1.0, True, "", (), "least accepted conditioning of the hierarchy"),
-    "Q_sole": ParamRange(1e-6, 1e6, False, "", ("contact.Q",), "sole weight of (f, m), eq. (12)"),
-    "f_min": ParamRange(
-        0.0, 1e5, False, "N", ("contact.f_min",), "least normal force per sole, eq. (13)"
-    ),
-    "mu": ParamRange(0.0, 10.0, True, "", ("contact.mu",), "friction coefficient, eq. (14)"),
-    "px": ParamRange(
-        -1.0,
-        1.0,
-        False,
-        "m",
-        ("contact.px",),
-        "CoP limits (min, max) along the sole x axis, eq. (15)",
-    ),
-    "py": ParamRange(
-        -1.0,
-        1.0,
-        False,
-        "m",
-        ("contact.py",),
-        "CoP limits (min, max) along the sole y axis, eq. (15)",
-    ),
+    "K": ParamRange(0.0, _GAIN_MAX, True, "N/m", "translational stiffness"),
+    "D": ParamRange(0.0, _GAIN_MAX, True, "Ns/m", "translational damping"),
+    "L": ParamRange(0.0, _GAIN_MAX, True, "Nm/rad", "rotational stiffness"),
+    "B": ParamRange(0.0, _GAIN_MAX, True, "Nms/rad", "rotational damping"),
+    "K_pose": ParamRange(0.0, _GAIN_MAX, True, "Nm/rad", "joint stiffness"),
+    "D_pose": ParamRange(0.0, _GAIN_MAX, True, "Nms/rad", "joint damping"),
+    "e_max": ParamRange(0.0, 10.0, False, "m", "spring saturation error (0: never)"),
+    "cond_min": ParamRange(0.0, 1.0, True, "", "least accepted conditioning of the hierarchy"),
+    "Q": ParamRange(1e-6, 1e6, False, "", "weight of the contact's forces, eq. (12)"),
+    "f_min": ParamRange(0.0, 1e5, False, "N", "least normal force, eq. (13)"),
+    "f_max": ParamRange(0.0, 1e5, True, "N", "largest normal force"),
+    "mu": ParamRange(0.0, 10.0, True, "", "friction coefficient, eq. (14)"),
+    "cop": ParamRange(-1.0, 1.0, False, "m", "CoP limits (min, max) in the contact frame, eq. (15)"),
     "tau_max": ParamRange(
-        0.0, 1e5, True, "Nm", (), "joint torque limits, eq. (16) (the URDF's effort limits)"
+        0.0, 1e5, True, "Nm", "joint torque limits, eq. (16) (the URDF's effort limits)"
     ),
     "relax_w": ParamRange(
-        0.0,
-        1e12,
-        True,
-        "",
-        ("qp.relax_weights",),
-        "soft-constraint weights of interaction, com, posture (Sec. II-E)",
+        0.0, 1e12, True, "", "soft-constraint weights, per hierarchy, per task (Sec. II-E)"
     ),
-    "relax_linear": ParamRange(
-        0.0, 1e3, False, "", (), "exact-penalty factor of the soft constraints"
-    ),
+    "relax_linear": ParamRange(0.0, 1e3, False, "", "exact-penalty factor of the soft constraints"),
     "watchdog_steps": ParamRange(
-        0.0,
-        1e9,
-        False,
-        "steps",
-        (),
-        "held steps in a row before the watchdog's safe output (0: off)",
+        0.0, 1e9, False, "steps", "held steps in a row before the watchdog's safe output (0: off)"
     ),
 }
 
+
+@dataclass(frozen=True)
+class ParamField:
+    """One params field: its name, size, kind (:data:`PARAM_RANGES`), the TOML key it comes from
+    (empty: not from the TOML) and what it is."""
+
+    name: str
+    size: int
+    kind: str
+    toml: str
+    doc: str
+
+    @property
+    def range(self) -> ParamRange:
+        return PARAM_RANGES[self.kind]
+
+
+def params_fields(st: Structure, n: int) -> tuple[ParamField, ...]:
+    """The run-time parameters of one controller, in their order (defaults from the model TOML).
+
+    Per task in declaration order, its gains (``<task>_K`` etc., 3 per frame in the frames'
+    order; the posture's per joint) and ``<task>_e_max`` for a translational spring; ``cond_min``,
+    the smallest accepted conditioning of ``J_aug M⁻¹ J_augᵀ`` (the estimate of its reciprocal
+    condition number in the 1-norm, Eigen's ``LLT::rcond``; for HRO also of ``J_h J_hᵀ`` of
+    eq. 21) before the hierarchy is declared singular; per contact ``<contact>_Q`` (its weight
+    per force variable, eq. 12), ``_f_min``, ``_f_max`` [N], ``_mu`` and for a sole ``_cop_x``,
+    ``_cop_y`` [m] (eqs. 13-15); ``tau_max`` (n) [Nm]; ``relax_w`` (hierarchies × tasks, by
+    hierarchy) the soft-constraint weight of each task in each hierarchy; ``relax_linear`` an
+    optional exact-penalty term (0 by default); ``watchdog_steps`` the steps in a row that may
+    hold the last torque (``bad_input``, ``qp_fallback``) before the watchdog gives the safe
+    output (status ``watchdog``); 0 (the default): no watchdog.
+    """
+    out: list[ParamField] = []
+    for t in st.tasks:
+        for g in t.kind.gains:
+            if t.type == "posture":
+                kind, size = f"{g}_pose", n
+            else:
+                kind, size = g, 3 * max(1, t.n_frames)
+            out.append(
+                ParamField(f"{t.name}_{g}", size, kind, f"tasks.{t.name}.{g}", PARAM_RANGES[kind].doc)
+            )
+        if t.kind.saturates:
+            out.append(
+                ParamField(f"{t.name}_e_max", 1, "e_max", f"tasks.{t.name}.e_max", PARAM_RANGES["e_max"].doc)
+            )
+    out.append(ParamField("cond_min", 1, "cond_min", "", PARAM_RANGES["cond_min"].doc))
+    for c in st.contacts:
+        key = f"contacts.{c.name}"
+        out += [
+            ParamField(f"{c.name}_Q", c.dim, "Q", f"{key}.Q", PARAM_RANGES["Q"].doc),
+            ParamField(f"{c.name}_f_min", 1, "f_min", f"{key}.f_min", PARAM_RANGES["f_min"].doc),
+            ParamField(f"{c.name}_f_max", 1, "f_max", f"{key}.f_max", PARAM_RANGES["f_max"].doc),
+            ParamField(f"{c.name}_mu", 1, "mu", f"{key}.mu", PARAM_RANGES["mu"].doc),
+        ]
+        if c.type == "surface6d":
+            out += [
+                ParamField(f"{c.name}_cop_x", 2, "cop", f"{key}.cop_x", "CoP limits along x, eq. (15)"),
+                ParamField(f"{c.name}_cop_y", 2, "cop", f"{key}.cop_y", "CoP limits along y, eq. (15)"),
+            ]
+    out += [
+        ParamField("tau_max", n, "tau_max", "", PARAM_RANGES["tau_max"].doc),
+        ParamField(
+            "relax_w",
+            len(st.hierarchies) * st.n_tasks,
+            "relax_w",
+            "hierarchies.*.relax_weights",
+            PARAM_RANGES["relax_w"].doc,
+        ),
+        ParamField("relax_linear", 1, "relax_linear", "", PARAM_RANGES["relax_linear"].doc),
+        ParamField("watchdog_steps", 1, "watchdog_steps", "", PARAM_RANGES["watchdog_steps"].doc),
+    ]
+    return tuple(out)
+
+
+def params_layout(st: Structure, n: int) -> Layout:
+    """The params buffer (:func:`params_fields`)."""
+    return Layout("params", tuple((f.name, f.size) for f in params_fields(st, n)))
+
+
+@dataclass(frozen=True)
+class Relation:
+    """A cross-check of a whole params vector, after the ranges: its refusal name and what it
+    requires. The C library implements each by name (``csrc/hb_step.cpp``), the Python
+    controller and the TOML schema with :func:`relation_problem`."""
+
+    name: str
+    message: str
+
+
+#: The relations between params fields, in the order they are checked.
+PARAM_RELATIONS: tuple[Relation, ...] = (
+    Relation("cop_interval", "a contact's CoP interval cop_x or cop_y is not (min, max) with min < max"),
+    Relation("f_bounds", "a contact's f_min is not below its f_max"),
+    Relation(
+        "f_min_weight",
+        "the contacts' f_min add up to more than the weight m g: no standing robot can meet them",
+    ),
+    Relation(
+        "relax_weights",
+        "a hierarchy's soft-constraint weights do not increase strictly along its relax_order, "
+        "or one is not above every contact's Q entry (giving up a task must cost more than "
+        "moving the contact forces)",
+    ),
+)
+
 #: Why a params vector was refused (``hb_set_params``, ``hb_check_params``), by code; 0 = accepted.
-#: The checks run in this order, the ranges field by field in the layout's order.
+#: The checks run in this order, the ranges field by field in the layout's order, then
+#: :data:`PARAM_RELATIONS`.
 PARAMS_REFUSALS: tuple[tuple[str, str], ...] = (
     ("none", ""),
     (
@@ -451,76 +428,97 @@ PARAMS_REFUSALS: tuple[tuple[str, str], ...] = (
     ),
     ("nonfinite", "a parameter is NaN or infinite"),
     ("range", "a parameter is outside its range"),
-    ("cop_interval", "a CoP interval px or py is not (min, max) with min < max"),
-    ("f_min_weight", "f_min is above the weight per sole m g / 2: no standing robot can meet it"),
-    (
-        "relax_weights",
-        "the soft-constraint weights are not distinct or not each above every Q_sole entry",
-    ),
+    *((r.name, r.message) for r in PARAM_RELATIONS),
 )
 
 
-def core_layout(nv: int) -> Layout:
+def relation_problem(st: Structure, p: dict[str, list[float]], mass: float) -> tuple[str, str] | None:
+    """The first :data:`PARAM_RELATIONS` entry the params ``p`` (field → values) break, as
+    ``(relation name, the field or key at fault)``, or None: the Python twin of the library's
+    check (the same order and rules)."""
+    for c in st.contacts:
+        if c.type == "surface6d":
+            for ax in ("cop_x", "cop_y"):
+                lo, hi = p[f"{c.name}_{ax}"]
+                if not lo < hi:
+                    return "cop_interval", f"{c.name}_{ax}"
+    for c in st.contacts:
+        if not p[f"{c.name}_f_min"][0] < p[f"{c.name}_f_max"][0]:
+            return "f_bounds", f"{c.name}_f_min"
+    if sum(p[f"{c.name}_f_min"][0] for c in st.contacts) > mass * CONSTANTS["gravity"]:
+        return "f_min_weight", "f_min"
+    q_max = max(max(p[f"{c.name}_Q"]) for c in st.contacts)
+    w = p["relax_w"]
+    for h in st.hierarchies:
+        row = [w[h.index * st.n_tasks + st.task_index(t)] for t in h.relax_order]
+        if any(not a < b for a, b in zip(row[:-1], row[1:])) or any(not x > q_max for x in row):
+            return "relax_weights", f"hierarchies.{h.name}.relax_weights"
+    return None
+
+
+def core_layout(st: Structure, nv: int) -> Layout:
     """Outputs of one controller-core call (column-major matrices).
 
-    ``Xi_bal = J_balᵀ`` (nv×12); ``W`` (nv×3) the projected lower task wrenches
-    ``N_k J_kᵀ F_k`` in the order of :data:`TASKS`; ``u_null`` (n) the HRO posture term
+    ``Xi_bal = J_balᵀ`` (nv × contact forces); ``W`` (nv × tasks) the projected task wrenches
+    ``N_i J_iᵀ F_i`` of eq. (10), a column per task; ``u_null`` (n) the HRO posture term
     ``(N_null J_poseᵀ τ_pose)_θ`` of eq. (21), zero for the hierarchical variants; ``F_bal_d``
-    (12) the desired distribution made consistent with eq. (11) at full task wrenches (s = 1):
-    the Q⁻¹-weighted projection of the reference ``F_bal^d`` onto the affine set of eq. (11).
-    With it the soft constraints are not relaxed at all while no inequality is active.
-    ``cond`` (2): the conditioning of the hierarchy and 1 if it was accepted.
+    the desired distribution made consistent with eq. (11) at full task wrenches (s = 1): the
+    Q⁻¹-weighted projection of the reference ``F_bal^d`` onto the affine set of eq. (11), so that
+    the soft constraints are not relaxed at all while no inequality is active. ``p_frames`` /
+    ``R_frames`` the operational frames; ``xdot_t``, ``F_t``, ``e_t`` the stacked task twists,
+    wrenches (eq. 7) and errors of the non-posture tasks; ``V`` and ``sat`` per task: the
+    potential and 1 where a translational spring saturated (a reference beyond ``e_max``:
+    unreachable or far); ``cond`` (2): the conditioning of the hierarchy and 1 if accepted.
     """
     n = nv - 6
+    nt, nfr, ntr = st.n_tasks, len(st.frames), st.n_task_rows
     return Layout(
         "core",
         (
-            ("Xi_bal", nv * 12),
-            ("W", nv * 3),
+            ("Xi_bal", nv * st.n_force),
+            ("W", nv * nt),
             ("g", nv),
             ("u_null", n),
-            ("F_bal_d", 12),
-            ("p_frames", 15),
-            ("R_frames", 45),
+            ("F_bal_d", st.n_force),
+            ("p_frames", 3 * nfr),
+            ("R_frames", 9 * nfr),
             ("x_com", 3),
-            ("xdot_int", 12),
-            ("xdot_c", 6),
-            ("F_int", 12),
-            ("F_c", 6),
+            ("xdot_t", ntr),
+            ("F_t", ntr),
             ("tau_pose", n),
-            ("e_int", 12),
-            ("e_c", 6),
-            ("V", 3),
+            ("e_t", ntr),
+            ("V", nt),
+            ("sat", nt),
             ("cond", 2),
         ),
     )
 
 
-#: Rows per sole of the wrench-distribution QP with the friction pyramid, in this order:
-#: f_min (13); CoP x max, x min, y max, y min (15); pyramid +x, −x, +y, −y (14).
-SOLE_ROWS_PYRAMID = 9
+#: Stages of the step timed in ``t_us``: the model terms, the task wrenches, the hierarchy
+#: (factorisation and projections), the QP (every solve of the ladder), and the whole step.
+TIMING_STAGES: tuple[str, ...] = ("terms", "tasks", "hierarchy", "qp", "total")
 
 
-def step_layout(nv: int) -> Layout:
+def step_layout(st: Structure, nv: int) -> Layout:
     """Outputs of one step (:data:`STATUSES` for ``status``; the other codes are indices into
     :data:`BAD_INPUT`, :data:`CORE_CODES` and :data:`QP_STATUSES`).
 
-    ``tau`` (n) [Nm] the joint torques, always finite; ``F_bal`` (12) the sole wrenches (world
-    axes at the soles); ``s`` (3) the task-wrench scales; ``qp_iterations`` of the main solve;
-    ``released`` 1 if the released-limits answer was taken; ``saturated`` 1 if the torque was
-    clipped to the limits; ``recovery_miss`` [N, Nm] how far the recovery QP missed eq. (11);
-    ``u`` (nv) ``g − Ξ F`` of the certified answer (its base rows are the residual of eq. 11, its
-    joint rows the torque of eq. 17 before the HRO term); ``rc`` (2 × 9) the sole rows ``C̃ w̃``
-    of the answer (see :data:`SOLE_ROWS_PYRAMID`); ``t_us`` (core, QP, total) [µs]; ``core``
-    the controller-core block of this step (:func:`core_layout`).
+    ``tau`` (n) [Nm] the joint torques, always finite; ``F_bal`` the contact forces (world axes
+    at the contacts); ``s`` the task-wrench scales, per task; ``qp_iterations`` of the main
+    solve; ``released`` 1 if the released-limits answer was taken; ``saturated`` 1 if the torque
+    was clipped to the limits; ``recovery_miss`` [N, Nm] how far the recovery QP missed
+    eq. (11); ``u`` (nv) ``g − Ξ F`` of the certified answer (its base rows are the residual of
+    eq. 11, its joint rows the torque of eq. 17 before the HRO term); ``rc`` the contact rows
+    ``C̃ w̃`` of the answer, per contact in the order of its type's rows; ``t_us`` [µs] per
+    stage (:data:`TIMING_STAGES`); ``core`` the controller-core block of this step.
     """
     n = nv - 6
     return Layout(
         "step",
         (
             ("tau", n),
-            ("F_bal", 12),
-            ("s", 3),
+            ("F_bal", st.n_force),
+            ("s", st.n_tasks),
             ("status", 1),
             ("bad_input", 1),
             ("core_status", 1),
@@ -530,9 +528,9 @@ def step_layout(nv: int) -> Layout:
             ("saturated", 1),
             ("recovery_miss", 1),
             ("u", nv),
-            ("rc", 2 * SOLE_ROWS_PYRAMID),
-            ("t_us", 3),
-            ("core", core_layout(nv).size),
+            ("rc", st.n_contact_rows),
+            ("t_us", len(TIMING_STAGES)),
+            ("core", core_layout(st, nv).size),
         ),
     )
 
@@ -543,51 +541,45 @@ BUFFER_CONVENTIONS: tuple[str, ...] = (
     "matrices are dense and column-major. q (NQ) = (p_base [m], quat_base (x, y, z, w), theta",
     "[rad]), Pinocchio's free flyer, the base pose in the world frame; v (NV) = (v_base [m/s],",
     "omega_base [rad/s], theta_dot [rad/s]) with the base twist in the BASE frame; joints in the",
-    "order of JOINT_NAMES. Frames: sole_l, sole_r, hand_l, hand_r, hip; world axes, z up, gravity",
-    "-z. Task quantities are LOCAL_WORLD_ALIGNED (at the frame, world axes), left then right,",
-    "linear then angular; a wrench is (force [N], moment [Nm]), a twist (linear [m/s], angular",
-    "[rad/s]). Quaternions are (x, y, z, w).",
+    "order of JOINT_NAMES. Contacts, tasks and frames in the order of CONTACT_NAMES, TASK_NAMES",
+    "and FRAME_NAMES; world axes, z up, gravity -z. Task quantities are LOCAL_WORLD_ALIGNED (at",
+    "the frame, world axes), frame by frame, linear then angular; a wrench is (force [N], moment",
+    "[Nm]), a twist (linear [m/s], angular [rad/s]). Quaternions are (x, y, z, w).",
 )
 
-#: Meaning, frame and unit of every field of the ref, core and step buffers (the params fields
-#: are described by :data:`PARAM_RANGES`), emitted beside each layout macro of the header.
+_REF_KIND_DOCS = {
+    "pos": "desired positions [m], world (3 per frame; com_frame: the CoM)",
+    "quat": "desired orientations, world (x, y, z, w) per frame",
+    "twist": "desired twists, LOCAL_WORLD_ALIGNED (lin, ang) per frame",
+    "vel": "desired velocities [m/s], world, per frame",
+    "omega": "desired angular velocities [rad/s], world axes, per frame",
+    "ff": "feed-forward wrench added to eq. (7), per frame",
+    "theta_d": "desired joint angles of the posture [rad]",
+}
+
+#: Meaning, frame and unit of the fixed fields of the core and step buffers.
 FIELD_DOCS: dict[str, dict[str, str]] = {
-    "ref": {
-        "hand_pos": "desired hand positions [m], world: left (x, y, z), right",
-        "hand_quat": "desired hand orientations, world: left (x, y, z, w), right",
-        "hand_twist": "desired hand twists, LOCAL_WORLD_ALIGNED: left (lin, ang), right",
-        "com_pos": "desired CoM position [m], world",
-        "com_vel": "desired CoM velocity [m/s], world",
-        "hip_quat": "desired hip (CoM frame C) orientation, world (x, y, z, w)",
-        "hip_omega": "desired hip angular velocity [rad/s], world axes",
-        "theta_d": "desired joint angles of the posture level [rad]",
-        "ff_int": "feed-forward interaction wrenches: left (f, m), right; added to eq. (7)",
-        "ff_c": "feed-forward CoM-frame wrench (f, m); added to eq. (7)",
-        "F_bal_d": "desired sole wrenches of eq. (12), world axes at the soles: left (f, m), right",
-    },
     "core": {
-        "Xi_bal": "Xi_bal = J_bal^T (NV x 12), column-major",
-        "W": "projected lower task wrenches N_k J_k^T F_k (NV x 3): interaction, com, posture",
+        "Xi_bal": "Xi_bal = J_bal^T (NV x contact forces), column-major",
+        "W": "projected task wrenches N_i J_i^T F_i (NV x tasks), a column per task",
         "g": "gravity torques g(q) (NV) [N, Nm]",
         "u_null": "HRO posture term of eq. (21) (NJ) [Nm]; zero for the hierarchical variants",
-        "F_bal_d": "F_bal^d made consistent with eq. (11) at s = 1: left (f, m), right",
-        "p_frames": "frame positions (3 x 5) [m], world: sole_l, sole_r, hand_l, hand_r, hip",
-        "R_frames": "frame rotations (3 x 15, one 3 x 3 block per frame, same order), world",
+        "F_bal_d": "F_bal^d made consistent with eq. (11) at s = 1, per contact",
+        "p_frames": "frame positions (3 x frames) [m], world, in the order of FRAME_NAMES",
+        "R_frames": "frame rotations (one 3 x 3 block per frame, same order), world",
         "x_com": "CoM position [m], world",
-        "xdot_int": "hand twists, LOCAL_WORLD_ALIGNED: left (lin, ang), right",
-        "xdot_c": "CoM velocity [m/s] and hip angular velocity [rad/s], world axes",
-        "F_int": "interaction task wrenches of eq. (7): left (f, m), right",
-        "F_c": "CoM-frame task wrench of eq. (7) (f, m)",
+        "xdot_t": "task twists, LOCAL_WORLD_ALIGNED, the non-posture tasks stacked",
+        "F_t": "task wrenches of eq. (7), the non-posture tasks stacked",
         "tau_pose": "posture torque of eq. (7) (NJ) [Nm]",
-        "e_int": "hand errors: left pos [m], left rot [rad], right pos, right rot",
-        "e_c": "CoM position error [m], hip rotation error [rad]",
-        "V": "potentials of the springs [J]: interaction, com, posture",
+        "e_t": "task errors (pos [m], rot [rad] per frame), the non-posture tasks stacked",
+        "V": "potentials of the task springs [J], per task",
+        "sat": "1 where a task's translational spring saturated (reference beyond e_max)",
         "cond": "conditioning of J_aug M^-1 J_aug^T; 1 if accepted (else singular)",
     },
     "step": {
         "tau": "joint torques (NJ) [Nm], always finite",
-        "F_bal": "sole wrenches, world axes at the soles: left (f, m), right",
-        "s": "task-wrench scales in [0, 1]: interaction, com, posture",
+        "F_bal": "contact forces, world axes at the contacts, per contact",
+        "s": "task-wrench scales in [0, 1], per task",
         "status": "the step's status (status_t)",
         "bad_input": "why the input was refused (bad_input_t), 0 if it was not",
         "core_status": "the core's code (core_code_t)",
@@ -597,64 +589,70 @@ FIELD_DOCS: dict[str, dict[str, str]] = {
         "saturated": "1 if the torque was clipped to tau_max",
         "recovery_miss": "how far the recovery QP missed eq. (11) [N, Nm]",
         "u": "g - Xi F of the certified answer (NV): base rows eq. (11)'s residual",
-        "rc": "sole rows C w of the answer (2 x SOLE_ROWS): left, right",
-        "t_us": "time [us]: core, QP, whole step",
+        "rc": "contact rows C w of the answer, per contact (CONTACT_ROWS)",
+        "t_us": "time [us]: terms, tasks, hierarchy, QP, whole step",
         "core": "the core block of this step (CORE_* offsets within it)",
     },
 }
 
 
-def field_doc(layout: str, field: str) -> str:
-    """What a field of a buffer means (:data:`FIELD_DOCS`; a params field: its
-    :data:`PARAM_RANGES` entry with its range and unit)."""
+def field_doc(st: Structure, n: int, layout: str, field: str) -> str:
+    """What a field of a buffer means (a params field: its kind's range and unit)."""
     if layout == "params":
-        r = PARAM_RANGES[field]
-        return f"{r.doc} {r.text}"
+        f = next(f for f in params_fields(st, n) if f.name == field)
+        return f"{f.doc} {f.range.text}"
+    if layout == "ref":
+        if field == "F_bal_d":
+            return "desired contact forces of eq. (12), world axes, per contact"
+        t = next(t for t in st.tasks if field.startswith(t.name + "_"))
+        return f"{t.name}: " + _REF_KIND_DOCS[field[len(t.name) + 1 :]]
     return FIELD_DOCS[layout][field]
 
 
-def layouts(nv: int) -> tuple[Layout, ...]:
-    """Every buffer layout of a model with ``nv`` velocities, in emission order."""
+def layouts(st: Structure, nv: int) -> tuple[Layout, ...]:
+    """Every buffer layout of a model, in emission order."""
     n = nv - 6
-    return ref_layout(n), params_layout(n), core_layout(nv), step_layout(nv)
+    return ref_layout(st, n), params_layout(st, n), core_layout(st, nv), step_layout(st, nv)
 
 
 def manifest_contract() -> dict:
     """The model-independent part of the contract, in the manifest's JSON form."""
     return {
-        "frames": list(FRAME_KEYS),
-        "levels": list(LEVELS),
-        "tasks": list(TASKS),
-        "variants": [
-            {
-                "name": v.name,
-                "index": v.index,
-                "levels": list(v.levels),
-                "projected": v.projected,
-                "label": v.label,
-            }
-            for v in VARIANTS
-        ],
         "statuses": [{"name": s, "doc": d} for s, d in STATUSES],
         "bad_input": [{"name": s, "message": m.format(**CONSTANTS)} for s, m in BAD_INPUT],
         "core_codes": [{"name": s, "message": m} for s, m in CORE_CODES],
         "qp_statuses": list(QP_STATUSES),
         "constants": dict(CONSTANTS),
         "daqp_settings": dict(DAQP_SETTINGS),
-        "ref_ranges": dict(REF_RANGES),
-        "param_ranges": [
-            {
-                "field": f,
-                "lo": r.lo,
-                "hi": r.hi,
-                "lo_open": r.lo_open,
-                "unit": r.unit,
-                "toml": list(r.toml),
-                "doc": r.doc,
-            }
-            for f, r in PARAM_RANGES.items()
-        ],
+        "param_ranges": {
+            k: {"lo": r.lo, "hi": r.hi, "lo_open": r.lo_open, "unit": r.unit, "doc": r.doc}
+            for k, r in PARAM_RANGES.items()
+        },
         "params_refusals": [{"name": s, "message": m} for s, m in PARAMS_REFUSALS],
-        "n_soles": N_SOLES,
-        "sole_rows": SOLE_ROWS_PYRAMID,
+        "timing_stages": list(TIMING_STAGES),
+        "contact_types": {
+            k: {"dim": c.dim, "rows": list(c.rows), "doc": c.doc} for k, c in CONTACT_TYPES.items()
+        },
+        "task_types": {
+            k: {
+                "rows_per_frame": t.rows_per_frame,
+                "gains": list(t.gains),
+                "refs": [list(r) for r in t.refs],
+                "saturates": t.saturates,
+            }
+            for k, t in TASK_TYPES.items()
+        },
+    }
+
+
+def manifest_structure(st: Structure, nv: int) -> dict:
+    """The model's structure and its derived tables, in the manifest's JSON form."""
+    n = nv - 6
+    return st.as_dict() | {
+        "frames": [list(f) for f in st.frames],
+        "ref_ranges": ref_ranges(st, n),
+        "params_fields": [
+            {"name": f.name, "size": f.size, "kind": f.kind, "toml": f.toml, "doc": f.doc}
+            for f in params_fields(st, n)
+        ],
     }
