@@ -18,10 +18,7 @@ from .resources import (
 from .robot import RobotModel, load_model
 from .schema import (
     SCHEMA,
-    CartesianGains,
-    ContactParams,
     CustomFrame,
-    Gains,
     ModelConfig,
     parse_config,
 )
@@ -29,10 +26,7 @@ from .spec import JointValues, is_identifier
 
 __all__ = [
     "SCHEMA",
-    "CartesianGains",
-    "ContactParams",
     "CustomFrame",
-    "Gains",
     "JointValues",
     "ModelConfig",
     "RobotModel",

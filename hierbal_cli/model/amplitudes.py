@@ -39,8 +39,18 @@ TORO_COM_HEIGHT = 0.9  # m, above the soles at the stance (approximate)
 LOAD_SHARE = 0.6
 
 
+def hand_keys(structure) -> list[str]:
+    """The frame keys of the hands: the frames of the ``frame6d`` tasks (the interaction)."""
+    return [k for t in structure.tasks if t.type == "frame6d" for k in t.keys]
+
+
+def sole_keys(structure) -> list[str]:
+    """The frame keys of the soles: the ``surface6d`` contacts."""
+    return [c.name for c in structure.contacts if c.type == "surface6d"]
+
+
 def arm_capacity(
-    model, data, q0: np.ndarray, frame_ids: dict[str, int], tau_max: np.ndarray
+    model, data, q0: np.ndarray, frame_ids: dict[str, int], tau_max: np.ndarray, structure
 ) -> float:
     """Largest mass [kg] on each hand held at ``q0`` with ``|τ_j| <= τ_max,j`` on every joint
     between the base and the hands: ``τ = g(q0) + m b``, ``b = g0 Σ_hands J_z,handᵀ`` (n,)."""
@@ -49,7 +59,7 @@ def arm_capacity(
     pin.updateFramePlacements(model, data)
     g0 = float(np.linalg.norm(model.gravity.linear))
     b = np.zeros(model.nv - 6)
-    for key in ("hand_l", "hand_r"):
+    for key in hand_keys(structure):
         J = pin.getFrameJacobian(model, data, frame_ids[key], pin.LOCAL_WORLD_ALIGNED)  # (6, nv)
         b += g0 * J[2, 6:]
     cap = math.inf
@@ -60,14 +70,15 @@ def arm_capacity(
 
 
 def scaled_amplitudes(
-    model, q0: np.ndarray, frame_ids: dict[str, int], tau_max: np.ndarray
+    model, q0: np.ndarray, frame_ids: dict[str, int], tau_max: np.ndarray, structure
 ) -> dict:
     """Every amplitude scaled from the robot (module docstring), with the figures used:
     ``{"amplitudes": {...}, "com_height": h, "mass": m, "arm_capacity": kg}``."""
     data = model.createData()
     com = pin.centerOfMass(model, data, q0)
     pin.framesForwardKinematics(model, data, q0)
-    z_soles = 0.5 * sum(data.oMf[frame_ids[k]].translation[2] for k in ("sole_l", "sole_r"))
+    keys = sole_keys(structure)
+    z_soles = sum(data.oMf[frame_ids[k]].translation[2] for k in keys) / len(keys)
     h = float(com[2] - z_soles)
     mass = float(sum(i.mass for i in model.inertias))
     r = max(h, 0.0) / TORO_COM_HEIGHT
@@ -76,7 +87,7 @@ def scaled_amplitudes(
         for k in ("com_step", "hand_step", "hand_sine")
     }
     amp["com_rotation_deg"] = PAPER["com_rotation_deg"]
-    cap = arm_capacity(model, data, q0, frame_ids, tau_max)
+    cap = arm_capacity(model, data, q0, frame_ids, tau_max, structure)
     amp["hand_load"] = (
         math.floor(10.0 * min(50.0, PAPER["hand_load"] * mass / TORO_MASS, LOAD_SHARE * cap)) / 10.0
     )
@@ -93,7 +104,7 @@ def with_amplitudes(cfg, model, q0: np.ndarray, frame_ids: dict[str, int], tau_m
     scaled from the robot, with a warning that says so."""
     if not cfg.experiments_scaled:
         return cfg
-    s = scaled_amplitudes(model, q0, frame_ids, tau_max)
+    s = scaled_amplitudes(model, q0, frame_ids, tau_max, cfg.structure)
     scaled = {k: s["amplitudes"][k] for k in cfg.experiments_scaled}
     log.warning(
         "%s: [experiments] gives no %s: scaled from the robot (CoM height %.2f m against TORO's %.1f m, "

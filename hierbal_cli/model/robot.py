@@ -23,12 +23,13 @@ import numpy as np
 import pinocchio as pin
 
 from hierbal_cli.base.contract import PARAM_RANGES
+from hierbal_cli.base.structure import Structure
 
 from ..errors import ConfigError, ModelError, UnknownFrameError
 from .amplitudes import with_amplitudes
 from .feasibility import check_feasible
 from .resources import resolve_toml
-from .schema import CartesianGains, ModelConfig, operational_frames, parse_config
+from .schema import UNIVERSE, ModelConfig, parse_config
 from .spec import JointValues
 
 log = logging.getLogger(__name__)
@@ -48,7 +49,7 @@ class RobotModel:
     config: ModelConfig
     model: Any  # pinocchio.Model (Pinocchio has no type information)
     q0: np.ndarray  # (nq,) nominal stance, soles flat at z = 0
-    frame_ids: dict[str, int]  # 'sole_l', 'sole_r', 'hand_l', 'hand_r', 'hip'
+    frame_ids: dict[str, int]  # the structure's frame keys (contacts', then tasks') -> frame id
     tau_max: np.ndarray  # (n,) URDF effort limits of the actuated joints [Nm]
     joint_names: list[str]  # actuated joints, in v order
 
@@ -87,7 +88,11 @@ class RobotModel:
             "locked": list(cfg.locked),
             "joint_names": list(self.joint_names),
             "armature": [float(a) for a in self.model.armature[6:]],
-            "frames": {"soles": list(cfg.soles), "hands": list(cfg.hands), "hip": cfg.hip},
+            "frames": [list(f) for f in cfg.structure.frames],
+            "structure": {
+                "contacts": [[c.name, c.type] for c in cfg.structure.contacts],
+                "tasks": [[t.name, t.type, list(t.frames)] for t in cfg.structure.tasks],
+            },
             "custom_frames": [
                 [f.name, f.parent, list(f.xyz), list(f.rpy)] for f in cfg.custom_frames
             ],
@@ -97,30 +102,14 @@ class RobotModel:
         }
 
     def params_values(self) -> dict:
-        """The parsed run-time parameters (gains, contact model, soft constraints) whose defaults
-        the generated library carries."""
-        cfg = self.config
-        c = cfg.contact
+        """The parsed structure with its values (contacts, task gains, hierarchies: the defaults
+        of the run-time parameters the generated library carries)."""
+        return self.config.structure.as_dict()
 
-        def cart(g: CartesianGains) -> dict:
-            return {k: [float(x) for x in getattr(g, k)] for k in ("K", "D", "L", "B")} | {
-                "e_max": float(g.e_max)
-            }
-
-        return {
-            "hands": cart(cfg.hand_gains),
-            "com": cart(cfg.com_gains),
-            "K_pose": _joint_values(cfg.K_pose),
-            "D_pose": _joint_values(cfg.D_pose),
-            "contact": {
-                "f_min": c.f_min,
-                "mu": c.mu,
-                "px": list(c.px),
-                "py": list(c.py),
-                "Q": [float(x) for x in c.Q],
-            },
-            "relax": dict(zip(cfg.relax_order, cfg.relax_weights)),
-        }
+    @property
+    def structure(self) -> Structure:
+        """The contacts, tasks and hierarchies (the posture's gains resolved per joint)."""
+        return self.config.structure
 
     @property
     def armature(self) -> np.ndarray:
@@ -164,12 +153,22 @@ def load_model(name_or_path: str | Path) -> RobotModel:
     frame_ids = _frame_ids(model, cfg)
     joint_names = [model.names[j] for j in range(2, model.njoints)]
     armature = _resolved(cfg.armature, joint_names)
+    K_pose, D_pose = _resolved(cfg.K_pose, joint_names), _resolved(cfg.D_pose, joint_names)
+    st = cfg.structure
+    tasks = tuple(
+        replace(t, gains={"K": tuple(map(float, K_pose)), "D": tuple(map(float, D_pose))})
+        if t.type == "posture"
+        else t
+        for t in st.tasks
+    )
     cfg = replace(
         cfg,
         armature=armature,
-        K_pose=_resolved(cfg.K_pose, joint_names),
-        D_pose=_resolved(cfg.D_pose, joint_names),
+        K_pose=K_pose,
+        D_pose=D_pose,
+        structure=replace(st, tasks=tasks),
     )
+    _check_rows(model, cfg)
     model.armature = np.concatenate(
         [np.zeros(6), armature]
     )  # reflected rotor inertia (M and the plant)
@@ -368,16 +367,24 @@ def _add_custom_frames(model, cfg: ModelConfig) -> None:
 
 
 def _frame_ids(model, cfg: ModelConfig) -> dict[str, int]:
-    """The operational frames of the hierarchy levels: five frames of the model, distinct not only
-    by name but as frames (a custom frame at no offset from another operational frame is that
-    frame again: two levels on one frame make their stacked task Jacobian rank deficient)."""
+    """The operational frames of the structure (contacts', then tasks'), by key: frames of the
+    model, distinct not only by name but as frames (a custom frame at no offset from another
+    operational frame is that frame again: two task spaces on one frame make their stacked
+    Jacobian rank deficient)."""
     toml = cfg.toml_path.name
     frame_ids: dict[str, int] = {}
     labels: dict[str, str] = {}
-    fr = {"soles": cfg.soles, "hands": cfg.hands, "hip": cfg.hip}
-    for key, label, fname in operational_frames(fr):
+    st = cfg.structure
+    owners = [(c.name, f"contacts {c.name!r} frame") for c in st.contacts]
+    owners += [(k, f"tasks {t.name!r} frames") for t in st.tasks for k in t.keys]
+    for (key, fname), (_, label) in zip(st.frames, owners):
+        if fname == UNIVERSE:
+            raise ConfigError(
+                f"{toml}: [{label}] is {UNIVERSE!r}, the world frame (it does not move with the "
+                "robot): name a frame of the robot"
+            )
         if not model.existFrame(fname):
-            raise UnknownFrameError(fname, f"frames.{label}", toml)
+            raise UnknownFrameError(fname, label, toml)
         frame_ids[key], labels[key] = model.getFrameId(fname), label
     keys = list(frame_ids)
     for i, a in enumerate(keys):
@@ -388,11 +395,24 @@ def _frame_ids(model, cfg: ModelConfig) -> dict[str, int]:
                 fa.parentJoint == fb.parentJoint and fa.placement.isApprox(fb.placement, 1e-9)
             ):
                 raise ConfigError(
-                    f"{toml}: [frames] {labels[a]} ({fa.name!r}) and {labels[b]} ({fb.name!r}) are the same frame "
-                    f"of the robot: the five operational frames (soles, hands, hip) must be distinct, give each "
-                    f"its own frame"
+                    f"{toml}: [{labels[a]}] ({fa.name!r}) and [{labels[b]}] ({fb.name!r}) are the same "
+                    f"frame of the robot: the operational frames must be distinct, give each its own frame"
                 )
     return frame_ids
+
+
+def _check_rows(model, cfg: ModelConfig) -> None:
+    """Fewer rows above the posture than the robot has velocities, in every hierarchy: else the
+    posture level has no room (and ``J_aug M⁻¹ J_augᵀ`` is singular)."""
+    st = cfg.structure
+    for h in st.hierarchies:
+        rows = st.rows_above_posture(h)
+        if rows >= model.nv:
+            raise ConfigError(
+                f"{cfg.toml_path.name}: [hierarchies.{h.name}] stacks {rows} rows above the posture "
+                f"(contacts and tasks) but the robot has nv = {model.nv} velocities: the posture needs "
+                f"room, so use fewer or smaller tasks (at most {model.nv - 1} rows)"
+            )
 
 
 def _torque_limits(model, joint_names: list[str]) -> np.ndarray:
@@ -414,47 +434,40 @@ def _torque_limits(model, joint_names: list[str]) -> np.ndarray:
     return tau_max
 
 
+def soles(cfg: ModelConfig) -> list[str]:
+    """The keys of the sole contacts (``surface6d``): the robot stands on them at the stance."""
+    return [c.name for c in cfg.structure.contacts if c.type == "surface6d"]
+
+
 def _stance(model, cfg: ModelConfig, frame_ids: dict[str, int]) -> np.ndarray:
-    """Nominal stance: stance joint angles, base placed so the soles are at z = 0, centred in x/y."""
+    """Nominal stance: stance joint angles, base placed so the soles (the ``surface6d`` contacts)
+    are at z = 0, centred in x/y, each flat, all at one height."""
+    keys = soles(cfg)
+    toml = cfg.toml_path.name
+    if not keys:
+        raise ConfigError(f"{toml}: [[contacts]] has no surface6d contact (a sole): the robot needs one to stand on")
     q = pin.neutral(model)
     for jn, val in cfg.stance.items():
         if model.existJointName(jn):
             q[model.joints[model.getJointId(jn)].idx_q] = val
     data = model.createData()
     pin.framesForwardKinematics(model, data, q)
-    pl, pr = (data.oMf[frame_ids[k]].translation for k in ("sole_l", "sole_r"))
-    q[0:2] -= 0.5 * (pl[:2] + pr[:2])
-    q[2] -= 0.5 * (pl[2] + pr[2])
+    p = np.mean([data.oMf[frame_ids[k]].translation for k in keys], axis=0)
+    q[0:2] -= p[:2]
+    q[2] -= p[2]
     pin.framesForwardKinematics(model, data, q)
-    for k in ("sole_l", "sole_r"):
+    for k in keys:
         R = data.oMf[frame_ids[k]].rotation
         if abs(R[2, 2] - 1.0) > 1e-6:
             raise ConfigError(
-                f"{cfg.toml_path.name}: at the stance the sole {model.frames[frame_ids[k]].name!r} is "
+                f"{toml}: at the stance the sole {model.frames[frame_ids[k]].name!r} is "
                 f"not flat (tilt {math.degrees(math.acos(min(1.0, R[2, 2]))):.2f} deg): make hip + knee + "
                 f"ankle pitch sum to zero"
             )
-    _check_sides(data, cfg, frame_ids)
-    z = [data.oMf[frame_ids[k]].translation[2] for k in ("sole_l", "sole_r")]
-    if abs(z[0] - z[1]) > 1e-6:
+    z = [data.oMf[frame_ids[k]].translation[2] for k in keys]
+    if max(z) - min(z) > 1e-6:
         raise ConfigError(
-            f"{cfg.toml_path.name}: at the stance the soles are {abs(z[0] - z[1]) * 1e3:.1f} mm "
-            f"apart in height: change the stance so that both are on the floor"
+            f"{toml}: at the stance the soles are {(max(z) - min(z)) * 1e3:.1f} mm "
+            f"apart in height: change the stance so that all are on the floor"
         )
     return q
-
-
-def _check_sides(data, cfg: ModelConfig, frame_ids: dict[str, int]) -> None:
-    """The left sole is to the left of the right one at the stance: its y in the base frame (x
-    forward, y to the left, z up) is the larger. ``[frames] soles`` in the wrong order would give
-    each sole the other's contact model and mirror the support polygon's labels, which nothing
-    later would notice. ``data`` holds the frames' placements at the stance."""
-    oMb = data.oMi[1]  # the free-flyer: the base frame
-    y = [(oMb.actInv(data.oMf[frame_ids[k]])).translation[1] for k in ("sole_l", "sole_r")]
-    if not y[0] > y[1]:
-        left, right = cfg.soles
-        raise ConfigError(
-            f"{cfg.toml_path.name}: at the stance the left sole {left!r} is not to the left of the right sole "
-            f"{right!r} (y = {y[0]:+.3f} m and {y[1]:+.3f} m in the base frame): the two are swapped, list them "
-            f"as soles = [left, right] in [frames]"
-        )

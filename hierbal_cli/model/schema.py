@@ -43,12 +43,18 @@ from pathlib import Path
 import numpy as np
 
 from hierbal_cli.base.contract import PARAM_RANGES
+from hierbal_cli.base.structure import HIERARCHY_RE, Structure
 
 from ..arguments import file_problem
 from ..errors import ConfigError, ModelError
+from .declared import parse_structure
 from .resources import locate_package_data, models_dir
 from .spec import (
     REQUIRED,
+    Boolean,
+    Levels,
+    NumberList,
+    TableMap,
     Identifier,
     Interval,
     JointValues,
@@ -77,31 +83,61 @@ else:  # pragma: no cover
 _TAU = 2 * math.pi
 
 
-def _param(field: str) -> Number:
-    """The range of one run-time parameter, the same the library and the controller check
-    (``hierbal_cli/base/contract.py`` PARAM_RANGES)."""
-    r = PARAM_RANGES[field]
+def _param(kind: str) -> Number:
+    """The range of one kind of run-time parameter, the same the library and the controller
+    check (the contract's PARAM_RANGES)."""
+    r = PARAM_RANGES[kind]
     return Number(r.lo, r.hi, r.unit, lo_open=r.lo_open)
 
 
-def _cartesian(doc: str, frame: str) -> Key:
-    def gains3(kind: str) -> Numbers:
-        return Numbers(3, _param(f"{kind}_{frame}"), scalar=True)
+_GAIN = Number(PARAM_RANGES["K"].lo, PARAM_RANGES["K"].hi, "", lo_open=True)
 
-    return Key(
-        Table(
-            {
-                "K": Key(gains3("K"), doc="translational stiffness (x, y, z)"),
-                "L": Key(gains3("L"), doc="rotational stiffness"),
-                "D": Key(gains3("D"), doc="translational damping"),
-                "B": Key(gains3("B"), doc="rotational damping"),
-                "e_max": Key(
-                    _param("e_max"), 0.0, "error at which the spring saturates (0: never)"
-                ),
-            }
+#: One ``[[contacts]]`` entry (the keys of every type; :func:`_contact` checks them by type).
+CONTACT = Table(
+    {
+        "name": Key(Identifier(), doc="the contact's name (a C identifier)"),
+        "frame": Key(Text(), doc="the frame of the URDF or of [[frames.custom]] in contact"),
+        "type": Key(Text(), doc="surface6d (a sole) or point3d (a hand or fingertip)"),
+        "mu": Key(_param("mu"), doc="friction coefficient, eq. (14)"),
+        "f_min": Key(_param("f_min"), doc="least normal force [N], eq. (13)"),
+        "f_max": Key(_param("f_max"), doc="largest normal force [N]"),
+        "cop_x": Key(Interval(_param("cop")), None, "surface6d: CoP limits along x [m], eq. (15)"),
+        "cop_y": Key(Interval(_param("cop")), None, "surface6d: CoP limits along y [m], eq. (15)"),
+        "normal": Key(
+            Numbers(3, Number(-1.0, 1.0, "")), None, "point3d: the surface normal (world, unit)"
         ),
-        doc=doc,
-    )
+        "Q": Key(NumberList(_param("Q")), doc="weights of the forces in eq. (12) (6 or 3, or one)"),
+    }
+)
+
+#: One ``[[tasks]]`` entry (the keys of every type; :func:`_task` checks them by type).
+TASK = Table(
+    {
+        "name": Key(Identifier(), doc="the task's name (a C identifier)"),
+        "type": Key(Text(), doc="frame6d, position3d, orientation3d, com_frame or posture"),
+        "frames": Key(Names(noun="frame name"), [], "the task's frames (com_frame: the hip)"),
+        "keys": Key(Names(noun="key"), None, "short names of the frames (default: derived)"),
+        "K": Key(PerJoint(_GAIN), None, "translational stiffness (posture: per joint)"),
+        "D": Key(PerJoint(_GAIN), None, "translational damping (posture: per joint)"),
+        "L": Key(PerJoint(_GAIN), None, "rotational stiffness"),
+        "B": Key(PerJoint(_GAIN), None, "rotational damping"),
+        "e_max": Key(_param("e_max"), None, "error at which the spring saturates (0: never)"),
+    }
+)
+
+#: One ``[hierarchies.NAME]`` entry.
+HIERARCHY = Table(
+    {
+        "label": Key(Text(), None, "the name in figures and reports (default: NAME)"),
+        "levels": Key(Levels(), doc="the levels below the contacts, each a list of task names"),
+        "projected": Key(Boolean(), True, "false: the HRO baseline of Sec. II-F"),
+        "relax_order": Key(Names(noun="task name"), doc="the tasks in the order they are given up"),
+        "relax_weights": Key(
+            NumberList(_param("relax_w")), doc="their soft-constraint weights, in that order"
+        ),
+        "protect": Key(Text(), None, "the task the degradation ladder protects (default: last of relax_order)"),
+    }
+)
 
 
 #: Every key of a model TOML: type, shape, range, unit, default.
@@ -150,11 +186,6 @@ SCHEMA = Table(
         "frames": Key(
             Table(
                 {
-                    "soles": Key(Names(2, "frame name"), doc="level 1: left, right sole"),
-                    "hands": Key(Names(2, "frame name"), doc="level 2: left, right hand"),
-                    "hip": Key(
-                        Text(), doc="level 3: the frame whose orientation the CoM frame takes"
-                    ),
                     "custom": Key(
                         TableArray(
                             Table(
@@ -179,43 +210,13 @@ SCHEMA = Table(
                     ),
                 }
             ),
-            doc="the operational frames of the hierarchy levels",
+            {},
+            "frames added to the URDF's",
         ),
-        "contact": Key(
-            Table(
-                {
-                    "f_min": Key(_param("f_min"), doc="least normal force per sole, eq. (13)"),
-                    "mu": Key(_param("mu"), doc="friction coefficient, eq. (14)"),
-                    "px": Key(
-                        Interval(_param("px")), doc="CoP limits along the sole x axis, eq. (15)"
-                    ),
-                    "py": Key(
-                        Interval(_param("py")), doc="CoP limits along the sole y axis, eq. (15)"
-                    ),
-                    "Q": Key(
-                        Numbers(6, _param("Q_sole"), scalar=True), doc="weights of (f, m), eq. (12)"
-                    ),
-                }
-            ),
-            doc="the contact model of each sole, in the sole frame",
-        ),
-        "gains": Key(
-            Table(
-                {
-                    "hands": _cartesian("interaction task, Table II", "h"),
-                    "com": _cartesian("CoM frame task", "c"),
-                    "posture": Key(
-                        Table(
-                            {
-                                "K": Key(PerJoint(_param("K_pose")), doc="joint stiffness"),
-                                "D": Key(PerJoint(_param("D_pose")), doc="joint damping"),
-                            }
-                        ),
-                        doc="posture task (level 4), per joint",
-                    ),
-                }
-            ),
-            doc="impedances of the task levels",
+        "contacts": Key(TableArray(CONTACT), doc="level 1: the contacts that balance the robot"),
+        "tasks": Key(TableArray(TASK), doc="the tasks: frames, gains"),
+        "hierarchies": Key(
+            TableMap(HIERARCHY, HIERARCHY_RE, "hierarchy name"), doc="the controllers: levels of tasks"
         ),
         "stance": Key(
             Table(
@@ -226,24 +227,6 @@ SCHEMA = Table(
                 }
             ),
             doc="the nominal stance q0",
-        ),
-        "qp": Key(
-            Table(
-                {
-                    "relax_order": Key(
-                        Permutation(("posture", "interaction", "com")),
-                        ["posture", "interaction", "com"],
-                        "order in which the lower tasks are given up",
-                    ),
-                    "relax_weights": Key(
-                        Numbers(3, _param("relax_w")),
-                        [1e4, 1e6, 1e8],
-                        "their weights, increasing along relax_order",
-                    ),
-                }
-            ),
-            {},
-            "soft constraints of Sec. II-E",
         ),
         "experiments": Key(
             Table(
@@ -287,46 +270,14 @@ class CustomFrame:
 
 
 @dataclass(frozen=True)
-class ContactParams:
-    """Contact model of each sole, eqs. (13)-(15), in the sole frame."""
-
-    f_min: float  # N
-    mu: float
-    px: tuple[float, float]  # m
-    py: tuple[float, float]  # m
-    Q: np.ndarray  # (6,) weights of (f, m), eq. (12)
-
-
-@dataclass(frozen=True)
-class CartesianGains:
-    """Cartesian impedance: translational K [N/m], D [Ns/m]; rotational L [Nm/rad], B [Nms/rad];
-    ``e_max`` [m]: error at which the translational spring saturates (0: never)."""
-
-    K: np.ndarray
-    D: np.ndarray
-    L: np.ndarray
-    B: np.ndarray
-    e_max: float = 0.0
-
-
-@dataclass(frozen=True)
-class Gains:
-    """The task gains of the model TOML: hands, CoM frame, posture."""
-
-    hands: CartesianGains
-    com: CartesianGains
-    K_pose: np.ndarray  # (n,) Nm/rad
-    D_pose: np.ndarray  # (n,) Nms/rad
-
-
-@dataclass(frozen=True)
 class ModelConfig:
     """The validated content of a model TOML.
 
     As :func:`parse_config` returns it, ``armature``, ``K_pose`` and ``D_pose`` are
-    :class:`~.spec.JointValues` (as written) and ``experiments`` holds the amplitudes the TOML
-    gives; the config of a loaded :class:`~hierbal_cli.model.RobotModel` has them resolved:
-    ``(n,)`` arrays in joint order, and every amplitude, those scaled from the robot listed in
+    :class:`~.spec.JointValues` (as written), the posture task of ``structure`` has no gains yet,
+    and ``experiments`` holds the amplitudes the TOML gives; the config of a loaded
+    :class:`~hierbal_cli.model.RobotModel` has them resolved: ``(n,)`` arrays in joint order (and
+    in the posture task), and every amplitude, those scaled from the robot listed in
     ``experiments_scaled``.
     """
 
@@ -336,18 +287,11 @@ class ModelConfig:
     package_dirs: tuple[Path, ...]
     locked: tuple[str, ...]
     armature: JointValues | np.ndarray  # kg m^2
-    soles: tuple[str, str]
-    hands: tuple[str, str]
-    hip: str
     custom_frames: tuple[CustomFrame, ...]
-    contact: ContactParams
-    hand_gains: CartesianGains
-    com_gains: CartesianGains
+    structure: Structure
     K_pose: JointValues | np.ndarray  # Nm/rad
     D_pose: JointValues | np.ndarray  # Nms/rad
     stance: dict[str, float]
-    relax_order: tuple[str, ...]
-    relax_weights: tuple[float, ...]
     experiments: dict[str, float]
     raw: dict = field(repr=False)
     description: str = ""
@@ -404,12 +348,13 @@ def read_toml(toml_path: Path) -> dict:
 def parse_config(toml_path: Path) -> ModelConfig:
     """Read and validate a model TOML against :data:`SCHEMA` (no Pinocchio yet)."""
     raw = read_toml(toml_path)
+    _refuse_old_form(raw, toml_path.name)
     v = walk(raw, SCHEMA, toml_path)
     where = Where(toml_path.name)
     urdf_path, package_dirs = _urdf(v["urdf"], toml_path, where.inside("urdf"))
-    _check_frames(v["frames"], where.inside("frames"))
-    _check_relax(v["qp"], v["contact"]["Q"], where.inside("qp"))
-    c, g, fr = v["contact"], v["gains"], v["frames"]
+    fr = v["frames"]
+    _check_custom_frames(fr, where.inside("frames"))
+    structure, K_pose, D_pose = parse_structure(v, where)
     experiments = {k: a for k, a in v["experiments"].items() if a is not None}
     return ModelConfig(
         name=v["model"]["name"],
@@ -418,26 +363,41 @@ def parse_config(toml_path: Path) -> ModelConfig:
         package_dirs=package_dirs,
         locked=v["joints"]["locked"],
         armature=v["joints"]["armature"],
-        soles=fr["soles"],
-        hands=fr["hands"],
-        hip=fr["hip"],
         custom_frames=tuple(
             CustomFrame(f["name"], f["parent"], tuple(f["xyz"]), tuple(f["rpy"]))
             for f in fr["custom"]
         ),
-        contact=ContactParams(c["f_min"], c["mu"], c["px"], c["py"], c["Q"]),
-        hand_gains=CartesianGains(**g["hands"]),
-        com_gains=CartesianGains(**g["com"]),
-        K_pose=g["posture"]["K"],
-        D_pose=g["posture"]["D"],
+        structure=structure,
+        K_pose=K_pose,
+        D_pose=D_pose,
         stance=v["stance"]["joints"],
-        relax_order=v["qp"]["relax_order"],
-        relax_weights=tuple(float(w) for w in v["qp"]["relax_weights"]),
         experiments=experiments,
         raw=raw,
         description=v["model"]["description"] or "",
         experiments_scaled=tuple(k for k in AMPLITUDES if k not in experiments),
     )
+
+
+#: What an old-form TOML is told: the new form, in one line.
+NEW_FORM = (
+    '[[contacts]] name = "sole_l", frame = ..., type = "surface6d", mu, f_min, f_max, cop_x, '
+    'cop_y, Q; [[tasks]] name = "interaction", type = "frame6d", frames = [...], K, D, L, B, '
+    'e_max (and com_frame, posture tasks); [hierarchies.int-over-com] levels = '
+    '[["interaction"], ["com"], ["posture"]], relax_order, relax_weights (see models/talos.toml)'
+)
+
+
+def _refuse_old_form(raw: dict, name: str) -> None:
+    """A TOML of the form before contacts, tasks and hierarchies were data is refused, with the
+    new form shown."""
+    fr = raw.get("frames") if isinstance(raw.get("frames"), dict) else {}
+    old = [f"[{k}]" for k in ("contact", "gains", "qp") if k in raw]
+    old += [f"[frames] {k}" for k in ("soles", "hands", "hip") if k in fr]
+    if old:
+        raise ConfigError(
+            f"{name} uses the old form ({', '.join(old)}): declare the structure as "
+            f"{NEW_FORM}"
+        )
 
 
 def _urdf(u: dict, toml: Path, where: Where) -> tuple[Path, tuple[Path, ...]]:
@@ -465,50 +425,18 @@ def _urdf(u: dict, toml: Path, where: Where) -> tuple[Path, tuple[Path, ...]]:
     return urdf_path, (share,)
 
 
-#: The TOML keys of the five operational frames, in the order of the loader's frame ids.
-FRAME_KEYS = (
-    ("sole_l", "soles[0]"),
-    ("sole_r", "soles[1]"),
-    ("hand_l", "hands[0]"),
-    ("hand_r", "hands[1]"),
-    ("hip", "hip"),
-)
 #: Pinocchio's name of the world: frame 0 and joint 0 of every model, fixed in the world.
 UNIVERSE = "universe"
 
 
-def operational_frames(fr: dict) -> list[tuple[str, str, str]]:
-    """``(id key, TOML key, frame name)`` of the five operational frames of ``[frames]`` (the
-    soles, the hands, the hip)."""
-    names = [*fr["soles"], *fr["hands"], fr["hip"]]
-    return [(k, label, n) for (k, label), n in zip(FRAME_KEYS, names)]
-
-
-def _check_frames(fr: dict, where: Where) -> None:
-    """Five distinct operational frames, none of them the world; unique custom frame names, none
-    hung on the world.
-
-    Each level's task Jacobian is a frame of its own: two levels on one frame would make their
-    task space singular, and a frame fixed in the world (``universe``) has no Jacobian at all."""
+def _check_custom_frames(fr: dict, where: Where) -> None:
+    """Unique custom frame names, none hung on the world."""
     custom = [f["name"] for f in fr["custom"]]
     dup = sorted({n for n in custom if custom.count(n) > 1})
     if dup:
         raise where.error(
             f"[[frames.custom]] declares {', '.join(dup)} more than once: give each frame once"
         )
-    seen: dict[str, str] = {}
-    for _, key, name in operational_frames(fr):
-        if name == UNIVERSE:
-            raise where.error(
-                f"[frames] {key} is {UNIVERSE!r}, the world frame (it does not move with the robot): "
-                f"name a frame of the robot"
-            )
-        if name in seen:
-            raise where.error(
-                f"[frames] {seen[name]} and {key} both name {name!r}: the five operational frames "
-                f"(soles, hands, hip) must be distinct, give each its own frame"
-            )
-        seen[name] = key
     for i, f in enumerate(fr["custom"]):
         if f["parent"] == UNIVERSE:
             raise where.error(
@@ -517,35 +445,15 @@ def _check_frames(fr: dict, where: Where) -> None:
             )
 
 
-def _check_relax(qp: dict, Q: np.ndarray, where: Where) -> None:
-    """Weights increasing along ``relax_order``, each above every sole weight Q."""
-    w = qp["relax_weights"]
-    if not all(a < b for a, b in zip(w[:-1], w[1:])):
-        raise where.at("relax_weights").wrong(
-            f"increasing along relax_order ({', '.join(qp['relax_order'])}: the first given up weighs least)",
-            [float(x) for x in w],
-        )
-    if w[0] <= float(np.max(Q)):
-        raise where.at("relax_weights").wrong(
-            f"above every [contact] Q entry (max {float(np.max(Q)):g}: giving up a task must cost more than "
-            f"moving the sole wrenches)",
-            [float(x) for x in w],
-        )
-
-
 __all__ = [
     "AMPLITUDES",
-    "CartesianGains",
-    "ContactParams",
     "CustomFrame",
-    "Gains",
     "JointValues",
     "ModelConfig",
-    "FRAME_KEYS",
     "REQUIRED",
     "SCHEMA",
     "UNIVERSE",
-    "operational_frames",
+    "parse_structure",
     "parse_config",
     "read_toml",
 ]

@@ -366,6 +366,54 @@ class NumberTable:
         return {k: float(x) for k, x in value.items()}
 
 
+@dataclass(frozen=True)
+class Boolean:
+    """``true`` or ``false``."""
+
+    what = "true or false"
+
+    def parse(self, value: Any, where: Where) -> bool:
+        if not isinstance(value, bool):
+            raise where.wrong(self.what, value)
+        return value
+
+
+@dataclass(frozen=True)
+class NumberList:
+    """One number or a list of 1 to 64 numbers of one range, as a tuple (one number: a tuple of
+    one); the length a kind needs is checked where the kind is known."""
+
+    item: Number
+
+    @property
+    def what(self) -> str:
+        return f"{self.item.what} or a list of such numbers"
+
+    def parse(self, value: Any, where: Where) -> tuple[float, ...]:
+        if self.item.ok(value):
+            return (float(value),)
+        if isinstance(value, list) and 0 < len(value) <= 64 and all(self.item.ok(x) for x in value):
+            return tuple(float(x) for x in value)
+        raise where.wrong(self.what, value)
+
+
+@dataclass(frozen=True)
+class Levels:
+    """A list of levels, each a non-empty list of names (strings)."""
+
+    what = "a list of levels, each a non-empty list of task names"
+
+    def parse(self, value: Any, where: Where) -> tuple[tuple[str, ...], ...]:
+        if not (isinstance(value, list) and value):
+            raise where.wrong(self.what, value)
+        for i, lvl in enumerate(value):
+            if not (isinstance(lvl, list) and lvl and all(Text().ok(x) for x in lvl)):
+                raise Where(where.file, where.section, f"{where.key}[{i}]").wrong(
+                    "a non-empty list of task names (a level with no task is not a level)", lvl
+                )
+        return tuple(tuple(lvl) for lvl in value)
+
+
 # --------------------------------------------------------------------------- tables
 
 
@@ -397,7 +445,7 @@ class Table:
         out = {}
         for name, key in self.keys.items():
             sub = (
-                where.inside(name) if isinstance(key.type, (Table, TableArray)) else where.at(name)
+                where.inside(name) if isinstance(key.type, (Table, TableArray, TableMap)) else where.at(name)
             )
             if name in value:
                 out[name] = key.type.parse(value[name], sub)
@@ -425,6 +473,33 @@ class TableArray:
             self.table.parse(x, Where(where.file, f"{where.section} #{i + 1}"))
             for i, x in enumerate(value)
         )
+
+
+@dataclass(frozen=True)
+class TableMap:
+    """A table of named tables (``[hierarchies.NAME]``), each checked against ``table``; the
+    names are checked by ``name`` (a regular expression) and kept in the TOML's order."""
+
+    table: Table
+    name: Any
+    noun: str = "name"
+
+    what = "a table of named tables ([section.NAME] entries)"
+
+    def parse(self, value: Any, where: Where) -> dict[str, dict[str, Any]]:
+        if not (isinstance(value, dict) and all(isinstance(x, dict) for x in value.values())):
+            raise Where(
+                where.file, where.section.rpartition(".")[0], where.section.rpartition(".")[2]
+            ).wrong(self.what, value)
+        out = {}
+        for k, x in value.items():
+            if not self.name.match(k):
+                raise where.error(
+                    f"[{where.section}.{key_text(k)}] is not a valid {self.noun}: use lower-case "
+                    f"letters, digits, '_' and '-', starting with a letter (at most 32)"
+                )
+            out[k] = self.table.parse(x, Where(where.file, f"{where.section}.{k}"))
+        return out
 
 
 def _unknown(name: str, table: Table, where: Where) -> ConfigError:
