@@ -8,6 +8,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from hierbal_cli.base import contract
+from hierbal_cli.base.structure import CONTACT_TYPES, TASK_TYPES, surface_frame
 
 from .model_values import params_vector, parents, passive_joints
 
@@ -40,13 +41,135 @@ def _upper(s: str) -> str:
     return s.upper()
 
 
-def _contract_entries(
-    robot, piv, free
-) -> tuple[list[tuple[str, str, str]], list[tuple[str, list]]]:
+def _structure_entries(robot, basis) -> list[tuple[str, str, str]]:
+    """The structure tables the core loops over (see ``csrc/hb_internal.hpp`` for their rows)."""
+    st, nv, n = robot.structure, robot.nv, robot.n
+    ref = contract.ref_layout(st, n).offsets
+    par = contract.params_layout(st, n).offsets
+    keys = st.frame_keys
+    ctype = {k: i for i, k in enumerate(CONTACT_TYPES)}
+    ttype = {k: i for i, k in enumerate(TASK_TYPES)}
+
+    def off(table: dict, name: str) -> int:
+        return table[name][0] if name in table else -1
+
+    rows = []
+    f0 = rc0 = 0
+    for c in st.contacts:
+        R = [x for col in zip(*surface_frame(c.normal)) for x in col] if c.type == "point3d" else [
+            1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0
+        ]
+        rows.append(
+            "{"
+            + ", ".join(
+                str(x)
+                for x in (
+                    ctype[c.type],
+                    c.dim,
+                    f0,
+                    c.n_rows,
+                    rc0,
+                    keys.index(c.name),
+                    off(par, f"{c.name}_Q"),
+                    off(par, f"{c.name}_f_min"),
+                    off(par, f"{c.name}_f_max"),
+                    off(par, f"{c.name}_mu"),
+                    off(par, f"{c.name}_cop_x"),
+                    off(par, f"{c.name}_cop_y"),
+                    ref["F_bal_d"][0] + f0,
+                )
+            )
+            + ", "
+            + _c_array(R, num=True)
+            + "}"
+        )
+        f0 += c.dim
+        rc0 += c.n_rows
+    task_rows = []
+    slices = st.task_row_slices()
+    for t in st.tasks:
+        refs = [off(ref, f"{t.name}_{k}") for k, _ in t.kind.refs] + [-1] * (4 - len(t.kind.refs))
+        pars = [off(par, f"{t.name}_{g}") for g in t.kind.gains] + [-1] * (4 - len(t.kind.gains))
+        task_rows.append(
+            "{"
+            + ", ".join(
+                str(x)
+                for x in (
+                    ttype[t.type],
+                    t.n_frames,
+                    keys.index(t.keys[0]) if t.keys else -1,
+                    t.n_rows(),
+                    slices[t.name].start if t.name in slices else -1,
+                )
+            )
+            + f", {_c_array(refs)}, {_c_array(pars)}, {off(par, f'{t.name}_e_max')}}}"
+        )
+    hier_rows, pivots, frees = [], [], []
+    max_aug = max(st.rows_above_posture(h) for h in st.hierarchies)
+    for h, (piv, free, _) in zip(st.hierarchies, basis):
+        level = [-1] * st.n_tasks
+        for li, lvl in enumerate(h.levels):
+            for t in lvl:
+                level[st.task_index(t)] = li
+        order = [st.task_index(t) for t in h.relax_order] + [-1] * (st.n_tasks - len(h.relax_order))
+        first = sum(st.task(t).n_rows() for t in h.levels[0]) if len(h.levels) > 1 else 0
+        hier_rows.append(
+            f"{{{int(h.projected)}, {st.task_index(h.protect)}, {len(h.levels)}, {_c_array(level)}, "
+            f"{len(h.relax_order)}, {_c_array(order)}, {st.rows_above_posture(h)}, "
+            f"{st.n_force_rows + first}}}"
+        )
+        pivots.append(_c_array(list(piv) + [-1] * (max_aug - len(piv))))
+        frees.append(_c_array(list(free) + [-1] * (nv - len(free))))
+    return [
+        ("N_CONTACTS", str(st.n_contacts), "contacts (level 1)"),
+        ("N_TASKS", str(st.n_tasks), "tasks: columns of W, entries of s"),
+        ("N_HIERARCHIES", str(len(st.hierarchies)), "hierarchies (variants)"),
+        ("N_FRAMES", str(len(st.frames)), "operational frames"),
+        ("N_FORCE", str(st.n_force), "force variables of the QP (F_bal)"),
+        ("N_CONTACT_ROWS", str(st.n_contact_rows), "contact rows of the QP (rc)"),
+        ("N_TASK_ROWS", str(st.n_task_rows), "rows of the stacked task Jacobian J_t"),
+        ("MAX_AUG", str(max_aug), "largest rows of J_aug over the hierarchies"),
+        ("MAX_LEVELS", str(max(len(h.levels) for h in st.hierarchies)), "largest levels below the contacts"),
+        ("MAX_CONTACT_ROWS", str(max(c.n_rows for c in st.contacts)), "largest rows of one contact"),
+        *((f"CONTACT_{_upper(k)}", str(i), CONTACT_TYPES[k].doc) for i, k in enumerate(CONTACT_TYPES)),
+        *((f"TASK_{_upper(k)}", str(i), "") for i, k in enumerate(TASK_TYPES)),
+        (
+            "CONTACT_TABLE",
+            "{" + ", ".join(rows) + "}",
+            "per contact: {type, dim, f0, rows, rc0, frame, par Q, f_min, f_max, mu, cop_x, cop_y, "
+            "ref F_bal_d, R_surface (column-major)}",
+        ),
+        (
+            "TASK_TABLE",
+            "{" + ", ".join(task_rows) + "}",
+            "per task: {type, frames, first frame, rows, first row of J_t, ref offsets (the type's "
+            "refs), params offsets (the type's gains), e_max offset}",
+        ),
+        (
+            "HIERARCHY_TABLE",
+            "{" + ", ".join(hier_rows) + "}",
+            "per hierarchy: {projected, protected task, levels, level of each task (-1: none), "
+            "relaxed tasks, relax order, rows of J_aug, rows of the HRO null space}",
+        ),
+        ("BASIS_PIVOTS_TABLE", "{" + ", ".join(pivots) + "}", "per hierarchy: pivot columns of J_aug"),
+        ("BASIS_FREE_TABLE", "{" + ", ".join(frees) + "}", "per hierarchy: the free columns"),
+        ("CONTACT_NAMES", "{" + ", ".join(f'"{c.name}"' for c in st.contacts) + "}", ""),
+        ("TASK_NAMES", "{" + ", ".join(f'"{t.name}"' for t in st.tasks) + "}", ""),
+        ("FRAME_NAMES", "{" + ", ".join(f'"{k}"' for k in keys) + "}", "operational frames by key"),
+        (
+            "CONTACT_ROWS",
+            "{" + ", ".join(f'"{c.name}.{r}"' for c in st.contacts for r in c.kind.rows) + "}",
+            "the contact rows of the QP (rc), in order",
+        ),
+    ]
+
+
+def _contract_entries(robot, basis) -> tuple[list[tuple[str, str, str]], list[tuple[str, list]]]:
     """The named constants of the contract for one model, as (NAME, C value, comment), and the
     enums as (type suffix, [(NAME, value, comment)]). Emitted with the prefix ``<M>_HB_`` in the
     public header and as ``HB_`` aliases for the core."""
-    nv, nq = robot.nv, robot.nq
+    nv, nq, n = robot.nv, robot.nq, robot.n
+    st = robot.structure
     major, minor, patch = contract.LIBRARY_VERSION
     defs: list[tuple[str, str, str]] = [
         ("VERSION", f'"{contract.version_string()}"', "version of the library and its C API"),
@@ -57,18 +180,18 @@ def _contract_entries(
         ("NQ", str(nq), "configuration size (p, quat_xyzw, theta)"),
         ("NV", str(nv), "velocity size (v_base, omega_base, theta_dot)"),
         ("NJ", str(nv - 6), "actuated joints"),
-        ("N_VARIANTS", str(len(contract.VARIANTS)), "hierarchy variants"),
+        ("N_VARIANTS", str(len(st.hierarchies)), "hierarchy variants"),
         ("N_STATUSES", str(len(contract.STATUSES)), "step statuses"),
-        ("SOLE_ROWS", str(contract.SOLE_ROWS_PYRAMID), "QP rows per sole (pyramid)"),
+        *_structure_entries(robot, basis),
     ]
-    for lay in contract.layouts(nv):
+    for lay in contract.layouts(st, nv):
         up = _upper(lay.name)
         for fname, (off, size) in lay.offsets.items():
             defs.append(
                 (
                     f"{up}_{_upper(fname)}",
                     str(off),
-                    f"size {size}: {contract.field_doc(lay.name, fname)}",
+                    f"size {size}: {contract.field_doc(st, n, lay.name, fname)}",
                 )
             )
         defs.append((f"{up}_SIZE", str(lay.size), f"doubles in the {lay.name} buffer"))
@@ -79,16 +202,11 @@ def _contract_entries(
         defs.append(
             (f"DAQP_{_upper(name)}", str(int(val)) if is_int else _c_num(val), "DAQP setting")
         )
-    table = ", ".join(
-        f"{{{int(v.levels[1] == 'interaction')}, {int(v.projected)}}}" for v in contract.VARIANTS
-    )
-    defs.append(
-        ("VARIANT_TABLE", "{" + table + "}", "per variant: {interaction is level 2, projected}")
-    )
-    ref = contract.ref_layout(robot.n)
+    ref = contract.ref_layout(st, n)
+    classes = contract.ref_ranges(st, n)
     ranges = []
     for fname, (off, size) in ref.offsets.items():
-        cls = contract.REF_RANGES[fname]
+        cls = classes[fname]
         ranges.append(
             f"{{{off}, {size}, {'0.0' if cls == 'quat' else _c_num(contract.CONSTANTS[cls])}}}"
         )
@@ -99,17 +217,12 @@ def _contract_entries(
             "ref fields: {offset, size, max |x| (0: quaternion)}",
         )
     )
-    params = contract.params_layout(robot.n)
-    if [f for f, _ in params.fields] != list(
-        contract.PARAM_RANGES
-    ):  # pragma: no cover - a contract mismatch
-        raise ValueError(
-            "hierbal_cli/base/contract.py: PARAM_RANGES must give the params fields in their layout order"
-        )
+    fields = contract.params_fields(st, n)
+    offsets = contract.params_layout(st, n).offsets
     pr = [
-        f"{{{off}, {size}, {_c_num(contract.PARAM_RANGES[f].lo)}, "
-        f"{_c_num(contract.PARAM_RANGES[f].hi)}, {int(contract.PARAM_RANGES[f].lo_open)}}}"
-        for f, (off, size) in params.offsets.items()
+        f"{{{offsets[f.name][0]}, {f.size}, {_c_num(f.range.lo)}, {_c_num(f.range.hi)}, "
+        f"{int(f.range.lo_open)}}}"
+        for f in fields
     ]
     defs.append(
         (
@@ -118,10 +231,7 @@ def _contract_entries(
             "params fields: {offset, size, lo, hi, lo open}; the TOML schema's ranges",
         )
     )
-    defs.append(
-        ("N_SOLES", str(contract.N_SOLES), "soles sharing the weight (f_min <= m g / N_SOLES)")
-    )
-    for tname, names in enum_names():
+    for tname, names in enum_names(st):
         defs.append(
             (
                 f"{_upper(tname)}_NAMES",
@@ -136,13 +246,9 @@ def _contract_entries(
             "parent dof of each velocity coordinate (-1: root), for the LtL factorisation of M",
         )
     )
-    defs.append(
-        ("BASIS_PIVOTS", _c_array(piv), "column partition of J_aug (pivoted QR at the stance)")
-    )
-    defs.append(("BASIS_FREE", _c_array(free), ""))
     enums = [
         ("status", [(f"STATUS_{_upper(s)}", i, d) for i, (s, d) in enumerate(contract.STATUSES)]),
-        ("variant", [(f"VARIANT_{_upper(v.name)}", v.index, v.label) for v in contract.VARIANTS]),
+        ("variant", [(f"VARIANT_{_upper(h.c_name)}", h.index, h.label) for h in st.hierarchies]),
         (
             "bad_input",
             [
@@ -165,25 +271,25 @@ def _contract_entries(
         (
             "param_field",
             [
-                (f"FIELD_{_upper(f)}", i, f"{r.doc} {r.text}")
-                for i, (f, r) in enumerate(contract.PARAM_RANGES.items())
+                (f"FIELD_{_upper(f.name)}", i, f"{f.doc} {f.range.text}")
+                for i, f in enumerate(fields)
             ],
         ),
     ]
     return defs, enums
 
 
-def enum_names() -> list[tuple[str, list[str]]]:
+def enum_names(st) -> list[tuple[str, list[str]]]:
     """The contract's name of every code of every enum, by code, as (enum, names): the tables of
     ``<m>_hb_status_name()``, ``<m>_hb_variant_name()``, ...."""
     return [
         ("status", [s for s, _ in contract.STATUSES]),
-        ("variant", [v.name for v in sorted(contract.VARIANTS, key=lambda v: v.index)]),
+        ("variant", [h.name for h in sorted(st.hierarchies, key=lambda h: h.index)]),
         ("bad_input", [s for s, _ in contract.BAD_INPUT]),
         ("core_code", [s for s, _ in contract.CORE_CODES]),
         ("qp_status", list(contract.QP_STATUSES)),
         ("params_refusal", [s for s, _ in contract.PARAMS_REFUSALS]),
-        ("param_field", list(contract.PARAM_RANGES)),
+        ("param_field", [f.name for f in contract.params_fields(st, 1)]),
     ]
 
 
@@ -198,11 +304,6 @@ def _param_entries(robot, hash_: str) -> list[tuple[str, str, str]]:
             "PARAMS_DEFAULT",
             _c_array(params_vector(robot), num=True),
             "default params buffer (from the TOML)",
-        ),
-        (
-            "F_MIN_MAX",
-            _c_num(contract.f_min_max(robot.mass)),
-            "N, the largest f_min: the weight per sole m g / N_SOLES",
         ),
         (
             "CTX_MAGIC",
@@ -272,8 +373,9 @@ def api_prototypes(robot, funcs, specs: list[FunctionSpec]) -> list[str]:
         " * from hb_alloc) or uninitialised pointer is undefined behaviour, as it is for free(): it",
         " * may pass the check or crash. Parameters: hb_set_params and hb_controller_core refuse a",
         f" * vector hb_check_params refuses ({_upper(name)}_HB_PARAMS_BAD_*: NaN/Inf, outside",
-        f" * {_upper(name)}_HB_PARAM_RANGES (the TOML schema's), CoP min >= max, f_min above",
-        f" * {_upper(name)}_HB_F_MIN_MAX, soft-constraint weights not distinct or not above Q_sole). */",
+        f" * {_upper(name)}_HB_PARAM_RANGES (the TOML schema's), or a broken relation: CoP min >= max,",
+        " * f_min >= f_max, the f_min adding up to more than m g, soft-constraint weights not",
+        " * increasing along a hierarchy's relax order or not above every Q). */",
         f"typedef struct {name}_hb_ctx {name}_hb_ctx;  /* opaque: one controller */",
         f"HB_API {name}_hb_ctx* {name}_hb_alloc(void);",
         f"HB_API void {name}_hb_free({name}_hb_ctx* ctx);",
@@ -292,8 +394,10 @@ def api_prototypes(robot, funcs, specs: list[FunctionSpec]) -> list[str]:
         f"HB_API int {name}_hb_references_at({name}_hb_ctx* ctx, const double* q, double* ref);",
         f"HB_API int {name}_hb_controller_core({name}_hb_ctx* ctx, const double* q, const double* v, const double* ref,",
         "                                   const double* params, int variant, double* out, int* bad_input);",
-        f"HB_API int {name}_hb_hierarchy({name}_hb_ctx* ctx, const double* q, int variant, double* N2, double* N3,",
-        "                             double* N4, double* Z, double* Jbar, double* Lambda);",
+        "/* Explicit hierarchy of a projected variant: N (an array of one pointer per level below the",
+        " * contacts, N_2..N_r, NV x NV each; it or any entry may be NULL), Z, Jbar, Lambda (NV x NV). */",
+        f"HB_API int {name}_hb_hierarchy({name}_hb_ctx* ctx, const double* q, int variant, double* const* N,",
+        "                             double* Z, double* Jbar, double* Lambda);",
         f"HB_API const char* {name}_hb_hash(void);",
         f"/* The version the library was built as ({_upper(name)}_HB_VERSION of its header): a",
         f" * program compares it with the header's macro, {name}_hb_version_number() with",
@@ -306,7 +410,7 @@ def api_prototypes(robot, funcs, specs: list[FunctionSpec]) -> list[str]:
         f"HB_API const char* {name}_hb_status_name(int status);",
         *[
             f"HB_API const char* {name}_hb_{t}_name(int code);"
-            for t, _ in enum_names()
+            for t, _ in enum_names(robot.structure)
             if t != "status"
         ],
         f"HB_API int {name}_hb_layout_size(int which);  /* 0 ref, 1 params, 2 core, 3 step */",
@@ -317,11 +421,11 @@ def api_prototypes(robot, funcs, specs: list[FunctionSpec]) -> list[str]:
     return out
 
 
-def public_header_text(robot, funcs, specs: list[FunctionSpec], piv, free) -> str:
+def public_header_text(robot, funcs, specs: list[FunctionSpec], basis) -> str:
     """``<m>_hierbal.h``: the public C API of the library, with the contract's constants and enums."""
     name, P = robot.name, f"{_upper(robot.name)}_HB"
     guard = f"{_upper(name)}_HIERBAL_H"
-    defs, enums = _contract_entries(robot, piv, free)
+    defs, enums = _contract_entries(robot, basis)
     lines = [
         f"/* Generated by hierbal codegen from hierbal_cli/base/contract.py: do not edit. Model: {name}.",
         " * The public C API of libhierbal_" + name + ": include this header, link the library. */",
@@ -367,10 +471,10 @@ def public_header_text(robot, funcs, specs: list[FunctionSpec], piv, free) -> st
     return "\n".join(lines)
 
 
-def core_header_text(robot, sz_w: int, sz_iw: int, hash_: str, piv, free) -> str:
+def core_header_text(robot, sz_w: int, sz_iw: int, hash_: str, basis) -> str:
     """``hb_model.h``: the contract without the model prefix, for the model-agnostic core."""
     name, P = robot.name, f"{_upper(robot.name)}_HB"
-    defs, enums = _contract_entries(robot, piv, free)
+    defs, enums = _contract_entries(robot, basis)
     lines = [
         f"/* Generated by hierbal codegen: do not edit. Model: {name}.",
         f" * The names of {name}_hierbal.h without the model prefix, for the core (csrc/). */",
@@ -420,19 +524,22 @@ def api_text(robot, specs: list[FunctionSpec]) -> str:
             continue
         fn = f"{name}_{s.name}"
         var = s.name.split("_", 1)[1]
-        vidx = next(v.index for v in contract.VARIANTS if v.name == var)
+        h = next(h for h in robot.structure.hierarchies if h.c_name == var)
         outs = [o for o, _ in s.outputs]
-        slots = {k: "NULL" for k in ("N2", "N3", "N4", "Z", "Jbar", "Lambda")}
-        for i, o in enumerate(outs):
-            slots[o] = f"res[{i}]"
-        call_args = ", ".join(slots[k] for k in ("N2", "N3", "N4", "Z", "Jbar", "Lambda"))
+        n_lv = len(h.levels)
+        Ns = [f"N{k + 2}" for k in range(n_lv)]
+        slot = {o: f"res[{i}]" for i, o in enumerate(outs)}
+        call_args = ", ".join(["N", *(slot.get(k, "NULL") for k in ("Z", "Jbar", "Lambda"))])
+        vidx = h.index
         out += [
             f"/* {s.doc} */",
             f"HB_API int {fn}(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {{",
             "  int st;",
             f"  {name}_hb_ctx* ctx;",
+            f"  double* N[{n_lv}];",
             "  (void)iw; (void)w; (void)mem;",
             f"  if (!arg || !res || !arg[0]) return {_upper(name)}_HB_CODE_NULL_POINTER;  /* q is required */",
+            *[f"  N[{k}] = {slot.get(Nk, 'NULL')};" for k, Nk in enumerate(Ns)],
             f"  ctx = {name}_hb_alloc();",
             f"  if (!ctx) return {_upper(name)}_HB_CODE_NO_MEMORY;",
             f"  st = {name}_hb_hierarchy(ctx, arg[0], {vidx}, {call_args});",

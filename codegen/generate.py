@@ -62,7 +62,6 @@ MANIFEST = "manifest.json"
 MANIFEST_VERSION = contract.MANIFEST_VERSION
 
 #: Hierarchy variants exposed through the CasADi API (HRO has no projectors of its own).
-API_VARIANTS = tuple(v.name for v in contract.VARIANTS if v.projected)
 
 
 # =========================================================================== hashes
@@ -98,24 +97,44 @@ def formulation_hash(robot, root: Path | None = None) -> str:
 # =========================================================================== functions
 
 
+def stacked_terms(sym: SymbolicModel, robot):
+    """The frames' placements and the stacked Jacobians in the structure's order (the rows of
+    :func:`hierbal_codegen.model_values.stacked_jacobians`): ``p (3 × frames)``,
+    ``R (3 × 3 frames)``, ``J_bal`` (contact rows × nv), ``J_t`` (task rows × nv)."""
+    st, fid = robot.structure, robot.frame_ids
+    places = [sym.frame_placement(fid[k]) for k in st.frame_keys]
+    p_frames = ca.horzcat(*[p for p, _ in places])
+    R_frames = ca.horzcat(*[R for _, R in places])
+    J = {k: sym.frame_jacobian(fid[k]) for k in st.frame_keys}
+    _, J_com = sym.com()
+    J_bal = ca.vertcat(*[J[c.name] if c.dim == 6 else J[c.name][0:3, :] for c in st.contacts])
+    rows = []
+    for t in st.tasks:
+        if t.type == "frame6d":
+            rows += [J[k] for k in t.keys]
+        elif t.type == "position3d":
+            rows += [J[k][0:3, :] for k in t.keys]
+        elif t.type == "orientation3d":
+            rows += [J[k][3:6, :] for k in t.keys]
+        elif t.type == "com_frame":
+            rows += [J_com, J[t.keys[0]][3:6, :]]
+    J_t = ca.vertcat(*rows) if rows else ca.SX(0, sym.nv)
+    return p_frames, R_frames, J_bal, J_t
+
+
 def casadi_functions(robot) -> tuple[list[ca.Function], list[FunctionSpec]]:
     """The CasADi functions of one model, prefixed ``<model>_``."""
     m = robot.model
+    st = robot.structure
     sym = SymbolicModel(m, np.asarray(m.armature))
     q, v = sym.q, sym.v
     prefix = robot.name + "_"
-    fid = robot.frame_ids
 
     M = sym.mass_matrix()
     g = sym.gravity()
     x_com, J_com = sym.com()
-    places = [sym.frame_placement(fid[k]) for k in contract.FRAME_KEYS]
-    p_frames = ca.horzcat(*[p for p, _ in places])  # (3, 5)
-    R_frames = ca.horzcat(*[R for _, R in places])  # (3, 15)
-    J = {k: sym.frame_jacobian(fid[k]) for k in contract.FRAME_KEYS}
-    J_bal = ca.vertcat(J["sole_l"], J["sole_r"])  # (12, nv) LOCAL_WORLD_ALIGNED, left then right
-    J_int = ca.vertcat(J["hand_l"], J["hand_r"])  # (12, nv)
-    J_c = ca.vertcat(J_com, J["hip"][3:6, :])  # (6, nv): CoM translation, hip angular
+    p_frames, R_frames, J_bal, J_t = stacked_terms(sym, robot)
+    nfr = len(st.frames)
 
     defs = [
         ("mass_matrix", [("q", q)], [("M", M)], "joint-space inertia M(q), armature included"),
@@ -130,9 +149,7 @@ def casadi_functions(robot) -> tuple[list[ca.Function], list[FunctionSpec]]:
             "frames",
             [("q", q)],
             [("p", p_frames), ("R", R_frames)],
-            "world placements of "
-            + ", ".join(contract.FRAME_KEYS)
-            + " (p: 3x5, R: 3x15 side by side)",
+            f"world placements of {', '.join(st.frame_keys)} (p: 3x{nfr}, R: 3x{3 * nfr} side by side)",
         ),
         (
             "com",
@@ -143,8 +160,8 @@ def casadi_functions(robot) -> tuple[list[ca.Function], list[FunctionSpec]]:
         (
             "task_jacobians",
             [("q", q)],
-            [("J_bal", J_bal), ("J_int", J_int), ("J_c", J_c)],
-            "task Jacobians (LOCAL_WORLD_ALIGNED; rows left then right, linear then angular)",
+            [("J_bal", J_bal), ("J_t", J_t)],
+            "the contacts' and the tasks' stacked Jacobians (LOCAL_WORLD_ALIGNED, structure order)",
         ),
         (
             "model_terms",
@@ -156,8 +173,7 @@ def casadi_functions(robot) -> tuple[list[ca.Function], list[FunctionSpec]]:
                 ("R", R_frames),
                 ("x_com", x_com),
                 ("J_bal", J_bal),
-                ("J_int", J_int),
-                ("J_c", J_c),
+                ("J_t", J_t),
             ],
             "every term of the controller core in one call (shared subexpressions)",
         ),
@@ -178,14 +194,18 @@ def casadi_functions(robot) -> tuple[list[ca.Function], list[FunctionSpec]]:
             )
         )
     nv, nq = m.nv, m.nq
-    for var in API_VARIANTS:
+    for h in st.hierarchies:
+        if not h.projected:
+            continue
+        var = h.c_name
+        Ns = [(f"N{k + 2}", (nv, nv)) for k in range(len(h.levels))]
         specs.append(
             FunctionSpec(
                 f"projectors_{var}",
                 [("q", (nq, 1))],
-                [(f"N{i}", (nv, nv)) for i in (2, 3, 4)],
+                Ns,
                 "core",
-                f"dynamically consistent projectors N_2..N_4 of eq. (3), {var}",
+                f"dynamically consistent projectors N_2..N_{len(h.levels) + 1} of eq. (3), {h.name}",
             )
         )
         specs.append(
@@ -194,23 +214,17 @@ def casadi_functions(robot) -> tuple[list[ca.Function], list[FunctionSpec]]:
                 [("q", (nq, 1))],
                 [("Lambda", (nv, nv))],
                 "core",
-                f"decoupled inertia Lambda = Jbar^-T M Jbar^-1 of eq. (8), {var}",
+                f"decoupled inertia Lambda = Jbar^-T M Jbar^-1 of eq. (8), {h.name}",
             )
         )
         specs.append(
             FunctionSpec(
                 f"hierarchy_{var}",
                 [("q", (nq, 1))],
-                [
-                    ("N2", (nv, nv)),
-                    ("N3", (nv, nv)),
-                    ("N4", (nv, nv)),
-                    ("Z", (nv, nv)),
-                    ("Jbar", (nv, nv)),
-                    ("Lambda", (nv, nv)),
-                ],
+                [*Ns, ("Z", (nv, nv)), ("Jbar", (nv, nv)), ("Lambda", (nv, nv))],
                 "core",
-                f"N_2..N_4, stacked Z_1..Z_4 (eq. 22), stacked Jbar (eqs. 23-24), Lambda; {var}",
+                f"N_2..N_{len(h.levels) + 1}, stacked Z_i (eq. 22), stacked Jbar (eqs. 23-24), "
+                f"Lambda; {h.name}",
             )
         )
     return funcs, specs
@@ -225,9 +239,7 @@ def manifest_dict(
     hash_: str,
     model_hash: str,
     src_hash: str,
-    piv,
-    free,
-    cond_AP,
+    basis: list[tuple[list[int], list[int], float]],
     sources: dict[str, str],
 ) -> dict:
     """The contents of ``manifest.json``: the model, the hashes, the contract and the functions."""
@@ -244,18 +256,19 @@ def manifest_dict(
         "nq": robot.nq,
         "nv": robot.nv,
         "library": f"libhierbal_{robot.name}.so",
-        "frames": {k: robot.model.frames[robot.frame_ids[k]].name for k in contract.FRAME_KEYS},
+        "structure": contract.manifest_structure(robot.structure, robot.nv),
         "joint_names": robot.joint_names,
         "mass": robot.mass,
         "q0": [float(x) for x in robot.q0],
         "params_default": params_vector(robot),
-        "f_min_max": contract.f_min_max(robot.mass),
         "passive_joints": passive_joints(robot),
         "parents": parents(robot),
-        "basis_partition": {"pivots": piv, "free": free, "cond_at_stance": round(cond_AP, 6)},
+        "basis_partition": {
+            h.name: {"pivots": piv, "free": free, "cond_at_stance": round(cond, 6)}
+            for h, (piv, free, cond) in zip(robot.structure.hierarchies, basis)
+        },
         "contract": contract.manifest_contract(),
-        "layouts": {lay.name: lay.as_dict() for lay in contract.layouts(robot.nv)},
-        "params_fields": {name: n_ for name, n_ in contract.params_layout(n).fields},
+        "layouts": {lay.name: lay.as_dict() for lay in contract.layouts(robot.structure, robot.nv)},
         "functions": [
             {
                 "name": f"{robot.name}_{s.name}",
@@ -288,17 +301,17 @@ def generate(robot, out_dir: Path, root: Path | None = None) -> dict:
         cg.add(f)
         texts[fname] = cg.dump()
     terms = next(f for f in funcs if f.name().endswith("_model_terms"))
-    piv, free, cond_AP = basis_partition(robot)
+    basis = [basis_partition(robot, h) for h in robot.structure.hierarchies]
     name = robot.name
-    texts[f"{name}_hierbal.h"] = public_header_text(robot, funcs, specs, piv, free)
+    texts[f"{name}_hierbal.h"] = public_header_text(robot, funcs, specs, basis)
     texts[f"{name}_params.h"] = params_header_text(robot, hash_)
-    texts["hb_model.h"] = core_header_text(robot, terms.sz_w(), terms.sz_iw(), hash_, piv, free)
+    texts["hb_model.h"] = core_header_text(robot, terms.sz_w(), terms.sz_iw(), hash_, basis)
     texts[f"{name}_api.c"] = api_text(robot, specs)
     texts[f"{name}_hierbal.hpp"] = cpp_header_text(robot)
     digests = {
         fname: hashlib.sha256(text.encode()).hexdigest() for fname, text in sorted(texts.items())
     }
-    manifest = manifest_dict(robot, specs, hash_, model_hash, src_hash, piv, free, cond_AP, digests)
+    manifest = manifest_dict(robot, specs, hash_, model_hash, src_hash, basis, digests)
     texts[MANIFEST] = json.dumps(manifest, indent=2, sort_keys=True) + "\n"
     stale = {p.name for p in out_dir.iterdir() if p.is_file()} - set(texts)
     for fname in stale:

@@ -12,17 +12,32 @@ from hierbal_cli.base import contract
 # =========================================================================== model values
 
 
-def _stance_jacobians(robot):
+def stacked_jacobians(robot, q) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """``J_bal`` (the contacts' rows) and each non-posture task's rows ``J_t`` at ``q``, in the
+    structure's order (Pinocchio, LOCAL_WORLD_ALIGNED): a sole 6 rows, a point 3 linear rows;
+    frame6d 6 rows per frame, position3d the 3 linear, orientation3d the 3 angular, com_frame
+    ``[J_com; J_hip angular]``. The same rows the generated ``model_terms`` computes."""
     m = robot.model
     d = m.createData()
-    pin.computeJointJacobians(m, d, robot.q0)
-    pin.framesForwardKinematics(m, d, robot.q0)
-    J = {
-        k: pin.getFrameJacobian(m, d, robot.frame_ids[k], pin.LOCAL_WORLD_ALIGNED)
-        for k in contract.FRAME_KEYS
-    }
-    J["com"] = pin.jacobianCenterOfMass(m, d, robot.q0)
-    return J
+    pin.computeJointJacobians(m, d, q)
+    pin.framesForwardKinematics(m, d, q)
+    st, fid = robot.structure, robot.frame_ids
+
+    def J(key):
+        return pin.getFrameJacobian(m, d, fid[key], pin.LOCAL_WORLD_ALIGNED)
+
+    J_bal = np.vstack([J(c.name) if c.dim == 6 else J(c.name)[:3] for c in st.contacts])
+    J_t: dict[str, np.ndarray] = {}
+    for t in st.tasks:
+        if t.type == "frame6d":
+            J_t[t.name] = np.vstack([J(k) for k in t.keys])
+        elif t.type == "position3d":
+            J_t[t.name] = np.vstack([J(k)[:3] for k in t.keys])
+        elif t.type == "orientation3d":
+            J_t[t.name] = np.vstack([J(k)[3:] for k in t.keys])
+        elif t.type == "com_frame":
+            J_t[t.name] = np.vstack([pin.jacobianCenterOfMass(m, d, q), J(t.keys[0])[3:]])
+    return J_bal, J_t
 
 
 #: Relative tolerance within which two columns' residual norms tie in :func:`pivot_columns`.
@@ -54,16 +69,25 @@ def pivot_columns(A: np.ndarray, rtol: float = PIVOT_TIE_RTOL) -> list[int]:
     return chosen
 
 
-def basis_partition(robot) -> tuple[list[int], list[int], float]:
-    """Columns of J_aug kept as pivots (by :func:`pivot_columns` at the nominal stance) and the
-    free ones.
+def augmented_jacobian(robot, h, q) -> np.ndarray:
+    """``J_aug`` of hierarchy ``h`` at ``q``: the contacts' rows, then each level's task rows in
+    level order (inside a level, in declaration order)."""
+    J_bal, J_t = stacked_jacobians(robot, q)
+    rows = [J_bal] + [J_t[t] for lvl in h.levels[:-1] for t in sorted(lvl, key=robot.structure.task_index)]
+    return np.vstack(rows)
 
-    The null-space basis ``Y`` of ``J_aug = [J_bal; J_int; J_c]`` is ``Yᵀ = [−A_P⁻¹ A_F; I]`` for
-    this fixed column partition: smooth in q and generatable. Both level orders have the same
-    row space, so one partition serves both. Returns (pivots, free, cond(A_P) at the stance).
+
+def basis_partition(robot, h) -> tuple[list[int], list[int], float]:
+    """Columns of ``J_aug`` of hierarchy ``h`` kept as pivots (by :func:`pivot_columns` at the
+    nominal stance) and the free ones.
+
+    The null-space basis ``Y`` of ``J_aug`` is ``Yᵀ = [−A_P⁻¹ A_F; I]`` for this fixed column
+    partition: smooth in q and generatable. The choice depends only on the row space (the column
+    norms and projections do not change when rows are reordered), so hierarchies with the same
+    tasks in other level orders get the same partition. Returns (pivots, free, cond(A_P) at the
+    stance).
     """
-    J = _stance_jacobians(robot)
-    A = np.vstack([J["sole_l"], J["sole_r"], J["hand_l"], J["hand_r"], J["com"], J["hip"][3:6]])
+    A = augmented_jacobian(robot, h, robot.q0)
     piv = sorted(pivot_columns(A))
     free = [i for i in range(A.shape[1]) if i not in piv]
     return piv, free, float(np.linalg.cond(A[:, piv]))
@@ -73,8 +97,7 @@ def passive_joints(robot) -> list[int]:
     """1 for the actuated joints whose torque ``F_bal`` cannot change (their columns of ``J_bal``
     vanish: arms, torso), 0 otherwise. Their torque limits are the ones the degradation ladder
     releases (status ``saturated``)."""
-    J = _stance_jacobians(robot)
-    J_bal = np.vstack([J["sole_l"], J["sole_r"]])
+    J_bal, _ = stacked_jacobians(robot, robot.q0)
     return [int(x) for x in (np.abs(J_bal[:, 6:]).max(axis=0) == 0.0)]
 
 
@@ -102,39 +125,46 @@ def parents(robot) -> list[int]:
     return lam
 
 
+def params_values(robot) -> dict[str, list[float]]:
+    """The default run-time parameters by params field (:func:`hierbal_cli.base.contract.params_fields`),
+    from the TOML: task gains (3 per axis repeated per frame; the posture's per joint), contact
+    models, the soft-constraint weights of every hierarchy by task (a task not in a hierarchy
+    gets the largest weight of it, unused)."""
+    st = robot.structure
+    values: dict[str, list[float]] = {}
+    for t in st.tasks:
+        for g in t.kind.gains:
+            v = list(t.gains[g])
+            values[f"{t.name}_{g}"] = v if t.type == "posture" else v * max(1, t.n_frames)
+        if t.kind.saturates:
+            values[f"{t.name}_e_max"] = [t.e_max]
+    values["cond_min"] = [contract.CONSTANTS["cond_min"]]
+    for c in st.contacts:
+        values[f"{c.name}_Q"] = list(c.Q)
+        values[f"{c.name}_f_min"] = [c.f_min]
+        values[f"{c.name}_f_max"] = [c.f_max]
+        values[f"{c.name}_mu"] = [c.mu]
+        if c.type == "surface6d":
+            values[f"{c.name}_cop_x"] = list(c.cop_x)
+            values[f"{c.name}_cop_y"] = list(c.cop_y)
+    values["tau_max"] = [float(x) for x in robot.tau_max]
+    w: list[float] = []
+    for h in st.hierarchies:
+        by_task = dict(zip(h.relax_order, h.relax_weights))
+        w += [by_task.get(t.name, max(h.relax_weights)) for t in st.tasks]
+    values["relax_w"] = w
+    values["relax_linear"] = [0.0]
+    values["watchdog_steps"] = [0.0]
+    return values
+
+
 def params_vector(robot) -> list[float]:
-    """The default run-time parameters (:func:`hierbal_cli.base.contract.params_layout`) from the TOML."""
-    cfg = robot.config
-    n = robot.n
-    hands, com, c = cfg.hand_gains, cfg.com_gains, cfg.contact
-    weights = dict(zip(cfg.relax_order, cfg.relax_weights))
-    values = {
-        "K_h": np.tile(hands.K, 2),
-        "D_h": np.tile(hands.D, 2),
-        "L_h": np.tile(hands.L, 2),
-        "B_h": np.tile(hands.B, 2),
-        "K_c": com.K,
-        "D_c": com.D,
-        "L_c": com.L,
-        "B_c": com.B,
-        "K_pose": np.broadcast_to(cfg.K_pose, (n,)),
-        "D_pose": np.broadcast_to(cfg.D_pose, (n,)),
-        "e_max": [hands.e_max, com.e_max],
-        "cond_min": [contract.CONSTANTS["cond_min"]],
-        "Q_sole": c.Q,
-        "f_min": [c.f_min],
-        "mu": [c.mu],
-        "px": list(c.px),
-        "py": list(c.py),
-        "tau_max": robot.tau_max,
-        "relax_w": [weights[t] for t in contract.TASKS],
-        "relax_linear": [0.0],
-        "watchdog_steps": [0.0],
-    }
+    """The default params buffer (:func:`hierbal_cli.base.contract.params_layout`) from the TOML."""
+    values = params_values(robot)
     out: list[float] = []
-    for name, size in contract.params_layout(n).fields:
-        vec = [float(x) for x in np.asarray(values[name], dtype=float).reshape(-1)]
-        if len(vec) != size:  # pragma: no cover - a contract/mapping mismatch in this file
-            raise ValueError(f"params field {name}: {len(vec)} values, layout says {size}")
+    for f in contract.params_fields(robot.structure, robot.n):
+        vec = [float(x) for x in values[f.name]]
+        if len(vec) != f.size:  # pragma: no cover - a contract/mapping mismatch in this file
+            raise ValueError(f"params field {f.name}: {len(vec)} values, layout says {f.size}")
         out += vec
     return out
