@@ -6,15 +6,19 @@
 static const casadi_int romeo_api_sp_q[3] = {34, 1, 1};
 static const casadi_int romeo_api_sp_nv[3] = {33, 33, 1};
 
-/* dynamically consistent projectors N_2..N_4 of eq. (3), int_over_com */
+/* dynamically consistent projectors N_2..N_4 of eq. (3), int-over-com */
 HB_API int romeo_projectors_int_over_com(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   int st;
   romeo_hb_ctx* ctx;
+  double* N[3];
   (void)iw; (void)w; (void)mem;
   if (!arg || !res || !arg[0]) return ROMEO_HB_CODE_NULL_POINTER;  /* q is required */
+  N[0] = res[0];
+  N[1] = res[1];
+  N[2] = res[2];
   ctx = romeo_hb_alloc();
   if (!ctx) return ROMEO_HB_CODE_NO_MEMORY;
-  st = romeo_hb_hierarchy(ctx, arg[0], 0, res[0], res[1], res[2], NULL, NULL, NULL);
+  st = romeo_hb_hierarchy(ctx, arg[0], 0, N, NULL, NULL, NULL);
   romeo_hb_free(ctx);
   return st;
 }
@@ -44,15 +48,19 @@ HB_API int romeo_projectors_int_over_com_work(casadi_int* sz_arg, casadi_int* sz
   return 0;
 }
 
-/* decoupled inertia Lambda = Jbar^-T M Jbar^-1 of eq. (8), int_over_com */
+/* decoupled inertia Lambda = Jbar^-T M Jbar^-1 of eq. (8), int-over-com */
 HB_API int romeo_lambda_int_over_com(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   int st;
   romeo_hb_ctx* ctx;
+  double* N[3];
   (void)iw; (void)w; (void)mem;
   if (!arg || !res || !arg[0]) return ROMEO_HB_CODE_NULL_POINTER;  /* q is required */
+  N[0] = NULL;
+  N[1] = NULL;
+  N[2] = NULL;
   ctx = romeo_hb_alloc();
   if (!ctx) return ROMEO_HB_CODE_NO_MEMORY;
-  st = romeo_hb_hierarchy(ctx, arg[0], 0, NULL, NULL, NULL, NULL, NULL, res[0]);
+  st = romeo_hb_hierarchy(ctx, arg[0], 0, N, NULL, NULL, res[0]);
   romeo_hb_free(ctx);
   return st;
 }
@@ -80,15 +88,19 @@ HB_API int romeo_lambda_int_over_com_work(casadi_int* sz_arg, casadi_int* sz_res
   return 0;
 }
 
-/* N_2..N_4, stacked Z_1..Z_4 (eq. 22), stacked Jbar (eqs. 23-24), Lambda; int_over_com */
+/* N_2..N_4, stacked Z_i (eq. 22), stacked Jbar (eqs. 23-24), Lambda; int-over-com */
 HB_API int romeo_hierarchy_int_over_com(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   int st;
   romeo_hb_ctx* ctx;
+  double* N[3];
   (void)iw; (void)w; (void)mem;
   if (!arg || !res || !arg[0]) return ROMEO_HB_CODE_NULL_POINTER;  /* q is required */
+  N[0] = res[0];
+  N[1] = res[1];
+  N[2] = res[2];
   ctx = romeo_hb_alloc();
   if (!ctx) return ROMEO_HB_CODE_NO_MEMORY;
-  st = romeo_hb_hierarchy(ctx, arg[0], 0, res[0], res[1], res[2], res[3], res[4], res[5]);
+  st = romeo_hb_hierarchy(ctx, arg[0], 0, N, res[3], res[4], res[5]);
   romeo_hb_free(ctx);
   return st;
 }
@@ -121,15 +133,19 @@ HB_API int romeo_hierarchy_int_over_com_work(casadi_int* sz_arg, casadi_int* sz_
   return 0;
 }
 
-/* dynamically consistent projectors N_2..N_4 of eq. (3), com_over_int */
+/* dynamically consistent projectors N_2..N_4 of eq. (3), com-over-int */
 HB_API int romeo_projectors_com_over_int(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   int st;
   romeo_hb_ctx* ctx;
+  double* N[3];
   (void)iw; (void)w; (void)mem;
   if (!arg || !res || !arg[0]) return ROMEO_HB_CODE_NULL_POINTER;  /* q is required */
+  N[0] = res[0];
+  N[1] = res[1];
+  N[2] = res[2];
   ctx = romeo_hb_alloc();
   if (!ctx) return ROMEO_HB_CODE_NO_MEMORY;
-  st = romeo_hb_hierarchy(ctx, arg[0], 1, res[0], res[1], res[2], NULL, NULL, NULL);
+  st = romeo_hb_hierarchy(ctx, arg[0], 1, N, NULL, NULL, NULL);
   romeo_hb_free(ctx);
   return st;
 }
@@ -159,15 +175,19 @@ HB_API int romeo_projectors_com_over_int_work(casadi_int* sz_arg, casadi_int* sz
   return 0;
 }
 
-/* decoupled inertia Lambda = Jbar^-T M Jbar^-1 of eq. (8), com_over_int */
+/* decoupled inertia Lambda = Jbar^-T M Jbar^-1 of eq. (8), com-over-int */
 HB_API int romeo_lambda_com_over_int(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   int st;
   romeo_hb_ctx* ctx;
+  double* N[3];
   (void)iw; (void)w; (void)mem;
   if (!arg || !res || !arg[0]) return ROMEO_HB_CODE_NULL_POINTER;  /* q is required */
+  N[0] = NULL;
+  N[1] = NULL;
+  N[2] = NULL;
   ctx = romeo_hb_alloc();
   if (!ctx) return ROMEO_HB_CODE_NO_MEMORY;
-  st = romeo_hb_hierarchy(ctx, arg[0], 1, NULL, NULL, NULL, NULL, NULL, res[0]);
+  st = romeo_hb_hierarchy(ctx, arg[0], 1, N, NULL, NULL, res[0]);
   romeo_hb_free(ctx);
   return st;
 }
@@ -195,15 +215,19 @@ HB_API int romeo_lambda_com_over_int_work(casadi_int* sz_arg, casadi_int* sz_res
   return 0;
 }
 
-/* N_2..N_4, stacked Z_1..Z_4 (eq. 22), stacked Jbar (eqs. 23-24), Lambda; com_over_int */
+/* N_2..N_4, stacked Z_i (eq. 22), stacked Jbar (eqs. 23-24), Lambda; com-over-int */
 HB_API int romeo_hierarchy_com_over_int(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   int st;
   romeo_hb_ctx* ctx;
+  double* N[3];
   (void)iw; (void)w; (void)mem;
   if (!arg || !res || !arg[0]) return ROMEO_HB_CODE_NULL_POINTER;  /* q is required */
+  N[0] = res[0];
+  N[1] = res[1];
+  N[2] = res[2];
   ctx = romeo_hb_alloc();
   if (!ctx) return ROMEO_HB_CODE_NO_MEMORY;
-  st = romeo_hb_hierarchy(ctx, arg[0], 1, res[0], res[1], res[2], res[3], res[4], res[5]);
+  st = romeo_hb_hierarchy(ctx, arg[0], 1, N, res[3], res[4], res[5]);
   romeo_hb_free(ctx);
   return st;
 }

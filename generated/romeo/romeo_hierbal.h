@@ -27,10 +27,10 @@ typedef char romeo_hb_casadi_real_is_double[sizeof(casadi_real) == sizeof(double
  * matrices are dense and column-major. q (NQ) = (p_base [m], quat_base (x, y, z, w), theta
  * [rad]), Pinocchio's free flyer, the base pose in the world frame; v (NV) = (v_base [m/s],
  * omega_base [rad/s], theta_dot [rad/s]) with the base twist in the BASE frame; joints in the
- * order of JOINT_NAMES. Frames: sole_l, sole_r, hand_l, hand_r, hip; world axes, z up, gravity
- * -z. Task quantities are LOCAL_WORLD_ALIGNED (at the frame, world axes), left then right,
- * linear then angular; a wrench is (force [N], moment [Nm]), a twist (linear [m/s], angular
- * [rad/s]). Quaternions are (x, y, z, w).
+ * order of JOINT_NAMES. Contacts, tasks and frames in the order of CONTACT_NAMES, TASK_NAMES
+ * and FRAME_NAMES; world axes, z up, gravity -z. Task quantities are LOCAL_WORLD_ALIGNED (at
+ * the frame, world axes), frame by frame, linear then angular; a wrench is (force [N], moment
+ * [Nm]), a twist (linear [m/s], angular [rad/s]). Quaternions are (x, y, z, w).
  * The layouts of the four buffers (REF, PARAMS, CORE, STEP) follow, each field with
  * its meaning. */
 #define ROMEO_HB_VERSION "0.1.0"  /* version of the library and its C API */
@@ -43,62 +43,92 @@ typedef char romeo_hb_casadi_real_is_double[sizeof(casadi_real) == sizeof(double
 #define ROMEO_HB_NJ 27  /* actuated joints */
 #define ROMEO_HB_N_VARIANTS 3  /* hierarchy variants */
 #define ROMEO_HB_N_STATUSES 8  /* step statuses */
-#define ROMEO_HB_SOLE_ROWS 9  /* QP rows per sole (pyramid) */
-#define ROMEO_HB_REF_HAND_POS 0  /* size 6: desired hand positions [m], world: left (x, y, z), right */
-#define ROMEO_HB_REF_HAND_QUAT 6  /* size 8: desired hand orientations, world: left (x, y, z, w), right */
-#define ROMEO_HB_REF_HAND_TWIST 14  /* size 12: desired hand twists, LOCAL_WORLD_ALIGNED: left (lin, ang), right */
-#define ROMEO_HB_REF_COM_POS 26  /* size 3: desired CoM position [m], world */
-#define ROMEO_HB_REF_COM_VEL 29  /* size 3: desired CoM velocity [m/s], world */
-#define ROMEO_HB_REF_HIP_QUAT 32  /* size 4: desired hip (CoM frame C) orientation, world (x, y, z, w) */
-#define ROMEO_HB_REF_HIP_OMEGA 36  /* size 3: desired hip angular velocity [rad/s], world axes */
-#define ROMEO_HB_REF_THETA_D 39  /* size 27: desired joint angles of the posture level [rad] */
-#define ROMEO_HB_REF_FF_INT 66  /* size 12: feed-forward interaction wrenches: left (f, m), right; added to eq. (7) */
-#define ROMEO_HB_REF_FF_C 78  /* size 6: feed-forward CoM-frame wrench (f, m); added to eq. (7) */
-#define ROMEO_HB_REF_F_BAL_D 84  /* size 12: desired sole wrenches of eq. (12), world axes at the soles: left (f, m), right */
+#define ROMEO_HB_N_CONTACTS 2  /* contacts (level 1) */
+#define ROMEO_HB_N_TASKS 3  /* tasks: columns of W, entries of s */
+#define ROMEO_HB_N_HIERARCHIES 3  /* hierarchies (variants) */
+#define ROMEO_HB_N_FRAMES 5  /* operational frames */
+#define ROMEO_HB_N_FORCE 12  /* force variables of the QP (F_bal) */
+#define ROMEO_HB_N_CONTACT_ROWS 20  /* contact rows of the QP (rc) */
+#define ROMEO_HB_N_TASK_ROWS 18  /* rows of the stacked task Jacobian J_t */
+#define ROMEO_HB_MAX_AUG 30  /* largest rows of J_aug over the hierarchies */
+#define ROMEO_HB_MAX_LEVELS 3  /* largest levels below the contacts */
+#define ROMEO_HB_MAX_CONTACT_ROWS 10  /* largest rows of one contact */
+#define ROMEO_HB_CONTACT_SURFACE6D 0  /* a sole: a wrench (f, m) with its CoP in a rectangle of the contact frame (eqs. 13-15) */
+#define ROMEO_HB_CONTACT_POINT3D 1  /* a hand or fingertip on a surface: a force in the friction pyramid of the surface normal */
+#define ROMEO_HB_TASK_FRAME6D 0
+#define ROMEO_HB_TASK_POSITION3D 1
+#define ROMEO_HB_TASK_ORIENTATION3D 2
+#define ROMEO_HB_TASK_COM_FRAME 3
+#define ROMEO_HB_TASK_POSTURE 4
+#define ROMEO_HB_CONTACT_TABLE {{0, 6, 0, 10, 0, 0, 93, 99, 100, 101, 102, 104, 84, {1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0}}, {0, 6, 6, 10, 10, 1, 106, 112, 113, 114, 115, 117, 90, {1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0}}}  /* per contact: {type, dim, f0, rows, rc0, frame, par Q, f_min, f_max, mu, cop_x, cop_y, ref F_bal_d, R_surface (column-major)} */
+#define ROMEO_HB_TASK_TABLE {{0, 2, 2, 12, 0, {0, 6, 14, 26}, {0, 6, 12, 18}, 24}, {3, 1, 4, 6, 12, {38, 41, 45, 51}, {25, 28, 31, 34}, 37}, {4, 0, -1, 0, -1, {57, -1, -1, -1}, {38, 65, -1, -1}, -1}}  /* per task: {type, frames, first frame, rows, first row of J_t, ref offsets (the type's refs), params offsets (the type's gains), e_max offset} */
+#define ROMEO_HB_HIERARCHY_TABLE {{1, 1, 3, {0, 1, 2}, 3, {2, 0, 1}, 30, 24}, {1, 1, 3, {1, 0, 2}, 3, {2, 0, 1}, 30, 18}, {0, 1, 3, {0, 1, 2}, 3, {2, 0, 1}, 30, 24}}  /* per hierarchy: {projected, protected task, levels, level of each task (-1: none), relaxed tasks, relax order, rows of J_aug, rows of the HRO null space} */
+#define ROMEO_HB_BASIS_PIVOTS_TABLE {{0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 23, 24, 25, 27, 28, 29, 30, 31, 32}, {0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 23, 24, 25, 27, 28, 29, 30, 31, 32}, {0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 23, 24, 25, 27, 28, 29, 30, 31, 32}}  /* per hierarchy: pivot columns of J_aug */
+#define ROMEO_HB_BASIS_FREE_TABLE {{21, 22, 26, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1}, {21, 22, 26, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1}, {21, 22, 26, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1}}  /* per hierarchy: the free columns */
+#define ROMEO_HB_CONTACT_NAMES {"sole_l", "sole_r"}
+#define ROMEO_HB_TASK_NAMES {"interaction", "com", "posture"}
+#define ROMEO_HB_FRAME_NAMES {"sole_l", "sole_r", "hand_l", "hand_r", "hip"}  /* operational frames by key */
+#define ROMEO_HB_CONTACT_ROWS {"sole_l.f_min", "sole_l.cop_x_max", "sole_l.cop_x_min", "sole_l.cop_y_max", "sole_l.cop_y_min", "sole_l.friction_px", "sole_l.friction_mx", "sole_l.friction_py", "sole_l.friction_my", "sole_l.f_max", "sole_r.f_min", "sole_r.cop_x_max", "sole_r.cop_x_min", "sole_r.cop_y_max", "sole_r.cop_y_min", "sole_r.friction_px", "sole_r.friction_mx", "sole_r.friction_py", "sole_r.friction_my", "sole_r.f_max"}  /* the contact rows of the QP (rc), in order */
+#define ROMEO_HB_REF_INTERACTION_POS 0  /* size 6: interaction: desired positions [m], world (3 per frame; com_frame: the CoM) */
+#define ROMEO_HB_REF_INTERACTION_QUAT 6  /* size 8: interaction: desired orientations, world (x, y, z, w) per frame */
+#define ROMEO_HB_REF_INTERACTION_TWIST 14  /* size 12: interaction: desired twists, LOCAL_WORLD_ALIGNED (lin, ang) per frame */
+#define ROMEO_HB_REF_INTERACTION_FF 26  /* size 12: interaction: feed-forward wrench added to eq. (7), per frame */
+#define ROMEO_HB_REF_COM_POS 38  /* size 3: com: desired positions [m], world (3 per frame; com_frame: the CoM) */
+#define ROMEO_HB_REF_COM_QUAT 41  /* size 4: com: desired orientations, world (x, y, z, w) per frame */
+#define ROMEO_HB_REF_COM_TWIST 45  /* size 6: com: desired twists, LOCAL_WORLD_ALIGNED (lin, ang) per frame */
+#define ROMEO_HB_REF_COM_FF 51  /* size 6: com: feed-forward wrench added to eq. (7), per frame */
+#define ROMEO_HB_REF_POSTURE_THETA_D 57  /* size 27: posture: desired joint angles of the posture [rad] */
+#define ROMEO_HB_REF_F_BAL_D 84  /* size 12: desired contact forces of eq. (12), world axes, per contact */
 #define ROMEO_HB_REF_SIZE 96  /* doubles in the ref buffer */
-#define ROMEO_HB_PARAMS_K_H 0  /* size 6: hand translational stiffness (0, 1e+06] N/m */
-#define ROMEO_HB_PARAMS_D_H 6  /* size 6: hand translational damping (0, 1e+06] Ns/m */
-#define ROMEO_HB_PARAMS_L_H 12  /* size 6: hand rotational stiffness (0, 1e+06] Nm/rad */
-#define ROMEO_HB_PARAMS_B_H 18  /* size 6: hand rotational damping (0, 1e+06] Nms/rad */
-#define ROMEO_HB_PARAMS_K_C 24  /* size 3: CoM translational stiffness (0, 1e+06] N/m */
-#define ROMEO_HB_PARAMS_D_C 27  /* size 3: CoM translational damping (0, 1e+06] Ns/m */
-#define ROMEO_HB_PARAMS_L_C 30  /* size 3: hip rotational stiffness (0, 1e+06] Nm/rad */
-#define ROMEO_HB_PARAMS_B_C 33  /* size 3: hip rotational damping (0, 1e+06] Nms/rad */
-#define ROMEO_HB_PARAMS_K_POSE 36  /* size 27: joint stiffness (0, 1e+06] Nm/rad */
-#define ROMEO_HB_PARAMS_D_POSE 63  /* size 27: joint damping (0, 1e+06] Nms/rad */
-#define ROMEO_HB_PARAMS_E_MAX 90  /* size 2: spring saturation error (hands, CoM; 0: never) [0, 10] m */
+#define ROMEO_HB_PARAMS_INTERACTION_K 0  /* size 6: translational stiffness (0, 1e+06] N/m */
+#define ROMEO_HB_PARAMS_INTERACTION_D 6  /* size 6: translational damping (0, 1e+06] Ns/m */
+#define ROMEO_HB_PARAMS_INTERACTION_L 12  /* size 6: rotational stiffness (0, 1e+06] Nm/rad */
+#define ROMEO_HB_PARAMS_INTERACTION_B 18  /* size 6: rotational damping (0, 1e+06] Nms/rad */
+#define ROMEO_HB_PARAMS_INTERACTION_E_MAX 24  /* size 1: spring saturation error (0: never) [0, 10] m */
+#define ROMEO_HB_PARAMS_COM_K 25  /* size 3: translational stiffness (0, 1e+06] N/m */
+#define ROMEO_HB_PARAMS_COM_D 28  /* size 3: translational damping (0, 1e+06] Ns/m */
+#define ROMEO_HB_PARAMS_COM_L 31  /* size 3: rotational stiffness (0, 1e+06] Nm/rad */
+#define ROMEO_HB_PARAMS_COM_B 34  /* size 3: rotational damping (0, 1e+06] Nms/rad */
+#define ROMEO_HB_PARAMS_COM_E_MAX 37  /* size 1: spring saturation error (0: never) [0, 10] m */
+#define ROMEO_HB_PARAMS_POSTURE_K 38  /* size 27: joint stiffness (0, 1e+06] Nm/rad */
+#define ROMEO_HB_PARAMS_POSTURE_D 65  /* size 27: joint damping (0, 1e+06] Nms/rad */
 #define ROMEO_HB_PARAMS_COND_MIN 92  /* size 1: least accepted conditioning of the hierarchy (0, 1] */
-#define ROMEO_HB_PARAMS_Q_SOLE 93  /* size 6: sole weight of (f, m), eq. (12) [1e-06, 1e+06] */
-#define ROMEO_HB_PARAMS_F_MIN 99  /* size 1: least normal force per sole, eq. (13) [0, 100000] N */
-#define ROMEO_HB_PARAMS_MU 100  /* size 1: friction coefficient, eq. (14) (0, 10] */
-#define ROMEO_HB_PARAMS_PX 101  /* size 2: CoP limits (min, max) along the sole x axis, eq. (15) [-1, 1] m */
-#define ROMEO_HB_PARAMS_PY 103  /* size 2: CoP limits (min, max) along the sole y axis, eq. (15) [-1, 1] m */
-#define ROMEO_HB_PARAMS_TAU_MAX 105  /* size 27: joint torque limits, eq. (16) (the URDF's effort limits) (0, 100000] Nm */
-#define ROMEO_HB_PARAMS_RELAX_W 132  /* size 3: soft-constraint weights of interaction, com, posture (Sec. II-E) (0, 1e+12] */
-#define ROMEO_HB_PARAMS_RELAX_LINEAR 135  /* size 1: exact-penalty factor of the soft constraints [0, 1000] */
-#define ROMEO_HB_PARAMS_WATCHDOG_STEPS 136  /* size 1: held steps in a row before the watchdog's safe output (0: off) [0, 1e+09] steps */
-#define ROMEO_HB_PARAMS_SIZE 137  /* doubles in the params buffer */
-#define ROMEO_HB_CORE_XI_BAL 0  /* size 396: Xi_bal = J_bal^T (NV x 12), column-major */
-#define ROMEO_HB_CORE_W 396  /* size 99: projected lower task wrenches N_k J_k^T F_k (NV x 3): interaction, com, posture */
+#define ROMEO_HB_PARAMS_SOLE_L_Q 93  /* size 6: weight of the contact's forces, eq. (12) [1e-06, 1e+06] */
+#define ROMEO_HB_PARAMS_SOLE_L_F_MIN 99  /* size 1: least normal force, eq. (13) [0, 100000] N */
+#define ROMEO_HB_PARAMS_SOLE_L_F_MAX 100  /* size 1: largest normal force (0, 100000] N */
+#define ROMEO_HB_PARAMS_SOLE_L_MU 101  /* size 1: friction coefficient, eq. (14) (0, 10] */
+#define ROMEO_HB_PARAMS_SOLE_L_COP_X 102  /* size 2: CoP limits along x, eq. (15) [-1, 1] m */
+#define ROMEO_HB_PARAMS_SOLE_L_COP_Y 104  /* size 2: CoP limits along y, eq. (15) [-1, 1] m */
+#define ROMEO_HB_PARAMS_SOLE_R_Q 106  /* size 6: weight of the contact's forces, eq. (12) [1e-06, 1e+06] */
+#define ROMEO_HB_PARAMS_SOLE_R_F_MIN 112  /* size 1: least normal force, eq. (13) [0, 100000] N */
+#define ROMEO_HB_PARAMS_SOLE_R_F_MAX 113  /* size 1: largest normal force (0, 100000] N */
+#define ROMEO_HB_PARAMS_SOLE_R_MU 114  /* size 1: friction coefficient, eq. (14) (0, 10] */
+#define ROMEO_HB_PARAMS_SOLE_R_COP_X 115  /* size 2: CoP limits along x, eq. (15) [-1, 1] m */
+#define ROMEO_HB_PARAMS_SOLE_R_COP_Y 117  /* size 2: CoP limits along y, eq. (15) [-1, 1] m */
+#define ROMEO_HB_PARAMS_TAU_MAX 119  /* size 27: joint torque limits, eq. (16) (the URDF's effort limits) (0, 100000] Nm */
+#define ROMEO_HB_PARAMS_RELAX_W 146  /* size 9: soft-constraint weights, per hierarchy, per task (Sec. II-E) (0, 1e+12] */
+#define ROMEO_HB_PARAMS_RELAX_LINEAR 155  /* size 1: exact-penalty factor of the soft constraints [0, 1000] */
+#define ROMEO_HB_PARAMS_WATCHDOG_STEPS 156  /* size 1: held steps in a row before the watchdog's safe output (0: off) [0, 1e+09] steps */
+#define ROMEO_HB_PARAMS_SIZE 157  /* doubles in the params buffer */
+#define ROMEO_HB_CORE_XI_BAL 0  /* size 396: Xi_bal = J_bal^T (NV x contact forces), column-major */
+#define ROMEO_HB_CORE_W 396  /* size 99: projected task wrenches N_i J_i^T F_i (NV x tasks), a column per task */
 #define ROMEO_HB_CORE_G 495  /* size 33: gravity torques g(q) (NV) [N, Nm] */
 #define ROMEO_HB_CORE_U_NULL 528  /* size 27: HRO posture term of eq. (21) (NJ) [Nm]; zero for the hierarchical variants */
-#define ROMEO_HB_CORE_F_BAL_D 555  /* size 12: F_bal^d made consistent with eq. (11) at s = 1: left (f, m), right */
-#define ROMEO_HB_CORE_P_FRAMES 567  /* size 15: frame positions (3 x 5) [m], world: sole_l, sole_r, hand_l, hand_r, hip */
-#define ROMEO_HB_CORE_R_FRAMES 582  /* size 45: frame rotations (3 x 15, one 3 x 3 block per frame, same order), world */
+#define ROMEO_HB_CORE_F_BAL_D 555  /* size 12: F_bal^d made consistent with eq. (11) at s = 1, per contact */
+#define ROMEO_HB_CORE_P_FRAMES 567  /* size 15: frame positions (3 x frames) [m], world, in the order of FRAME_NAMES */
+#define ROMEO_HB_CORE_R_FRAMES 582  /* size 45: frame rotations (one 3 x 3 block per frame, same order), world */
 #define ROMEO_HB_CORE_X_COM 627  /* size 3: CoM position [m], world */
-#define ROMEO_HB_CORE_XDOT_INT 630  /* size 12: hand twists, LOCAL_WORLD_ALIGNED: left (lin, ang), right */
-#define ROMEO_HB_CORE_XDOT_C 642  /* size 6: CoM velocity [m/s] and hip angular velocity [rad/s], world axes */
-#define ROMEO_HB_CORE_F_INT 648  /* size 12: interaction task wrenches of eq. (7): left (f, m), right */
-#define ROMEO_HB_CORE_F_C 660  /* size 6: CoM-frame task wrench of eq. (7) (f, m) */
+#define ROMEO_HB_CORE_XDOT_T 630  /* size 18: task twists, LOCAL_WORLD_ALIGNED, the non-posture tasks stacked */
+#define ROMEO_HB_CORE_F_T 648  /* size 18: task wrenches of eq. (7), the non-posture tasks stacked */
 #define ROMEO_HB_CORE_TAU_POSE 666  /* size 27: posture torque of eq. (7) (NJ) [Nm] */
-#define ROMEO_HB_CORE_E_INT 693  /* size 12: hand errors: left pos [m], left rot [rad], right pos, right rot */
-#define ROMEO_HB_CORE_E_C 705  /* size 6: CoM position error [m], hip rotation error [rad] */
-#define ROMEO_HB_CORE_V 711  /* size 3: potentials of the springs [J]: interaction, com, posture */
-#define ROMEO_HB_CORE_COND 714  /* size 2: conditioning of J_aug M^-1 J_aug^T; 1 if accepted (else singular) */
-#define ROMEO_HB_CORE_SIZE 716  /* doubles in the core buffer */
+#define ROMEO_HB_CORE_E_T 693  /* size 18: task errors (pos [m], rot [rad] per frame), the non-posture tasks stacked */
+#define ROMEO_HB_CORE_V 711  /* size 3: potentials of the task springs [J], per task */
+#define ROMEO_HB_CORE_SAT 714  /* size 3: 1 where a task's translational spring saturated (reference beyond e_max) */
+#define ROMEO_HB_CORE_COND 717  /* size 2: conditioning of J_aug M^-1 J_aug^T; 1 if accepted (else singular) */
+#define ROMEO_HB_CORE_SIZE 719  /* doubles in the core buffer */
 #define ROMEO_HB_STEP_TAU 0  /* size 27: joint torques (NJ) [Nm], always finite */
-#define ROMEO_HB_STEP_F_BAL 27  /* size 12: sole wrenches, world axes at the soles: left (f, m), right */
-#define ROMEO_HB_STEP_S 39  /* size 3: task-wrench scales in [0, 1]: interaction, com, posture */
+#define ROMEO_HB_STEP_F_BAL 27  /* size 12: contact forces, world axes at the contacts, per contact */
+#define ROMEO_HB_STEP_S 39  /* size 3: task-wrench scales in [0, 1], per task */
 #define ROMEO_HB_STEP_STATUS 42  /* size 1: the step's status (status_t) */
 #define ROMEO_HB_STEP_BAD_INPUT 43  /* size 1: why the input was refused (bad_input_t), 0 if it was not */
 #define ROMEO_HB_STEP_CORE_STATUS 44  /* size 1: the core's code (core_code_t) */
@@ -108,10 +138,10 @@ typedef char romeo_hb_casadi_real_is_double[sizeof(casadi_real) == sizeof(double
 #define ROMEO_HB_STEP_SATURATED 48  /* size 1: 1 if the torque was clipped to tau_max */
 #define ROMEO_HB_STEP_RECOVERY_MISS 49  /* size 1: how far the recovery QP missed eq. (11) [N, Nm] */
 #define ROMEO_HB_STEP_U 50  /* size 33: g - Xi F of the certified answer (NV): base rows eq. (11)'s residual */
-#define ROMEO_HB_STEP_RC 83  /* size 18: sole rows C w of the answer (2 x SOLE_ROWS): left, right */
-#define ROMEO_HB_STEP_T_US 101  /* size 3: time [us]: core, QP, whole step */
-#define ROMEO_HB_STEP_CORE 104  /* size 716: the core block of this step (CORE_* offsets within it) */
-#define ROMEO_HB_STEP_SIZE 820  /* doubles in the step buffer */
+#define ROMEO_HB_STEP_RC 83  /* size 20: contact rows C w of the answer, per contact (CONTACT_ROWS) */
+#define ROMEO_HB_STEP_T_US 103  /* size 5: time [us]: terms, tasks, hierarchy, QP, whole step */
+#define ROMEO_HB_STEP_CORE 108  /* size 719: the core block of this step (CORE_* offsets within it) */
+#define ROMEO_HB_STEP_SIZE 827  /* doubles in the step buffer */
 #define ROMEO_HB_CONST_GRAVITY 9.81
 #define ROMEO_HB_CONST_CERT_REL_TOL 1e-06
 #define ROMEO_HB_CONST_S_CLIP_TOL 0.0001
@@ -137,20 +167,16 @@ typedef char romeo_hb_casadi_real_is_double[sizeof(casadi_real) == sizeof(double
 #define ROMEO_HB_DAQP_PROGRESS_TOL 1e-14  /* DAQP setting */
 #define ROMEO_HB_DAQP_CYCLE_TOL 10  /* DAQP setting */
 #define ROMEO_HB_DAQP_ITER_LIMIT 1000  /* DAQP setting */
-#define ROMEO_HB_VARIANT_TABLE {{1, 1}, {0, 1}, {1, 0}}  /* per variant: {interaction is level 2, projected} */
-#define ROMEO_HB_REF_RANGES {{0, 6, 1000.0}, {6, 8, 0.0}, {14, 12, 1000.0}, {26, 3, 1000.0}, {29, 3, 1000.0}, {32, 4, 0.0}, {36, 3, 1000.0}, {39, 27, 100.0}, {66, 12, 1000000.0}, {78, 6, 1000000.0}, {84, 12, 1000000.0}}  /* ref fields: {offset, size, max |x| (0: quaternion)} */
-#define ROMEO_HB_PARAM_RANGES {{0, 6, 0.0, 1000000.0, 1}, {6, 6, 0.0, 1000000.0, 1}, {12, 6, 0.0, 1000000.0, 1}, {18, 6, 0.0, 1000000.0, 1}, {24, 3, 0.0, 1000000.0, 1}, {27, 3, 0.0, 1000000.0, 1}, {30, 3, 0.0, 1000000.0, 1}, {33, 3, 0.0, 1000000.0, 1}, {36, 27, 0.0, 1000000.0, 1}, {63, 27, 0.0, 1000000.0, 1}, {90, 2, 0.0, 10.0, 0}, {92, 1, 0.0, 1.0, 1}, {93, 6, 1e-06, 1000000.0, 0}, {99, 1, 0.0, 100000.0, 0}, {100, 1, 0.0, 10.0, 1}, {101, 2, -1.0, 1.0, 0}, {103, 2, -1.0, 1.0, 0}, {105, 27, 0.0, 100000.0, 1}, {132, 3, 0.0, 1000000000000.0, 1}, {135, 1, 0.0, 1000.0, 0}, {136, 1, 0.0, 1000000000.0, 0}}  /* params fields: {offset, size, lo, hi, lo open}; the TOML schema's ranges */
-#define ROMEO_HB_N_SOLES 2  /* soles sharing the weight (f_min <= m g / N_SOLES) */
+#define ROMEO_HB_REF_RANGES {{0, 6, 1000.0}, {6, 8, 0.0}, {14, 12, 1000.0}, {26, 12, 1000000.0}, {38, 3, 1000.0}, {41, 4, 0.0}, {45, 6, 1000.0}, {51, 6, 1000000.0}, {57, 27, 100.0}, {84, 12, 1000000.0}}  /* ref fields: {offset, size, max |x| (0: quaternion)} */
+#define ROMEO_HB_PARAM_RANGES {{0, 6, 0.0, 1000000.0, 1}, {6, 6, 0.0, 1000000.0, 1}, {12, 6, 0.0, 1000000.0, 1}, {18, 6, 0.0, 1000000.0, 1}, {24, 1, 0.0, 10.0, 0}, {25, 3, 0.0, 1000000.0, 1}, {28, 3, 0.0, 1000000.0, 1}, {31, 3, 0.0, 1000000.0, 1}, {34, 3, 0.0, 1000000.0, 1}, {37, 1, 0.0, 10.0, 0}, {38, 27, 0.0, 1000000.0, 1}, {65, 27, 0.0, 1000000.0, 1}, {92, 1, 0.0, 1.0, 1}, {93, 6, 1e-06, 1000000.0, 0}, {99, 1, 0.0, 100000.0, 0}, {100, 1, 0.0, 100000.0, 1}, {101, 1, 0.0, 10.0, 1}, {102, 2, -1.0, 1.0, 0}, {104, 2, -1.0, 1.0, 0}, {106, 6, 1e-06, 1000000.0, 0}, {112, 1, 0.0, 100000.0, 0}, {113, 1, 0.0, 100000.0, 1}, {114, 1, 0.0, 10.0, 1}, {115, 2, -1.0, 1.0, 0}, {117, 2, -1.0, 1.0, 0}, {119, 27, 0.0, 100000.0, 1}, {146, 9, 0.0, 1000000000000.0, 1}, {155, 1, 0.0, 1000.0, 0}, {156, 1, 0.0, 1000000000.0, 0}}  /* params fields: {offset, size, lo, hi, lo open}; the TOML schema's ranges */
 #define ROMEO_HB_STATUS_NAMES {"ok", "relaxed", "singular", "qp_fallback", "bad_input", "recovered", "saturated", "watchdog"}  /* by code: status_name() */
-#define ROMEO_HB_VARIANT_NAMES {"int_over_com", "com_over_int", "hro"}  /* by code: variant_name() */
+#define ROMEO_HB_VARIANT_NAMES {"int-over-com", "com-over-int", "hro"}  /* by code: variant_name() */
 #define ROMEO_HB_BAD_INPUT_NAMES {"none", "q_nonfinite", "v_nonfinite", "ref_nonfinite", "q_range", "v_range", "ref_range", "base_quat_zero", "base_quat_norm", "ref_quat_zero", "ref_quat_norm", "null_pointer", "params"}  /* by code: bad_input_name() */
 #define ROMEO_HB_CORE_CODE_NAMES {"ok", "mass_matrix", "singular", "bad_input", "basis", "null_pointer", "no_memory"}  /* by code: core_code_name() */
 #define ROMEO_HB_QP_STATUS_NAMES {"solved", "almost_solved", "inaccurate", "infeasible", "max_iter", "failed", "not_run"}  /* by code: qp_status_name() */
-#define ROMEO_HB_PARAMS_REFUSAL_NAMES {"none", "null_pointer", "nonfinite", "range", "cop_interval", "f_min_weight", "relax_weights"}  /* by code: params_refusal_name() */
-#define ROMEO_HB_PARAM_FIELD_NAMES {"K_h", "D_h", "L_h", "B_h", "K_c", "D_c", "L_c", "B_c", "K_pose", "D_pose", "e_max", "cond_min", "Q_sole", "f_min", "mu", "px", "py", "tau_max", "relax_w", "relax_linear", "watchdog_steps"}  /* by code: param_field_name() */
+#define ROMEO_HB_PARAMS_REFUSAL_NAMES {"none", "null_pointer", "nonfinite", "range", "cop_interval", "f_bounds", "f_min_weight", "relax_weights"}  /* by code: params_refusal_name() */
+#define ROMEO_HB_PARAM_FIELD_NAMES {"interaction_K", "interaction_D", "interaction_L", "interaction_B", "interaction_e_max", "com_K", "com_D", "com_L", "com_B", "com_e_max", "posture_K", "posture_D", "cond_min", "sole_l_Q", "sole_l_f_min", "sole_l_f_max", "sole_l_mu", "sole_l_cop_x", "sole_l_cop_y", "sole_r_Q", "sole_r_f_min", "sole_r_f_max", "sole_r_mu", "sole_r_cop_x", "sole_r_cop_y", "tau_max", "relax_w", "relax_linear", "watchdog_steps"}  /* by code: param_field_name() */
 #define ROMEO_HB_PARENTS {-1, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 5, 12, 13, 14, 15, 16, 5, 18, 19, 20, 21, 22, 23, 24, 18, 26, 27, 28, 29, 30, 31}  /* parent dof of each velocity coordinate (-1: root), for the LtL factorisation of M */
-#define ROMEO_HB_BASIS_PIVOTS {0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 23, 24, 25, 27, 28, 29, 30, 31, 32}  /* column partition of J_aug (pivoted QR at the stance) */
-#define ROMEO_HB_BASIS_FREE {21, 22, 26}
 
 typedef enum {
   ROMEO_HB_STATUS_OK = 0,  /* every task wrench applied in full */
@@ -179,8 +205,8 @@ typedef enum {
   ROMEO_HB_BAD_REF_RANGE = 6,  /* a reference is out of range (positions 1000.0 m, angles 100.0 rad, velocities 1000.0, wrenches 1000000.0 N or Nm) */
   ROMEO_HB_BAD_BASE_QUAT_ZERO = 7,  /* the base quaternion q[3:7] is zero */
   ROMEO_HB_BAD_BASE_QUAT_NORM = 8,  /* the base quaternion q[3:7] is not unit (|norm - 1| > 0.001) */
-  ROMEO_HB_BAD_REF_QUAT_ZERO = 9,  /* a reference quaternion (hand_quat or hip_quat) is zero */
-  ROMEO_HB_BAD_REF_QUAT_NORM = 10,  /* a reference quaternion (hand_quat or hip_quat) is not unit (|norm - 1| > 0.001) */
+  ROMEO_HB_BAD_REF_QUAT_ZERO = 9,  /* a reference quaternion (a task's _quat field) is zero */
+  ROMEO_HB_BAD_REF_QUAT_NORM = 10,  /* a reference quaternion (a task's _quat field) is not unit (|norm - 1| > 0.001) */
   ROMEO_HB_BAD_NULL_POINTER = 11,  /* a null pointer was given for q, v or the references (C API) */
   ROMEO_HB_BAD_PARAMS = 12,  /* the parameters were refused (NaN/Inf, out of their ranges or inconsistent): check them with hb_check_params */
 } romeo_hb_bad_input_t;
@@ -210,33 +236,42 @@ typedef enum {
   ROMEO_HB_PARAMS_BAD_NULL_POINTER = 1,  /* a null pointer for the context or the parameters, or a context of another model (C API) */
   ROMEO_HB_PARAMS_BAD_NONFINITE = 2,  /* a parameter is NaN or infinite */
   ROMEO_HB_PARAMS_BAD_RANGE = 3,  /* a parameter is outside its range */
-  ROMEO_HB_PARAMS_BAD_COP_INTERVAL = 4,  /* a CoP interval px or py is not (min, max) with min < max */
-  ROMEO_HB_PARAMS_BAD_F_MIN_WEIGHT = 5,  /* f_min is above the weight per sole m g / 2: no standing robot can meet it */
-  ROMEO_HB_PARAMS_BAD_RELAX_WEIGHTS = 6,  /* the soft-constraint weights are not distinct or not each above every Q_sole entry */
+  ROMEO_HB_PARAMS_BAD_COP_INTERVAL = 4,  /* a contact's CoP interval cop_x or cop_y is not (min, max) with min < max */
+  ROMEO_HB_PARAMS_BAD_F_BOUNDS = 5,  /* a contact's f_min is not below its f_max */
+  ROMEO_HB_PARAMS_BAD_F_MIN_WEIGHT = 6,  /* the contacts' f_min add up to more than the weight m g: no standing robot can meet them */
+  ROMEO_HB_PARAMS_BAD_RELAX_WEIGHTS = 7,  /* a hierarchy's soft-constraint weights do not increase strictly along its relax_order, or one is not above every contact's Q entry (giving up a task must cost more than moving the contact forces) */
 } romeo_hb_params_refusal_t;
 
 typedef enum {
-  ROMEO_HB_FIELD_K_H = 0,  /* hand translational stiffness (0, 1e+06] N/m */
-  ROMEO_HB_FIELD_D_H = 1,  /* hand translational damping (0, 1e+06] Ns/m */
-  ROMEO_HB_FIELD_L_H = 2,  /* hand rotational stiffness (0, 1e+06] Nm/rad */
-  ROMEO_HB_FIELD_B_H = 3,  /* hand rotational damping (0, 1e+06] Nms/rad */
-  ROMEO_HB_FIELD_K_C = 4,  /* CoM translational stiffness (0, 1e+06] N/m */
-  ROMEO_HB_FIELD_D_C = 5,  /* CoM translational damping (0, 1e+06] Ns/m */
-  ROMEO_HB_FIELD_L_C = 6,  /* hip rotational stiffness (0, 1e+06] Nm/rad */
-  ROMEO_HB_FIELD_B_C = 7,  /* hip rotational damping (0, 1e+06] Nms/rad */
-  ROMEO_HB_FIELD_K_POSE = 8,  /* joint stiffness (0, 1e+06] Nm/rad */
-  ROMEO_HB_FIELD_D_POSE = 9,  /* joint damping (0, 1e+06] Nms/rad */
-  ROMEO_HB_FIELD_E_MAX = 10,  /* spring saturation error (hands, CoM; 0: never) [0, 10] m */
-  ROMEO_HB_FIELD_COND_MIN = 11,  /* least accepted conditioning of the hierarchy (0, 1] */
-  ROMEO_HB_FIELD_Q_SOLE = 12,  /* sole weight of (f, m), eq. (12) [1e-06, 1e+06] */
-  ROMEO_HB_FIELD_F_MIN = 13,  /* least normal force per sole, eq. (13) [0, 100000] N */
-  ROMEO_HB_FIELD_MU = 14,  /* friction coefficient, eq. (14) (0, 10] */
-  ROMEO_HB_FIELD_PX = 15,  /* CoP limits (min, max) along the sole x axis, eq. (15) [-1, 1] m */
-  ROMEO_HB_FIELD_PY = 16,  /* CoP limits (min, max) along the sole y axis, eq. (15) [-1, 1] m */
-  ROMEO_HB_FIELD_TAU_MAX = 17,  /* joint torque limits, eq. (16) (the URDF's effort limits) (0, 100000] Nm */
-  ROMEO_HB_FIELD_RELAX_W = 18,  /* soft-constraint weights of interaction, com, posture (Sec. II-E) (0, 1e+12] */
-  ROMEO_HB_FIELD_RELAX_LINEAR = 19,  /* exact-penalty factor of the soft constraints [0, 1000] */
-  ROMEO_HB_FIELD_WATCHDOG_STEPS = 20,  /* held steps in a row before the watchdog's safe output (0: off) [0, 1e+09] steps */
+  ROMEO_HB_FIELD_INTERACTION_K = 0,  /* translational stiffness (0, 1e+06] N/m */
+  ROMEO_HB_FIELD_INTERACTION_D = 1,  /* translational damping (0, 1e+06] Ns/m */
+  ROMEO_HB_FIELD_INTERACTION_L = 2,  /* rotational stiffness (0, 1e+06] Nm/rad */
+  ROMEO_HB_FIELD_INTERACTION_B = 3,  /* rotational damping (0, 1e+06] Nms/rad */
+  ROMEO_HB_FIELD_INTERACTION_E_MAX = 4,  /* spring saturation error (0: never) [0, 10] m */
+  ROMEO_HB_FIELD_COM_K = 5,  /* translational stiffness (0, 1e+06] N/m */
+  ROMEO_HB_FIELD_COM_D = 6,  /* translational damping (0, 1e+06] Ns/m */
+  ROMEO_HB_FIELD_COM_L = 7,  /* rotational stiffness (0, 1e+06] Nm/rad */
+  ROMEO_HB_FIELD_COM_B = 8,  /* rotational damping (0, 1e+06] Nms/rad */
+  ROMEO_HB_FIELD_COM_E_MAX = 9,  /* spring saturation error (0: never) [0, 10] m */
+  ROMEO_HB_FIELD_POSTURE_K = 10,  /* joint stiffness (0, 1e+06] Nm/rad */
+  ROMEO_HB_FIELD_POSTURE_D = 11,  /* joint damping (0, 1e+06] Nms/rad */
+  ROMEO_HB_FIELD_COND_MIN = 12,  /* least accepted conditioning of the hierarchy (0, 1] */
+  ROMEO_HB_FIELD_SOLE_L_Q = 13,  /* weight of the contact's forces, eq. (12) [1e-06, 1e+06] */
+  ROMEO_HB_FIELD_SOLE_L_F_MIN = 14,  /* least normal force, eq. (13) [0, 100000] N */
+  ROMEO_HB_FIELD_SOLE_L_F_MAX = 15,  /* largest normal force (0, 100000] N */
+  ROMEO_HB_FIELD_SOLE_L_MU = 16,  /* friction coefficient, eq. (14) (0, 10] */
+  ROMEO_HB_FIELD_SOLE_L_COP_X = 17,  /* CoP limits along x, eq. (15) [-1, 1] m */
+  ROMEO_HB_FIELD_SOLE_L_COP_Y = 18,  /* CoP limits along y, eq. (15) [-1, 1] m */
+  ROMEO_HB_FIELD_SOLE_R_Q = 19,  /* weight of the contact's forces, eq. (12) [1e-06, 1e+06] */
+  ROMEO_HB_FIELD_SOLE_R_F_MIN = 20,  /* least normal force, eq. (13) [0, 100000] N */
+  ROMEO_HB_FIELD_SOLE_R_F_MAX = 21,  /* largest normal force (0, 100000] N */
+  ROMEO_HB_FIELD_SOLE_R_MU = 22,  /* friction coefficient, eq. (14) (0, 10] */
+  ROMEO_HB_FIELD_SOLE_R_COP_X = 23,  /* CoP limits along x, eq. (15) [-1, 1] m */
+  ROMEO_HB_FIELD_SOLE_R_COP_Y = 24,  /* CoP limits along y, eq. (15) [-1, 1] m */
+  ROMEO_HB_FIELD_TAU_MAX = 25,  /* joint torque limits, eq. (16) (the URDF's effort limits) (0, 100000] Nm */
+  ROMEO_HB_FIELD_RELAX_W = 26,  /* soft-constraint weights, per hierarchy, per task (Sec. II-E) (0, 1e+12] */
+  ROMEO_HB_FIELD_RELAX_LINEAR = 27,  /* exact-penalty factor of the soft constraints [0, 1000] */
+  ROMEO_HB_FIELD_WATCHDOG_STEPS = 28,  /* held steps in a row before the watchdog's safe output (0: off) [0, 1e+09] steps */
 } romeo_hb_param_field_t;
 
 #ifdef __cplusplus
@@ -269,8 +304,9 @@ HB_API int romeo_hierarchy_com_over_int(const casadi_real** arg, casadi_real** r
  * from hb_alloc) or uninitialised pointer is undefined behaviour, as it is for free(): it
  * may pass the check or crash. Parameters: hb_set_params and hb_controller_core refuse a
  * vector hb_check_params refuses (ROMEO_HB_PARAMS_BAD_*: NaN/Inf, outside
- * ROMEO_HB_PARAM_RANGES (the TOML schema's), CoP min >= max, f_min above
- * ROMEO_HB_F_MIN_MAX, soft-constraint weights not distinct or not above Q_sole). */
+ * ROMEO_HB_PARAM_RANGES (the TOML schema's), or a broken relation: CoP min >= max,
+ * f_min >= f_max, the f_min adding up to more than m g, soft-constraint weights not
+ * increasing along a hierarchy's relax order or not above every Q). */
 typedef struct romeo_hb_ctx romeo_hb_ctx;  /* opaque: one controller */
 HB_API romeo_hb_ctx* romeo_hb_alloc(void);
 HB_API void romeo_hb_free(romeo_hb_ctx* ctx);
@@ -289,8 +325,10 @@ HB_API int romeo_hb_step(romeo_hb_ctx* ctx, const double* q, const double* v, co
 HB_API int romeo_hb_references_at(romeo_hb_ctx* ctx, const double* q, double* ref);
 HB_API int romeo_hb_controller_core(romeo_hb_ctx* ctx, const double* q, const double* v, const double* ref,
                                    const double* params, int variant, double* out, int* bad_input);
-HB_API int romeo_hb_hierarchy(romeo_hb_ctx* ctx, const double* q, int variant, double* N2, double* N3,
-                             double* N4, double* Z, double* Jbar, double* Lambda);
+/* Explicit hierarchy of a projected variant: N (an array of one pointer per level below the
+ * contacts, N_2..N_r, NV x NV each; it or any entry may be NULL), Z, Jbar, Lambda (NV x NV). */
+HB_API int romeo_hb_hierarchy(romeo_hb_ctx* ctx, const double* q, int variant, double* const* N,
+                             double* Z, double* Jbar, double* Lambda);
 HB_API const char* romeo_hb_hash(void);
 /* The version the library was built as (ROMEO_HB_VERSION of its header): a
  * program compares it with the header's macro, romeo_hb_version_number() with

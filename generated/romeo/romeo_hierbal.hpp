@@ -32,8 +32,8 @@ enum class Status : int {
 inline const char* name(Status c) noexcept { return romeo_hb_status_name(static_cast<int>(c)); }
 
 enum class Variant : int {
-  int_over_com = ROMEO_HB_VARIANT_INT_OVER_COM,
-  com_over_int = ROMEO_HB_VARIANT_COM_OVER_INT,
+  int-over-com = ROMEO_HB_VARIANT_INT-OVER-COM,
+  com-over-int = ROMEO_HB_VARIANT_COM-OVER-INT,
   hro = ROMEO_HB_VARIANT_HRO,
 };
 inline const char* name(Variant c) noexcept { return romeo_hb_variant_name(static_cast<int>(c)); }
@@ -83,29 +83,38 @@ enum class ParamsRefusal : int {
   nonfinite = ROMEO_HB_PARAMS_BAD_NONFINITE,
   range = ROMEO_HB_PARAMS_BAD_RANGE,
   cop_interval = ROMEO_HB_PARAMS_BAD_COP_INTERVAL,
+  f_bounds = ROMEO_HB_PARAMS_BAD_F_BOUNDS,
   f_min_weight = ROMEO_HB_PARAMS_BAD_F_MIN_WEIGHT,
   relax_weights = ROMEO_HB_PARAMS_BAD_RELAX_WEIGHTS,
 };
 inline const char* name(ParamsRefusal c) noexcept { return romeo_hb_params_refusal_name(static_cast<int>(c)); }
 
 enum class ParamField : int {
-  K_h = ROMEO_HB_FIELD_K_H,
-  D_h = ROMEO_HB_FIELD_D_H,
-  L_h = ROMEO_HB_FIELD_L_H,
-  B_h = ROMEO_HB_FIELD_B_H,
-  K_c = ROMEO_HB_FIELD_K_C,
-  D_c = ROMEO_HB_FIELD_D_C,
-  L_c = ROMEO_HB_FIELD_L_C,
-  B_c = ROMEO_HB_FIELD_B_C,
-  K_pose = ROMEO_HB_FIELD_K_POSE,
-  D_pose = ROMEO_HB_FIELD_D_POSE,
-  e_max = ROMEO_HB_FIELD_E_MAX,
+  interaction_K = ROMEO_HB_FIELD_INTERACTION_K,
+  interaction_D = ROMEO_HB_FIELD_INTERACTION_D,
+  interaction_L = ROMEO_HB_FIELD_INTERACTION_L,
+  interaction_B = ROMEO_HB_FIELD_INTERACTION_B,
+  interaction_e_max = ROMEO_HB_FIELD_INTERACTION_E_MAX,
+  com_K = ROMEO_HB_FIELD_COM_K,
+  com_D = ROMEO_HB_FIELD_COM_D,
+  com_L = ROMEO_HB_FIELD_COM_L,
+  com_B = ROMEO_HB_FIELD_COM_B,
+  com_e_max = ROMEO_HB_FIELD_COM_E_MAX,
+  posture_K = ROMEO_HB_FIELD_POSTURE_K,
+  posture_D = ROMEO_HB_FIELD_POSTURE_D,
   cond_min = ROMEO_HB_FIELD_COND_MIN,
-  Q_sole = ROMEO_HB_FIELD_Q_SOLE,
-  f_min = ROMEO_HB_FIELD_F_MIN,
-  mu = ROMEO_HB_FIELD_MU,
-  px = ROMEO_HB_FIELD_PX,
-  py = ROMEO_HB_FIELD_PY,
+  sole_l_Q = ROMEO_HB_FIELD_SOLE_L_Q,
+  sole_l_f_min = ROMEO_HB_FIELD_SOLE_L_F_MIN,
+  sole_l_f_max = ROMEO_HB_FIELD_SOLE_L_F_MAX,
+  sole_l_mu = ROMEO_HB_FIELD_SOLE_L_MU,
+  sole_l_cop_x = ROMEO_HB_FIELD_SOLE_L_COP_X,
+  sole_l_cop_y = ROMEO_HB_FIELD_SOLE_L_COP_Y,
+  sole_r_Q = ROMEO_HB_FIELD_SOLE_R_Q,
+  sole_r_f_min = ROMEO_HB_FIELD_SOLE_R_F_MIN,
+  sole_r_f_max = ROMEO_HB_FIELD_SOLE_R_F_MAX,
+  sole_r_mu = ROMEO_HB_FIELD_SOLE_R_MU,
+  sole_r_cop_x = ROMEO_HB_FIELD_SOLE_R_COP_X,
+  sole_r_cop_y = ROMEO_HB_FIELD_SOLE_R_COP_Y,
   tau_max = ROMEO_HB_FIELD_TAU_MAX,
   relax_w = ROMEO_HB_FIELD_RELAX_W,
   relax_linear = ROMEO_HB_FIELD_RELAX_LINEAR,
@@ -134,71 +143,85 @@ struct Span {
 /* The ref buffer (ROMEO_HB_REF_*): one view per field, see romeo_hierbal.h. */
 struct References {
   std::array<double, ROMEO_HB_REF_SIZE> buffer{};
-  Span<const double> hand_pos() const noexcept { return {buffer.data() + ROMEO_HB_REF_HAND_POS, 6}; }  /* desired hand positions [m], world: left (x, y, z), right */
-  Span<double> hand_pos() noexcept { return {buffer.data() + ROMEO_HB_REF_HAND_POS, 6}; }
-  Span<const double> hand_quat() const noexcept { return {buffer.data() + ROMEO_HB_REF_HAND_QUAT, 8}; }  /* desired hand orientations, world: left (x, y, z, w), right */
-  Span<double> hand_quat() noexcept { return {buffer.data() + ROMEO_HB_REF_HAND_QUAT, 8}; }
-  Span<const double> hand_twist() const noexcept { return {buffer.data() + ROMEO_HB_REF_HAND_TWIST, 12}; }  /* desired hand twists, LOCAL_WORLD_ALIGNED: left (lin, ang), right */
-  Span<double> hand_twist() noexcept { return {buffer.data() + ROMEO_HB_REF_HAND_TWIST, 12}; }
-  Span<const double> com_pos() const noexcept { return {buffer.data() + ROMEO_HB_REF_COM_POS, 3}; }  /* desired CoM position [m], world */
+  Span<const double> interaction_pos() const noexcept { return {buffer.data() + ROMEO_HB_REF_INTERACTION_POS, 6}; }  /* interaction: desired positions [m], world (3 per frame; com_frame: the CoM) */
+  Span<double> interaction_pos() noexcept { return {buffer.data() + ROMEO_HB_REF_INTERACTION_POS, 6}; }
+  Span<const double> interaction_quat() const noexcept { return {buffer.data() + ROMEO_HB_REF_INTERACTION_QUAT, 8}; }  /* interaction: desired orientations, world (x, y, z, w) per frame */
+  Span<double> interaction_quat() noexcept { return {buffer.data() + ROMEO_HB_REF_INTERACTION_QUAT, 8}; }
+  Span<const double> interaction_twist() const noexcept { return {buffer.data() + ROMEO_HB_REF_INTERACTION_TWIST, 12}; }  /* interaction: desired twists, LOCAL_WORLD_ALIGNED (lin, ang) per frame */
+  Span<double> interaction_twist() noexcept { return {buffer.data() + ROMEO_HB_REF_INTERACTION_TWIST, 12}; }
+  Span<const double> interaction_ff() const noexcept { return {buffer.data() + ROMEO_HB_REF_INTERACTION_FF, 12}; }  /* interaction: feed-forward wrench added to eq. (7), per frame */
+  Span<double> interaction_ff() noexcept { return {buffer.data() + ROMEO_HB_REF_INTERACTION_FF, 12}; }
+  Span<const double> com_pos() const noexcept { return {buffer.data() + ROMEO_HB_REF_COM_POS, 3}; }  /* com: desired positions [m], world (3 per frame; com_frame: the CoM) */
   Span<double> com_pos() noexcept { return {buffer.data() + ROMEO_HB_REF_COM_POS, 3}; }
-  Span<const double> com_vel() const noexcept { return {buffer.data() + ROMEO_HB_REF_COM_VEL, 3}; }  /* desired CoM velocity [m/s], world */
-  Span<double> com_vel() noexcept { return {buffer.data() + ROMEO_HB_REF_COM_VEL, 3}; }
-  Span<const double> hip_quat() const noexcept { return {buffer.data() + ROMEO_HB_REF_HIP_QUAT, 4}; }  /* desired hip (CoM frame C) orientation, world (x, y, z, w) */
-  Span<double> hip_quat() noexcept { return {buffer.data() + ROMEO_HB_REF_HIP_QUAT, 4}; }
-  Span<const double> hip_omega() const noexcept { return {buffer.data() + ROMEO_HB_REF_HIP_OMEGA, 3}; }  /* desired hip angular velocity [rad/s], world axes */
-  Span<double> hip_omega() noexcept { return {buffer.data() + ROMEO_HB_REF_HIP_OMEGA, 3}; }
-  Span<const double> theta_d() const noexcept { return {buffer.data() + ROMEO_HB_REF_THETA_D, 27}; }  /* desired joint angles of the posture level [rad] */
-  Span<double> theta_d() noexcept { return {buffer.data() + ROMEO_HB_REF_THETA_D, 27}; }
-  Span<const double> ff_int() const noexcept { return {buffer.data() + ROMEO_HB_REF_FF_INT, 12}; }  /* feed-forward interaction wrenches: left (f, m), right; added to eq. (7) */
-  Span<double> ff_int() noexcept { return {buffer.data() + ROMEO_HB_REF_FF_INT, 12}; }
-  Span<const double> ff_c() const noexcept { return {buffer.data() + ROMEO_HB_REF_FF_C, 6}; }  /* feed-forward CoM-frame wrench (f, m); added to eq. (7) */
-  Span<double> ff_c() noexcept { return {buffer.data() + ROMEO_HB_REF_FF_C, 6}; }
-  Span<const double> F_bal_d() const noexcept { return {buffer.data() + ROMEO_HB_REF_F_BAL_D, 12}; }  /* desired sole wrenches of eq. (12), world axes at the soles: left (f, m), right */
+  Span<const double> com_quat() const noexcept { return {buffer.data() + ROMEO_HB_REF_COM_QUAT, 4}; }  /* com: desired orientations, world (x, y, z, w) per frame */
+  Span<double> com_quat() noexcept { return {buffer.data() + ROMEO_HB_REF_COM_QUAT, 4}; }
+  Span<const double> com_twist() const noexcept { return {buffer.data() + ROMEO_HB_REF_COM_TWIST, 6}; }  /* com: desired twists, LOCAL_WORLD_ALIGNED (lin, ang) per frame */
+  Span<double> com_twist() noexcept { return {buffer.data() + ROMEO_HB_REF_COM_TWIST, 6}; }
+  Span<const double> com_ff() const noexcept { return {buffer.data() + ROMEO_HB_REF_COM_FF, 6}; }  /* com: feed-forward wrench added to eq. (7), per frame */
+  Span<double> com_ff() noexcept { return {buffer.data() + ROMEO_HB_REF_COM_FF, 6}; }
+  Span<const double> posture_theta_d() const noexcept { return {buffer.data() + ROMEO_HB_REF_POSTURE_THETA_D, 27}; }  /* posture: desired joint angles of the posture [rad] */
+  Span<double> posture_theta_d() noexcept { return {buffer.data() + ROMEO_HB_REF_POSTURE_THETA_D, 27}; }
+  Span<const double> F_bal_d() const noexcept { return {buffer.data() + ROMEO_HB_REF_F_BAL_D, 12}; }  /* desired contact forces of eq. (12), world axes, per contact */
   Span<double> F_bal_d() noexcept { return {buffer.data() + ROMEO_HB_REF_F_BAL_D, 12}; }
 };
 
 /* The params buffer (ROMEO_HB_PARAMS_*): one view per field, see romeo_hierbal.h. */
 struct Params {
   std::array<double, ROMEO_HB_PARAMS_SIZE> buffer{};
-  Span<const double> K_h() const noexcept { return {buffer.data() + ROMEO_HB_PARAMS_K_H, 6}; }  /* hand translational stiffness (0, 1e+06] N/m */
-  Span<double> K_h() noexcept { return {buffer.data() + ROMEO_HB_PARAMS_K_H, 6}; }
-  Span<const double> D_h() const noexcept { return {buffer.data() + ROMEO_HB_PARAMS_D_H, 6}; }  /* hand translational damping (0, 1e+06] Ns/m */
-  Span<double> D_h() noexcept { return {buffer.data() + ROMEO_HB_PARAMS_D_H, 6}; }
-  Span<const double> L_h() const noexcept { return {buffer.data() + ROMEO_HB_PARAMS_L_H, 6}; }  /* hand rotational stiffness (0, 1e+06] Nm/rad */
-  Span<double> L_h() noexcept { return {buffer.data() + ROMEO_HB_PARAMS_L_H, 6}; }
-  Span<const double> B_h() const noexcept { return {buffer.data() + ROMEO_HB_PARAMS_B_H, 6}; }  /* hand rotational damping (0, 1e+06] Nms/rad */
-  Span<double> B_h() noexcept { return {buffer.data() + ROMEO_HB_PARAMS_B_H, 6}; }
-  Span<const double> K_c() const noexcept { return {buffer.data() + ROMEO_HB_PARAMS_K_C, 3}; }  /* CoM translational stiffness (0, 1e+06] N/m */
-  Span<double> K_c() noexcept { return {buffer.data() + ROMEO_HB_PARAMS_K_C, 3}; }
-  Span<const double> D_c() const noexcept { return {buffer.data() + ROMEO_HB_PARAMS_D_C, 3}; }  /* CoM translational damping (0, 1e+06] Ns/m */
-  Span<double> D_c() noexcept { return {buffer.data() + ROMEO_HB_PARAMS_D_C, 3}; }
-  Span<const double> L_c() const noexcept { return {buffer.data() + ROMEO_HB_PARAMS_L_C, 3}; }  /* hip rotational stiffness (0, 1e+06] Nm/rad */
-  Span<double> L_c() noexcept { return {buffer.data() + ROMEO_HB_PARAMS_L_C, 3}; }
-  Span<const double> B_c() const noexcept { return {buffer.data() + ROMEO_HB_PARAMS_B_C, 3}; }  /* hip rotational damping (0, 1e+06] Nms/rad */
-  Span<double> B_c() noexcept { return {buffer.data() + ROMEO_HB_PARAMS_B_C, 3}; }
-  Span<const double> K_pose() const noexcept { return {buffer.data() + ROMEO_HB_PARAMS_K_POSE, 27}; }  /* joint stiffness (0, 1e+06] Nm/rad */
-  Span<double> K_pose() noexcept { return {buffer.data() + ROMEO_HB_PARAMS_K_POSE, 27}; }
-  Span<const double> D_pose() const noexcept { return {buffer.data() + ROMEO_HB_PARAMS_D_POSE, 27}; }  /* joint damping (0, 1e+06] Nms/rad */
-  Span<double> D_pose() noexcept { return {buffer.data() + ROMEO_HB_PARAMS_D_POSE, 27}; }
-  Span<const double> e_max() const noexcept { return {buffer.data() + ROMEO_HB_PARAMS_E_MAX, 2}; }  /* spring saturation error (hands, CoM; 0: never) [0, 10] m */
-  Span<double> e_max() noexcept { return {buffer.data() + ROMEO_HB_PARAMS_E_MAX, 2}; }
+  Span<const double> interaction_K() const noexcept { return {buffer.data() + ROMEO_HB_PARAMS_INTERACTION_K, 6}; }  /* translational stiffness (0, 1e+06] N/m */
+  Span<double> interaction_K() noexcept { return {buffer.data() + ROMEO_HB_PARAMS_INTERACTION_K, 6}; }
+  Span<const double> interaction_D() const noexcept { return {buffer.data() + ROMEO_HB_PARAMS_INTERACTION_D, 6}; }  /* translational damping (0, 1e+06] Ns/m */
+  Span<double> interaction_D() noexcept { return {buffer.data() + ROMEO_HB_PARAMS_INTERACTION_D, 6}; }
+  Span<const double> interaction_L() const noexcept { return {buffer.data() + ROMEO_HB_PARAMS_INTERACTION_L, 6}; }  /* rotational stiffness (0, 1e+06] Nm/rad */
+  Span<double> interaction_L() noexcept { return {buffer.data() + ROMEO_HB_PARAMS_INTERACTION_L, 6}; }
+  Span<const double> interaction_B() const noexcept { return {buffer.data() + ROMEO_HB_PARAMS_INTERACTION_B, 6}; }  /* rotational damping (0, 1e+06] Nms/rad */
+  Span<double> interaction_B() noexcept { return {buffer.data() + ROMEO_HB_PARAMS_INTERACTION_B, 6}; }
+  double interaction_e_max() const noexcept { return buffer[ROMEO_HB_PARAMS_INTERACTION_E_MAX]; }  /* spring saturation error (0: never) [0, 10] m */
+  double& interaction_e_max() noexcept { return buffer[ROMEO_HB_PARAMS_INTERACTION_E_MAX]; }
+  Span<const double> com_K() const noexcept { return {buffer.data() + ROMEO_HB_PARAMS_COM_K, 3}; }  /* translational stiffness (0, 1e+06] N/m */
+  Span<double> com_K() noexcept { return {buffer.data() + ROMEO_HB_PARAMS_COM_K, 3}; }
+  Span<const double> com_D() const noexcept { return {buffer.data() + ROMEO_HB_PARAMS_COM_D, 3}; }  /* translational damping (0, 1e+06] Ns/m */
+  Span<double> com_D() noexcept { return {buffer.data() + ROMEO_HB_PARAMS_COM_D, 3}; }
+  Span<const double> com_L() const noexcept { return {buffer.data() + ROMEO_HB_PARAMS_COM_L, 3}; }  /* rotational stiffness (0, 1e+06] Nm/rad */
+  Span<double> com_L() noexcept { return {buffer.data() + ROMEO_HB_PARAMS_COM_L, 3}; }
+  Span<const double> com_B() const noexcept { return {buffer.data() + ROMEO_HB_PARAMS_COM_B, 3}; }  /* rotational damping (0, 1e+06] Nms/rad */
+  Span<double> com_B() noexcept { return {buffer.data() + ROMEO_HB_PARAMS_COM_B, 3}; }
+  double com_e_max() const noexcept { return buffer[ROMEO_HB_PARAMS_COM_E_MAX]; }  /* spring saturation error (0: never) [0, 10] m */
+  double& com_e_max() noexcept { return buffer[ROMEO_HB_PARAMS_COM_E_MAX]; }
+  Span<const double> posture_K() const noexcept { return {buffer.data() + ROMEO_HB_PARAMS_POSTURE_K, 27}; }  /* joint stiffness (0, 1e+06] Nm/rad */
+  Span<double> posture_K() noexcept { return {buffer.data() + ROMEO_HB_PARAMS_POSTURE_K, 27}; }
+  Span<const double> posture_D() const noexcept { return {buffer.data() + ROMEO_HB_PARAMS_POSTURE_D, 27}; }  /* joint damping (0, 1e+06] Nms/rad */
+  Span<double> posture_D() noexcept { return {buffer.data() + ROMEO_HB_PARAMS_POSTURE_D, 27}; }
   double cond_min() const noexcept { return buffer[ROMEO_HB_PARAMS_COND_MIN]; }  /* least accepted conditioning of the hierarchy (0, 1] */
   double& cond_min() noexcept { return buffer[ROMEO_HB_PARAMS_COND_MIN]; }
-  Span<const double> Q_sole() const noexcept { return {buffer.data() + ROMEO_HB_PARAMS_Q_SOLE, 6}; }  /* sole weight of (f, m), eq. (12) [1e-06, 1e+06] */
-  Span<double> Q_sole() noexcept { return {buffer.data() + ROMEO_HB_PARAMS_Q_SOLE, 6}; }
-  double f_min() const noexcept { return buffer[ROMEO_HB_PARAMS_F_MIN]; }  /* least normal force per sole, eq. (13) [0, 100000] N */
-  double& f_min() noexcept { return buffer[ROMEO_HB_PARAMS_F_MIN]; }
-  double mu() const noexcept { return buffer[ROMEO_HB_PARAMS_MU]; }  /* friction coefficient, eq. (14) (0, 10] */
-  double& mu() noexcept { return buffer[ROMEO_HB_PARAMS_MU]; }
-  Span<const double> px() const noexcept { return {buffer.data() + ROMEO_HB_PARAMS_PX, 2}; }  /* CoP limits (min, max) along the sole x axis, eq. (15) [-1, 1] m */
-  Span<double> px() noexcept { return {buffer.data() + ROMEO_HB_PARAMS_PX, 2}; }
-  Span<const double> py() const noexcept { return {buffer.data() + ROMEO_HB_PARAMS_PY, 2}; }  /* CoP limits (min, max) along the sole y axis, eq. (15) [-1, 1] m */
-  Span<double> py() noexcept { return {buffer.data() + ROMEO_HB_PARAMS_PY, 2}; }
+  Span<const double> sole_l_Q() const noexcept { return {buffer.data() + ROMEO_HB_PARAMS_SOLE_L_Q, 6}; }  /* weight of the contact's forces, eq. (12) [1e-06, 1e+06] */
+  Span<double> sole_l_Q() noexcept { return {buffer.data() + ROMEO_HB_PARAMS_SOLE_L_Q, 6}; }
+  double sole_l_f_min() const noexcept { return buffer[ROMEO_HB_PARAMS_SOLE_L_F_MIN]; }  /* least normal force, eq. (13) [0, 100000] N */
+  double& sole_l_f_min() noexcept { return buffer[ROMEO_HB_PARAMS_SOLE_L_F_MIN]; }
+  double sole_l_f_max() const noexcept { return buffer[ROMEO_HB_PARAMS_SOLE_L_F_MAX]; }  /* largest normal force (0, 100000] N */
+  double& sole_l_f_max() noexcept { return buffer[ROMEO_HB_PARAMS_SOLE_L_F_MAX]; }
+  double sole_l_mu() const noexcept { return buffer[ROMEO_HB_PARAMS_SOLE_L_MU]; }  /* friction coefficient, eq. (14) (0, 10] */
+  double& sole_l_mu() noexcept { return buffer[ROMEO_HB_PARAMS_SOLE_L_MU]; }
+  Span<const double> sole_l_cop_x() const noexcept { return {buffer.data() + ROMEO_HB_PARAMS_SOLE_L_COP_X, 2}; }  /* CoP limits along x, eq. (15) [-1, 1] m */
+  Span<double> sole_l_cop_x() noexcept { return {buffer.data() + ROMEO_HB_PARAMS_SOLE_L_COP_X, 2}; }
+  Span<const double> sole_l_cop_y() const noexcept { return {buffer.data() + ROMEO_HB_PARAMS_SOLE_L_COP_Y, 2}; }  /* CoP limits along y, eq. (15) [-1, 1] m */
+  Span<double> sole_l_cop_y() noexcept { return {buffer.data() + ROMEO_HB_PARAMS_SOLE_L_COP_Y, 2}; }
+  Span<const double> sole_r_Q() const noexcept { return {buffer.data() + ROMEO_HB_PARAMS_SOLE_R_Q, 6}; }  /* weight of the contact's forces, eq. (12) [1e-06, 1e+06] */
+  Span<double> sole_r_Q() noexcept { return {buffer.data() + ROMEO_HB_PARAMS_SOLE_R_Q, 6}; }
+  double sole_r_f_min() const noexcept { return buffer[ROMEO_HB_PARAMS_SOLE_R_F_MIN]; }  /* least normal force, eq. (13) [0, 100000] N */
+  double& sole_r_f_min() noexcept { return buffer[ROMEO_HB_PARAMS_SOLE_R_F_MIN]; }
+  double sole_r_f_max() const noexcept { return buffer[ROMEO_HB_PARAMS_SOLE_R_F_MAX]; }  /* largest normal force (0, 100000] N */
+  double& sole_r_f_max() noexcept { return buffer[ROMEO_HB_PARAMS_SOLE_R_F_MAX]; }
+  double sole_r_mu() const noexcept { return buffer[ROMEO_HB_PARAMS_SOLE_R_MU]; }  /* friction coefficient, eq. (14) (0, 10] */
+  double& sole_r_mu() noexcept { return buffer[ROMEO_HB_PARAMS_SOLE_R_MU]; }
+  Span<const double> sole_r_cop_x() const noexcept { return {buffer.data() + ROMEO_HB_PARAMS_SOLE_R_COP_X, 2}; }  /* CoP limits along x, eq. (15) [-1, 1] m */
+  Span<double> sole_r_cop_x() noexcept { return {buffer.data() + ROMEO_HB_PARAMS_SOLE_R_COP_X, 2}; }
+  Span<const double> sole_r_cop_y() const noexcept { return {buffer.data() + ROMEO_HB_PARAMS_SOLE_R_COP_Y, 2}; }  /* CoP limits along y, eq. (15) [-1, 1] m */
+  Span<double> sole_r_cop_y() noexcept { return {buffer.data() + ROMEO_HB_PARAMS_SOLE_R_COP_Y, 2}; }
   Span<const double> tau_max() const noexcept { return {buffer.data() + ROMEO_HB_PARAMS_TAU_MAX, 27}; }  /* joint torque limits, eq. (16) (the URDF's effort limits) (0, 100000] Nm */
   Span<double> tau_max() noexcept { return {buffer.data() + ROMEO_HB_PARAMS_TAU_MAX, 27}; }
-  Span<const double> relax_w() const noexcept { return {buffer.data() + ROMEO_HB_PARAMS_RELAX_W, 3}; }  /* soft-constraint weights of interaction, com, posture (Sec. II-E) (0, 1e+12] */
-  Span<double> relax_w() noexcept { return {buffer.data() + ROMEO_HB_PARAMS_RELAX_W, 3}; }
+  Span<const double> relax_w() const noexcept { return {buffer.data() + ROMEO_HB_PARAMS_RELAX_W, 9}; }  /* soft-constraint weights, per hierarchy, per task (Sec. II-E) (0, 1e+12] */
+  Span<double> relax_w() noexcept { return {buffer.data() + ROMEO_HB_PARAMS_RELAX_W, 9}; }
   double relax_linear() const noexcept { return buffer[ROMEO_HB_PARAMS_RELAX_LINEAR]; }  /* exact-penalty factor of the soft constraints [0, 1000] */
   double& relax_linear() noexcept { return buffer[ROMEO_HB_PARAMS_RELAX_LINEAR]; }
   double watchdog_steps() const noexcept { return buffer[ROMEO_HB_PARAMS_WATCHDOG_STEPS]; }  /* held steps in a row before the watchdog's safe output (0: off) [0, 1e+09] steps */
@@ -209,8 +232,8 @@ struct Params {
 struct StepOutput {
   std::array<double, ROMEO_HB_STEP_SIZE> buffer{};
   Span<const double> tau() const noexcept { return {buffer.data() + ROMEO_HB_STEP_TAU, 27}; }  /* joint torques (NJ) [Nm], always finite */
-  Span<const double> F_bal() const noexcept { return {buffer.data() + ROMEO_HB_STEP_F_BAL, 12}; }  /* sole wrenches, world axes at the soles: left (f, m), right */
-  Span<const double> s() const noexcept { return {buffer.data() + ROMEO_HB_STEP_S, 3}; }  /* task-wrench scales in [0, 1]: interaction, com, posture */
+  Span<const double> F_bal() const noexcept { return {buffer.data() + ROMEO_HB_STEP_F_BAL, 12}; }  /* contact forces, world axes at the contacts, per contact */
+  Span<const double> s() const noexcept { return {buffer.data() + ROMEO_HB_STEP_S, 3}; }  /* task-wrench scales in [0, 1], per task */
   Status status() const noexcept { return static_cast<Status>(static_cast<int>(buffer[ROMEO_HB_STEP_STATUS])); }  /* the step's status (status_t) */
   BadInput bad_input() const noexcept { return static_cast<BadInput>(static_cast<int>(buffer[ROMEO_HB_STEP_BAD_INPUT])); }  /* why the input was refused (bad_input_t), 0 if it was not */
   CoreCode core_status() const noexcept { return static_cast<CoreCode>(static_cast<int>(buffer[ROMEO_HB_STEP_CORE_STATUS])); }  /* the core's code (core_code_t) */
@@ -220,9 +243,9 @@ struct StepOutput {
   bool saturated() const noexcept { return buffer[ROMEO_HB_STEP_SATURATED] != 0.0; }  /* 1 if the torque was clipped to tau_max */
   double recovery_miss() const noexcept { return buffer[ROMEO_HB_STEP_RECOVERY_MISS]; }  /* how far the recovery QP missed eq. (11) [N, Nm] */
   Span<const double> u() const noexcept { return {buffer.data() + ROMEO_HB_STEP_U, 33}; }  /* g - Xi F of the certified answer (NV): base rows eq. (11)'s residual */
-  Span<const double> rc() const noexcept { return {buffer.data() + ROMEO_HB_STEP_RC, 18}; }  /* sole rows C w of the answer (2 x SOLE_ROWS): left, right */
-  Span<const double> t_us() const noexcept { return {buffer.data() + ROMEO_HB_STEP_T_US, 3}; }  /* time [us]: core, QP, whole step */
-  Span<const double> core() const noexcept { return {buffer.data() + ROMEO_HB_STEP_CORE, 716}; }  /* the core block of this step (CORE_* offsets within it) */
+  Span<const double> rc() const noexcept { return {buffer.data() + ROMEO_HB_STEP_RC, 20}; }  /* contact rows C w of the answer, per contact (CONTACT_ROWS) */
+  Span<const double> t_us() const noexcept { return {buffer.data() + ROMEO_HB_STEP_T_US, 5}; }  /* time [us]: terms, tasks, hierarchy, QP, whole step */
+  Span<const double> core() const noexcept { return {buffer.data() + ROMEO_HB_STEP_CORE, 719}; }  /* the core block of this step (CORE_* offsets within it) */
 };
 
 /* One controller: a context of the library, freed with the object (move-only). The

@@ -27,10 +27,10 @@ typedef char talos_hb_casadi_real_is_double[sizeof(casadi_real) == sizeof(double
  * matrices are dense and column-major. q (NQ) = (p_base [m], quat_base (x, y, z, w), theta
  * [rad]), Pinocchio's free flyer, the base pose in the world frame; v (NV) = (v_base [m/s],
  * omega_base [rad/s], theta_dot [rad/s]) with the base twist in the BASE frame; joints in the
- * order of JOINT_NAMES. Frames: sole_l, sole_r, hand_l, hand_r, hip; world axes, z up, gravity
- * -z. Task quantities are LOCAL_WORLD_ALIGNED (at the frame, world axes), left then right,
- * linear then angular; a wrench is (force [N], moment [Nm]), a twist (linear [m/s], angular
- * [rad/s]). Quaternions are (x, y, z, w).
+ * order of JOINT_NAMES. Contacts, tasks and frames in the order of CONTACT_NAMES, TASK_NAMES
+ * and FRAME_NAMES; world axes, z up, gravity -z. Task quantities are LOCAL_WORLD_ALIGNED (at
+ * the frame, world axes), frame by frame, linear then angular; a wrench is (force [N], moment
+ * [Nm]), a twist (linear [m/s], angular [rad/s]). Quaternions are (x, y, z, w).
  * The layouts of the four buffers (REF, PARAMS, CORE, STEP) follow, each field with
  * its meaning. */
 #define TALOS_HB_VERSION "0.1.0"  /* version of the library and its C API */
@@ -43,62 +43,92 @@ typedef char talos_hb_casadi_real_is_double[sizeof(casadi_real) == sizeof(double
 #define TALOS_HB_NJ 28  /* actuated joints */
 #define TALOS_HB_N_VARIANTS 3  /* hierarchy variants */
 #define TALOS_HB_N_STATUSES 8  /* step statuses */
-#define TALOS_HB_SOLE_ROWS 9  /* QP rows per sole (pyramid) */
-#define TALOS_HB_REF_HAND_POS 0  /* size 6: desired hand positions [m], world: left (x, y, z), right */
-#define TALOS_HB_REF_HAND_QUAT 6  /* size 8: desired hand orientations, world: left (x, y, z, w), right */
-#define TALOS_HB_REF_HAND_TWIST 14  /* size 12: desired hand twists, LOCAL_WORLD_ALIGNED: left (lin, ang), right */
-#define TALOS_HB_REF_COM_POS 26  /* size 3: desired CoM position [m], world */
-#define TALOS_HB_REF_COM_VEL 29  /* size 3: desired CoM velocity [m/s], world */
-#define TALOS_HB_REF_HIP_QUAT 32  /* size 4: desired hip (CoM frame C) orientation, world (x, y, z, w) */
-#define TALOS_HB_REF_HIP_OMEGA 36  /* size 3: desired hip angular velocity [rad/s], world axes */
-#define TALOS_HB_REF_THETA_D 39  /* size 28: desired joint angles of the posture level [rad] */
-#define TALOS_HB_REF_FF_INT 67  /* size 12: feed-forward interaction wrenches: left (f, m), right; added to eq. (7) */
-#define TALOS_HB_REF_FF_C 79  /* size 6: feed-forward CoM-frame wrench (f, m); added to eq. (7) */
-#define TALOS_HB_REF_F_BAL_D 85  /* size 12: desired sole wrenches of eq. (12), world axes at the soles: left (f, m), right */
+#define TALOS_HB_N_CONTACTS 2  /* contacts (level 1) */
+#define TALOS_HB_N_TASKS 3  /* tasks: columns of W, entries of s */
+#define TALOS_HB_N_HIERARCHIES 3  /* hierarchies (variants) */
+#define TALOS_HB_N_FRAMES 5  /* operational frames */
+#define TALOS_HB_N_FORCE 12  /* force variables of the QP (F_bal) */
+#define TALOS_HB_N_CONTACT_ROWS 20  /* contact rows of the QP (rc) */
+#define TALOS_HB_N_TASK_ROWS 18  /* rows of the stacked task Jacobian J_t */
+#define TALOS_HB_MAX_AUG 30  /* largest rows of J_aug over the hierarchies */
+#define TALOS_HB_MAX_LEVELS 3  /* largest levels below the contacts */
+#define TALOS_HB_MAX_CONTACT_ROWS 10  /* largest rows of one contact */
+#define TALOS_HB_CONTACT_SURFACE6D 0  /* a sole: a wrench (f, m) with its CoP in a rectangle of the contact frame (eqs. 13-15) */
+#define TALOS_HB_CONTACT_POINT3D 1  /* a hand or fingertip on a surface: a force in the friction pyramid of the surface normal */
+#define TALOS_HB_TASK_FRAME6D 0
+#define TALOS_HB_TASK_POSITION3D 1
+#define TALOS_HB_TASK_ORIENTATION3D 2
+#define TALOS_HB_TASK_COM_FRAME 3
+#define TALOS_HB_TASK_POSTURE 4
+#define TALOS_HB_CONTACT_TABLE {{0, 6, 0, 10, 0, 0, 95, 101, 102, 103, 104, 106, 85, {1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0}}, {0, 6, 6, 10, 10, 1, 108, 114, 115, 116, 117, 119, 91, {1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0}}}  /* per contact: {type, dim, f0, rows, rc0, frame, par Q, f_min, f_max, mu, cop_x, cop_y, ref F_bal_d, R_surface (column-major)} */
+#define TALOS_HB_TASK_TABLE {{0, 2, 2, 12, 0, {0, 6, 14, 26}, {0, 6, 12, 18}, 24}, {3, 1, 4, 6, 12, {38, 41, 45, 51}, {25, 28, 31, 34}, 37}, {4, 0, -1, 0, -1, {57, -1, -1, -1}, {38, 66, -1, -1}, -1}}  /* per task: {type, frames, first frame, rows, first row of J_t, ref offsets (the type's refs), params offsets (the type's gains), e_max offset} */
+#define TALOS_HB_HIERARCHY_TABLE {{1, 1, 3, {0, 1, 2}, 3, {2, 0, 1}, 30, 24}, {1, 1, 3, {1, 0, 2}, 3, {2, 0, 1}, 30, 18}, {0, 1, 3, {0, 1, 2}, 3, {2, 0, 1}, 30, 24}}  /* per hierarchy: {projected, protected task, levels, level of each task (-1: none), relaxed tasks, relax order, rows of J_aug, rows of the HRO null space} */
+#define TALOS_HB_BASIS_PIVOTS_TABLE {{0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 21, 22, 25, 26, 27, 28, 29, 30, 32, 33}, {0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 21, 22, 25, 26, 27, 28, 29, 30, 32, 33}, {0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 21, 22, 25, 26, 27, 28, 29, 30, 32, 33}}  /* per hierarchy: pivot columns of J_aug */
+#define TALOS_HB_BASIS_FREE_TABLE {{20, 23, 24, 31, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1}, {20, 23, 24, 31, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1}, {20, 23, 24, 31, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1}}  /* per hierarchy: the free columns */
+#define TALOS_HB_CONTACT_NAMES {"sole_l", "sole_r"}
+#define TALOS_HB_TASK_NAMES {"interaction", "com", "posture"}
+#define TALOS_HB_FRAME_NAMES {"sole_l", "sole_r", "hand_l", "hand_r", "hip"}  /* operational frames by key */
+#define TALOS_HB_CONTACT_ROWS {"sole_l.f_min", "sole_l.cop_x_max", "sole_l.cop_x_min", "sole_l.cop_y_max", "sole_l.cop_y_min", "sole_l.friction_px", "sole_l.friction_mx", "sole_l.friction_py", "sole_l.friction_my", "sole_l.f_max", "sole_r.f_min", "sole_r.cop_x_max", "sole_r.cop_x_min", "sole_r.cop_y_max", "sole_r.cop_y_min", "sole_r.friction_px", "sole_r.friction_mx", "sole_r.friction_py", "sole_r.friction_my", "sole_r.f_max"}  /* the contact rows of the QP (rc), in order */
+#define TALOS_HB_REF_INTERACTION_POS 0  /* size 6: interaction: desired positions [m], world (3 per frame; com_frame: the CoM) */
+#define TALOS_HB_REF_INTERACTION_QUAT 6  /* size 8: interaction: desired orientations, world (x, y, z, w) per frame */
+#define TALOS_HB_REF_INTERACTION_TWIST 14  /* size 12: interaction: desired twists, LOCAL_WORLD_ALIGNED (lin, ang) per frame */
+#define TALOS_HB_REF_INTERACTION_FF 26  /* size 12: interaction: feed-forward wrench added to eq. (7), per frame */
+#define TALOS_HB_REF_COM_POS 38  /* size 3: com: desired positions [m], world (3 per frame; com_frame: the CoM) */
+#define TALOS_HB_REF_COM_QUAT 41  /* size 4: com: desired orientations, world (x, y, z, w) per frame */
+#define TALOS_HB_REF_COM_TWIST 45  /* size 6: com: desired twists, LOCAL_WORLD_ALIGNED (lin, ang) per frame */
+#define TALOS_HB_REF_COM_FF 51  /* size 6: com: feed-forward wrench added to eq. (7), per frame */
+#define TALOS_HB_REF_POSTURE_THETA_D 57  /* size 28: posture: desired joint angles of the posture [rad] */
+#define TALOS_HB_REF_F_BAL_D 85  /* size 12: desired contact forces of eq. (12), world axes, per contact */
 #define TALOS_HB_REF_SIZE 97  /* doubles in the ref buffer */
-#define TALOS_HB_PARAMS_K_H 0  /* size 6: hand translational stiffness (0, 1e+06] N/m */
-#define TALOS_HB_PARAMS_D_H 6  /* size 6: hand translational damping (0, 1e+06] Ns/m */
-#define TALOS_HB_PARAMS_L_H 12  /* size 6: hand rotational stiffness (0, 1e+06] Nm/rad */
-#define TALOS_HB_PARAMS_B_H 18  /* size 6: hand rotational damping (0, 1e+06] Nms/rad */
-#define TALOS_HB_PARAMS_K_C 24  /* size 3: CoM translational stiffness (0, 1e+06] N/m */
-#define TALOS_HB_PARAMS_D_C 27  /* size 3: CoM translational damping (0, 1e+06] Ns/m */
-#define TALOS_HB_PARAMS_L_C 30  /* size 3: hip rotational stiffness (0, 1e+06] Nm/rad */
-#define TALOS_HB_PARAMS_B_C 33  /* size 3: hip rotational damping (0, 1e+06] Nms/rad */
-#define TALOS_HB_PARAMS_K_POSE 36  /* size 28: joint stiffness (0, 1e+06] Nm/rad */
-#define TALOS_HB_PARAMS_D_POSE 64  /* size 28: joint damping (0, 1e+06] Nms/rad */
-#define TALOS_HB_PARAMS_E_MAX 92  /* size 2: spring saturation error (hands, CoM; 0: never) [0, 10] m */
+#define TALOS_HB_PARAMS_INTERACTION_K 0  /* size 6: translational stiffness (0, 1e+06] N/m */
+#define TALOS_HB_PARAMS_INTERACTION_D 6  /* size 6: translational damping (0, 1e+06] Ns/m */
+#define TALOS_HB_PARAMS_INTERACTION_L 12  /* size 6: rotational stiffness (0, 1e+06] Nm/rad */
+#define TALOS_HB_PARAMS_INTERACTION_B 18  /* size 6: rotational damping (0, 1e+06] Nms/rad */
+#define TALOS_HB_PARAMS_INTERACTION_E_MAX 24  /* size 1: spring saturation error (0: never) [0, 10] m */
+#define TALOS_HB_PARAMS_COM_K 25  /* size 3: translational stiffness (0, 1e+06] N/m */
+#define TALOS_HB_PARAMS_COM_D 28  /* size 3: translational damping (0, 1e+06] Ns/m */
+#define TALOS_HB_PARAMS_COM_L 31  /* size 3: rotational stiffness (0, 1e+06] Nm/rad */
+#define TALOS_HB_PARAMS_COM_B 34  /* size 3: rotational damping (0, 1e+06] Nms/rad */
+#define TALOS_HB_PARAMS_COM_E_MAX 37  /* size 1: spring saturation error (0: never) [0, 10] m */
+#define TALOS_HB_PARAMS_POSTURE_K 38  /* size 28: joint stiffness (0, 1e+06] Nm/rad */
+#define TALOS_HB_PARAMS_POSTURE_D 66  /* size 28: joint damping (0, 1e+06] Nms/rad */
 #define TALOS_HB_PARAMS_COND_MIN 94  /* size 1: least accepted conditioning of the hierarchy (0, 1] */
-#define TALOS_HB_PARAMS_Q_SOLE 95  /* size 6: sole weight of (f, m), eq. (12) [1e-06, 1e+06] */
-#define TALOS_HB_PARAMS_F_MIN 101  /* size 1: least normal force per sole, eq. (13) [0, 100000] N */
-#define TALOS_HB_PARAMS_MU 102  /* size 1: friction coefficient, eq. (14) (0, 10] */
-#define TALOS_HB_PARAMS_PX 103  /* size 2: CoP limits (min, max) along the sole x axis, eq. (15) [-1, 1] m */
-#define TALOS_HB_PARAMS_PY 105  /* size 2: CoP limits (min, max) along the sole y axis, eq. (15) [-1, 1] m */
-#define TALOS_HB_PARAMS_TAU_MAX 107  /* size 28: joint torque limits, eq. (16) (the URDF's effort limits) (0, 100000] Nm */
-#define TALOS_HB_PARAMS_RELAX_W 135  /* size 3: soft-constraint weights of interaction, com, posture (Sec. II-E) (0, 1e+12] */
-#define TALOS_HB_PARAMS_RELAX_LINEAR 138  /* size 1: exact-penalty factor of the soft constraints [0, 1000] */
-#define TALOS_HB_PARAMS_WATCHDOG_STEPS 139  /* size 1: held steps in a row before the watchdog's safe output (0: off) [0, 1e+09] steps */
-#define TALOS_HB_PARAMS_SIZE 140  /* doubles in the params buffer */
-#define TALOS_HB_CORE_XI_BAL 0  /* size 408: Xi_bal = J_bal^T (NV x 12), column-major */
-#define TALOS_HB_CORE_W 408  /* size 102: projected lower task wrenches N_k J_k^T F_k (NV x 3): interaction, com, posture */
+#define TALOS_HB_PARAMS_SOLE_L_Q 95  /* size 6: weight of the contact's forces, eq. (12) [1e-06, 1e+06] */
+#define TALOS_HB_PARAMS_SOLE_L_F_MIN 101  /* size 1: least normal force, eq. (13) [0, 100000] N */
+#define TALOS_HB_PARAMS_SOLE_L_F_MAX 102  /* size 1: largest normal force (0, 100000] N */
+#define TALOS_HB_PARAMS_SOLE_L_MU 103  /* size 1: friction coefficient, eq. (14) (0, 10] */
+#define TALOS_HB_PARAMS_SOLE_L_COP_X 104  /* size 2: CoP limits along x, eq. (15) [-1, 1] m */
+#define TALOS_HB_PARAMS_SOLE_L_COP_Y 106  /* size 2: CoP limits along y, eq. (15) [-1, 1] m */
+#define TALOS_HB_PARAMS_SOLE_R_Q 108  /* size 6: weight of the contact's forces, eq. (12) [1e-06, 1e+06] */
+#define TALOS_HB_PARAMS_SOLE_R_F_MIN 114  /* size 1: least normal force, eq. (13) [0, 100000] N */
+#define TALOS_HB_PARAMS_SOLE_R_F_MAX 115  /* size 1: largest normal force (0, 100000] N */
+#define TALOS_HB_PARAMS_SOLE_R_MU 116  /* size 1: friction coefficient, eq. (14) (0, 10] */
+#define TALOS_HB_PARAMS_SOLE_R_COP_X 117  /* size 2: CoP limits along x, eq. (15) [-1, 1] m */
+#define TALOS_HB_PARAMS_SOLE_R_COP_Y 119  /* size 2: CoP limits along y, eq. (15) [-1, 1] m */
+#define TALOS_HB_PARAMS_TAU_MAX 121  /* size 28: joint torque limits, eq. (16) (the URDF's effort limits) (0, 100000] Nm */
+#define TALOS_HB_PARAMS_RELAX_W 149  /* size 9: soft-constraint weights, per hierarchy, per task (Sec. II-E) (0, 1e+12] */
+#define TALOS_HB_PARAMS_RELAX_LINEAR 158  /* size 1: exact-penalty factor of the soft constraints [0, 1000] */
+#define TALOS_HB_PARAMS_WATCHDOG_STEPS 159  /* size 1: held steps in a row before the watchdog's safe output (0: off) [0, 1e+09] steps */
+#define TALOS_HB_PARAMS_SIZE 160  /* doubles in the params buffer */
+#define TALOS_HB_CORE_XI_BAL 0  /* size 408: Xi_bal = J_bal^T (NV x contact forces), column-major */
+#define TALOS_HB_CORE_W 408  /* size 102: projected task wrenches N_i J_i^T F_i (NV x tasks), a column per task */
 #define TALOS_HB_CORE_G 510  /* size 34: gravity torques g(q) (NV) [N, Nm] */
 #define TALOS_HB_CORE_U_NULL 544  /* size 28: HRO posture term of eq. (21) (NJ) [Nm]; zero for the hierarchical variants */
-#define TALOS_HB_CORE_F_BAL_D 572  /* size 12: F_bal^d made consistent with eq. (11) at s = 1: left (f, m), right */
-#define TALOS_HB_CORE_P_FRAMES 584  /* size 15: frame positions (3 x 5) [m], world: sole_l, sole_r, hand_l, hand_r, hip */
-#define TALOS_HB_CORE_R_FRAMES 599  /* size 45: frame rotations (3 x 15, one 3 x 3 block per frame, same order), world */
+#define TALOS_HB_CORE_F_BAL_D 572  /* size 12: F_bal^d made consistent with eq. (11) at s = 1, per contact */
+#define TALOS_HB_CORE_P_FRAMES 584  /* size 15: frame positions (3 x frames) [m], world, in the order of FRAME_NAMES */
+#define TALOS_HB_CORE_R_FRAMES 599  /* size 45: frame rotations (one 3 x 3 block per frame, same order), world */
 #define TALOS_HB_CORE_X_COM 644  /* size 3: CoM position [m], world */
-#define TALOS_HB_CORE_XDOT_INT 647  /* size 12: hand twists, LOCAL_WORLD_ALIGNED: left (lin, ang), right */
-#define TALOS_HB_CORE_XDOT_C 659  /* size 6: CoM velocity [m/s] and hip angular velocity [rad/s], world axes */
-#define TALOS_HB_CORE_F_INT 665  /* size 12: interaction task wrenches of eq. (7): left (f, m), right */
-#define TALOS_HB_CORE_F_C 677  /* size 6: CoM-frame task wrench of eq. (7) (f, m) */
+#define TALOS_HB_CORE_XDOT_T 647  /* size 18: task twists, LOCAL_WORLD_ALIGNED, the non-posture tasks stacked */
+#define TALOS_HB_CORE_F_T 665  /* size 18: task wrenches of eq. (7), the non-posture tasks stacked */
 #define TALOS_HB_CORE_TAU_POSE 683  /* size 28: posture torque of eq. (7) (NJ) [Nm] */
-#define TALOS_HB_CORE_E_INT 711  /* size 12: hand errors: left pos [m], left rot [rad], right pos, right rot */
-#define TALOS_HB_CORE_E_C 723  /* size 6: CoM position error [m], hip rotation error [rad] */
-#define TALOS_HB_CORE_V 729  /* size 3: potentials of the springs [J]: interaction, com, posture */
-#define TALOS_HB_CORE_COND 732  /* size 2: conditioning of J_aug M^-1 J_aug^T; 1 if accepted (else singular) */
-#define TALOS_HB_CORE_SIZE 734  /* doubles in the core buffer */
+#define TALOS_HB_CORE_E_T 711  /* size 18: task errors (pos [m], rot [rad] per frame), the non-posture tasks stacked */
+#define TALOS_HB_CORE_V 729  /* size 3: potentials of the task springs [J], per task */
+#define TALOS_HB_CORE_SAT 732  /* size 3: 1 where a task's translational spring saturated (reference beyond e_max) */
+#define TALOS_HB_CORE_COND 735  /* size 2: conditioning of J_aug M^-1 J_aug^T; 1 if accepted (else singular) */
+#define TALOS_HB_CORE_SIZE 737  /* doubles in the core buffer */
 #define TALOS_HB_STEP_TAU 0  /* size 28: joint torques (NJ) [Nm], always finite */
-#define TALOS_HB_STEP_F_BAL 28  /* size 12: sole wrenches, world axes at the soles: left (f, m), right */
-#define TALOS_HB_STEP_S 40  /* size 3: task-wrench scales in [0, 1]: interaction, com, posture */
+#define TALOS_HB_STEP_F_BAL 28  /* size 12: contact forces, world axes at the contacts, per contact */
+#define TALOS_HB_STEP_S 40  /* size 3: task-wrench scales in [0, 1], per task */
 #define TALOS_HB_STEP_STATUS 43  /* size 1: the step's status (status_t) */
 #define TALOS_HB_STEP_BAD_INPUT 44  /* size 1: why the input was refused (bad_input_t), 0 if it was not */
 #define TALOS_HB_STEP_CORE_STATUS 45  /* size 1: the core's code (core_code_t) */
@@ -108,10 +138,10 @@ typedef char talos_hb_casadi_real_is_double[sizeof(casadi_real) == sizeof(double
 #define TALOS_HB_STEP_SATURATED 49  /* size 1: 1 if the torque was clipped to tau_max */
 #define TALOS_HB_STEP_RECOVERY_MISS 50  /* size 1: how far the recovery QP missed eq. (11) [N, Nm] */
 #define TALOS_HB_STEP_U 51  /* size 34: g - Xi F of the certified answer (NV): base rows eq. (11)'s residual */
-#define TALOS_HB_STEP_RC 85  /* size 18: sole rows C w of the answer (2 x SOLE_ROWS): left, right */
-#define TALOS_HB_STEP_T_US 103  /* size 3: time [us]: core, QP, whole step */
-#define TALOS_HB_STEP_CORE 106  /* size 734: the core block of this step (CORE_* offsets within it) */
-#define TALOS_HB_STEP_SIZE 840  /* doubles in the step buffer */
+#define TALOS_HB_STEP_RC 85  /* size 20: contact rows C w of the answer, per contact (CONTACT_ROWS) */
+#define TALOS_HB_STEP_T_US 105  /* size 5: time [us]: terms, tasks, hierarchy, QP, whole step */
+#define TALOS_HB_STEP_CORE 110  /* size 737: the core block of this step (CORE_* offsets within it) */
+#define TALOS_HB_STEP_SIZE 847  /* doubles in the step buffer */
 #define TALOS_HB_CONST_GRAVITY 9.81
 #define TALOS_HB_CONST_CERT_REL_TOL 1e-06
 #define TALOS_HB_CONST_S_CLIP_TOL 0.0001
@@ -137,20 +167,16 @@ typedef char talos_hb_casadi_real_is_double[sizeof(casadi_real) == sizeof(double
 #define TALOS_HB_DAQP_PROGRESS_TOL 1e-14  /* DAQP setting */
 #define TALOS_HB_DAQP_CYCLE_TOL 10  /* DAQP setting */
 #define TALOS_HB_DAQP_ITER_LIMIT 1000  /* DAQP setting */
-#define TALOS_HB_VARIANT_TABLE {{1, 1}, {0, 1}, {1, 0}}  /* per variant: {interaction is level 2, projected} */
-#define TALOS_HB_REF_RANGES {{0, 6, 1000.0}, {6, 8, 0.0}, {14, 12, 1000.0}, {26, 3, 1000.0}, {29, 3, 1000.0}, {32, 4, 0.0}, {36, 3, 1000.0}, {39, 28, 100.0}, {67, 12, 1000000.0}, {79, 6, 1000000.0}, {85, 12, 1000000.0}}  /* ref fields: {offset, size, max |x| (0: quaternion)} */
-#define TALOS_HB_PARAM_RANGES {{0, 6, 0.0, 1000000.0, 1}, {6, 6, 0.0, 1000000.0, 1}, {12, 6, 0.0, 1000000.0, 1}, {18, 6, 0.0, 1000000.0, 1}, {24, 3, 0.0, 1000000.0, 1}, {27, 3, 0.0, 1000000.0, 1}, {30, 3, 0.0, 1000000.0, 1}, {33, 3, 0.0, 1000000.0, 1}, {36, 28, 0.0, 1000000.0, 1}, {64, 28, 0.0, 1000000.0, 1}, {92, 2, 0.0, 10.0, 0}, {94, 1, 0.0, 1.0, 1}, {95, 6, 1e-06, 1000000.0, 0}, {101, 1, 0.0, 100000.0, 0}, {102, 1, 0.0, 10.0, 1}, {103, 2, -1.0, 1.0, 0}, {105, 2, -1.0, 1.0, 0}, {107, 28, 0.0, 100000.0, 1}, {135, 3, 0.0, 1000000000000.0, 1}, {138, 1, 0.0, 1000.0, 0}, {139, 1, 0.0, 1000000000.0, 0}}  /* params fields: {offset, size, lo, hi, lo open}; the TOML schema's ranges */
-#define TALOS_HB_N_SOLES 2  /* soles sharing the weight (f_min <= m g / N_SOLES) */
+#define TALOS_HB_REF_RANGES {{0, 6, 1000.0}, {6, 8, 0.0}, {14, 12, 1000.0}, {26, 12, 1000000.0}, {38, 3, 1000.0}, {41, 4, 0.0}, {45, 6, 1000.0}, {51, 6, 1000000.0}, {57, 28, 100.0}, {85, 12, 1000000.0}}  /* ref fields: {offset, size, max |x| (0: quaternion)} */
+#define TALOS_HB_PARAM_RANGES {{0, 6, 0.0, 1000000.0, 1}, {6, 6, 0.0, 1000000.0, 1}, {12, 6, 0.0, 1000000.0, 1}, {18, 6, 0.0, 1000000.0, 1}, {24, 1, 0.0, 10.0, 0}, {25, 3, 0.0, 1000000.0, 1}, {28, 3, 0.0, 1000000.0, 1}, {31, 3, 0.0, 1000000.0, 1}, {34, 3, 0.0, 1000000.0, 1}, {37, 1, 0.0, 10.0, 0}, {38, 28, 0.0, 1000000.0, 1}, {66, 28, 0.0, 1000000.0, 1}, {94, 1, 0.0, 1.0, 1}, {95, 6, 1e-06, 1000000.0, 0}, {101, 1, 0.0, 100000.0, 0}, {102, 1, 0.0, 100000.0, 1}, {103, 1, 0.0, 10.0, 1}, {104, 2, -1.0, 1.0, 0}, {106, 2, -1.0, 1.0, 0}, {108, 6, 1e-06, 1000000.0, 0}, {114, 1, 0.0, 100000.0, 0}, {115, 1, 0.0, 100000.0, 1}, {116, 1, 0.0, 10.0, 1}, {117, 2, -1.0, 1.0, 0}, {119, 2, -1.0, 1.0, 0}, {121, 28, 0.0, 100000.0, 1}, {149, 9, 0.0, 1000000000000.0, 1}, {158, 1, 0.0, 1000.0, 0}, {159, 1, 0.0, 1000000000.0, 0}}  /* params fields: {offset, size, lo, hi, lo open}; the TOML schema's ranges */
 #define TALOS_HB_STATUS_NAMES {"ok", "relaxed", "singular", "qp_fallback", "bad_input", "recovered", "saturated", "watchdog"}  /* by code: status_name() */
-#define TALOS_HB_VARIANT_NAMES {"int_over_com", "com_over_int", "hro"}  /* by code: variant_name() */
+#define TALOS_HB_VARIANT_NAMES {"int-over-com", "com-over-int", "hro"}  /* by code: variant_name() */
 #define TALOS_HB_BAD_INPUT_NAMES {"none", "q_nonfinite", "v_nonfinite", "ref_nonfinite", "q_range", "v_range", "ref_range", "base_quat_zero", "base_quat_norm", "ref_quat_zero", "ref_quat_norm", "null_pointer", "params"}  /* by code: bad_input_name() */
 #define TALOS_HB_CORE_CODE_NAMES {"ok", "mass_matrix", "singular", "bad_input", "basis", "null_pointer", "no_memory"}  /* by code: core_code_name() */
 #define TALOS_HB_QP_STATUS_NAMES {"solved", "almost_solved", "inaccurate", "infeasible", "max_iter", "failed", "not_run"}  /* by code: qp_status_name() */
-#define TALOS_HB_PARAMS_REFUSAL_NAMES {"none", "null_pointer", "nonfinite", "range", "cop_interval", "f_min_weight", "relax_weights"}  /* by code: params_refusal_name() */
-#define TALOS_HB_PARAM_FIELD_NAMES {"K_h", "D_h", "L_h", "B_h", "K_c", "D_c", "L_c", "B_c", "K_pose", "D_pose", "e_max", "cond_min", "Q_sole", "f_min", "mu", "px", "py", "tau_max", "relax_w", "relax_linear", "watchdog_steps"}  /* by code: param_field_name() */
+#define TALOS_HB_PARAMS_REFUSAL_NAMES {"none", "null_pointer", "nonfinite", "range", "cop_interval", "f_bounds", "f_min_weight", "relax_weights"}  /* by code: params_refusal_name() */
+#define TALOS_HB_PARAM_FIELD_NAMES {"interaction_K", "interaction_D", "interaction_L", "interaction_B", "interaction_e_max", "com_K", "com_D", "com_L", "com_B", "com_e_max", "posture_K", "posture_D", "cond_min", "sole_l_Q", "sole_l_f_min", "sole_l_f_max", "sole_l_mu", "sole_l_cop_x", "sole_l_cop_y", "sole_r_Q", "sole_r_f_min", "sole_r_f_max", "sole_r_mu", "sole_r_cop_x", "sole_r_cop_y", "tau_max", "relax_w", "relax_linear", "watchdog_steps"}  /* by code: param_field_name() */
 #define TALOS_HB_PARENTS {-1, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 5, 12, 13, 14, 15, 16, 5, 18, 19, 20, 21, 22, 23, 24, 25, 19, 27, 28, 29, 30, 31, 32}  /* parent dof of each velocity coordinate (-1: root), for the LtL factorisation of M */
-#define TALOS_HB_BASIS_PIVOTS {0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 21, 22, 25, 26, 27, 28, 29, 30, 32, 33}  /* column partition of J_aug (pivoted QR at the stance) */
-#define TALOS_HB_BASIS_FREE {20, 23, 24, 31}
 
 typedef enum {
   TALOS_HB_STATUS_OK = 0,  /* every task wrench applied in full */
@@ -179,8 +205,8 @@ typedef enum {
   TALOS_HB_BAD_REF_RANGE = 6,  /* a reference is out of range (positions 1000.0 m, angles 100.0 rad, velocities 1000.0, wrenches 1000000.0 N or Nm) */
   TALOS_HB_BAD_BASE_QUAT_ZERO = 7,  /* the base quaternion q[3:7] is zero */
   TALOS_HB_BAD_BASE_QUAT_NORM = 8,  /* the base quaternion q[3:7] is not unit (|norm - 1| > 0.001) */
-  TALOS_HB_BAD_REF_QUAT_ZERO = 9,  /* a reference quaternion (hand_quat or hip_quat) is zero */
-  TALOS_HB_BAD_REF_QUAT_NORM = 10,  /* a reference quaternion (hand_quat or hip_quat) is not unit (|norm - 1| > 0.001) */
+  TALOS_HB_BAD_REF_QUAT_ZERO = 9,  /* a reference quaternion (a task's _quat field) is zero */
+  TALOS_HB_BAD_REF_QUAT_NORM = 10,  /* a reference quaternion (a task's _quat field) is not unit (|norm - 1| > 0.001) */
   TALOS_HB_BAD_NULL_POINTER = 11,  /* a null pointer was given for q, v or the references (C API) */
   TALOS_HB_BAD_PARAMS = 12,  /* the parameters were refused (NaN/Inf, out of their ranges or inconsistent): check them with hb_check_params */
 } talos_hb_bad_input_t;
@@ -210,33 +236,42 @@ typedef enum {
   TALOS_HB_PARAMS_BAD_NULL_POINTER = 1,  /* a null pointer for the context or the parameters, or a context of another model (C API) */
   TALOS_HB_PARAMS_BAD_NONFINITE = 2,  /* a parameter is NaN or infinite */
   TALOS_HB_PARAMS_BAD_RANGE = 3,  /* a parameter is outside its range */
-  TALOS_HB_PARAMS_BAD_COP_INTERVAL = 4,  /* a CoP interval px or py is not (min, max) with min < max */
-  TALOS_HB_PARAMS_BAD_F_MIN_WEIGHT = 5,  /* f_min is above the weight per sole m g / 2: no standing robot can meet it */
-  TALOS_HB_PARAMS_BAD_RELAX_WEIGHTS = 6,  /* the soft-constraint weights are not distinct or not each above every Q_sole entry */
+  TALOS_HB_PARAMS_BAD_COP_INTERVAL = 4,  /* a contact's CoP interval cop_x or cop_y is not (min, max) with min < max */
+  TALOS_HB_PARAMS_BAD_F_BOUNDS = 5,  /* a contact's f_min is not below its f_max */
+  TALOS_HB_PARAMS_BAD_F_MIN_WEIGHT = 6,  /* the contacts' f_min add up to more than the weight m g: no standing robot can meet them */
+  TALOS_HB_PARAMS_BAD_RELAX_WEIGHTS = 7,  /* a hierarchy's soft-constraint weights do not increase strictly along its relax_order, or one is not above every contact's Q entry (giving up a task must cost more than moving the contact forces) */
 } talos_hb_params_refusal_t;
 
 typedef enum {
-  TALOS_HB_FIELD_K_H = 0,  /* hand translational stiffness (0, 1e+06] N/m */
-  TALOS_HB_FIELD_D_H = 1,  /* hand translational damping (0, 1e+06] Ns/m */
-  TALOS_HB_FIELD_L_H = 2,  /* hand rotational stiffness (0, 1e+06] Nm/rad */
-  TALOS_HB_FIELD_B_H = 3,  /* hand rotational damping (0, 1e+06] Nms/rad */
-  TALOS_HB_FIELD_K_C = 4,  /* CoM translational stiffness (0, 1e+06] N/m */
-  TALOS_HB_FIELD_D_C = 5,  /* CoM translational damping (0, 1e+06] Ns/m */
-  TALOS_HB_FIELD_L_C = 6,  /* hip rotational stiffness (0, 1e+06] Nm/rad */
-  TALOS_HB_FIELD_B_C = 7,  /* hip rotational damping (0, 1e+06] Nms/rad */
-  TALOS_HB_FIELD_K_POSE = 8,  /* joint stiffness (0, 1e+06] Nm/rad */
-  TALOS_HB_FIELD_D_POSE = 9,  /* joint damping (0, 1e+06] Nms/rad */
-  TALOS_HB_FIELD_E_MAX = 10,  /* spring saturation error (hands, CoM; 0: never) [0, 10] m */
-  TALOS_HB_FIELD_COND_MIN = 11,  /* least accepted conditioning of the hierarchy (0, 1] */
-  TALOS_HB_FIELD_Q_SOLE = 12,  /* sole weight of (f, m), eq. (12) [1e-06, 1e+06] */
-  TALOS_HB_FIELD_F_MIN = 13,  /* least normal force per sole, eq. (13) [0, 100000] N */
-  TALOS_HB_FIELD_MU = 14,  /* friction coefficient, eq. (14) (0, 10] */
-  TALOS_HB_FIELD_PX = 15,  /* CoP limits (min, max) along the sole x axis, eq. (15) [-1, 1] m */
-  TALOS_HB_FIELD_PY = 16,  /* CoP limits (min, max) along the sole y axis, eq. (15) [-1, 1] m */
-  TALOS_HB_FIELD_TAU_MAX = 17,  /* joint torque limits, eq. (16) (the URDF's effort limits) (0, 100000] Nm */
-  TALOS_HB_FIELD_RELAX_W = 18,  /* soft-constraint weights of interaction, com, posture (Sec. II-E) (0, 1e+12] */
-  TALOS_HB_FIELD_RELAX_LINEAR = 19,  /* exact-penalty factor of the soft constraints [0, 1000] */
-  TALOS_HB_FIELD_WATCHDOG_STEPS = 20,  /* held steps in a row before the watchdog's safe output (0: off) [0, 1e+09] steps */
+  TALOS_HB_FIELD_INTERACTION_K = 0,  /* translational stiffness (0, 1e+06] N/m */
+  TALOS_HB_FIELD_INTERACTION_D = 1,  /* translational damping (0, 1e+06] Ns/m */
+  TALOS_HB_FIELD_INTERACTION_L = 2,  /* rotational stiffness (0, 1e+06] Nm/rad */
+  TALOS_HB_FIELD_INTERACTION_B = 3,  /* rotational damping (0, 1e+06] Nms/rad */
+  TALOS_HB_FIELD_INTERACTION_E_MAX = 4,  /* spring saturation error (0: never) [0, 10] m */
+  TALOS_HB_FIELD_COM_K = 5,  /* translational stiffness (0, 1e+06] N/m */
+  TALOS_HB_FIELD_COM_D = 6,  /* translational damping (0, 1e+06] Ns/m */
+  TALOS_HB_FIELD_COM_L = 7,  /* rotational stiffness (0, 1e+06] Nm/rad */
+  TALOS_HB_FIELD_COM_B = 8,  /* rotational damping (0, 1e+06] Nms/rad */
+  TALOS_HB_FIELD_COM_E_MAX = 9,  /* spring saturation error (0: never) [0, 10] m */
+  TALOS_HB_FIELD_POSTURE_K = 10,  /* joint stiffness (0, 1e+06] Nm/rad */
+  TALOS_HB_FIELD_POSTURE_D = 11,  /* joint damping (0, 1e+06] Nms/rad */
+  TALOS_HB_FIELD_COND_MIN = 12,  /* least accepted conditioning of the hierarchy (0, 1] */
+  TALOS_HB_FIELD_SOLE_L_Q = 13,  /* weight of the contact's forces, eq. (12) [1e-06, 1e+06] */
+  TALOS_HB_FIELD_SOLE_L_F_MIN = 14,  /* least normal force, eq. (13) [0, 100000] N */
+  TALOS_HB_FIELD_SOLE_L_F_MAX = 15,  /* largest normal force (0, 100000] N */
+  TALOS_HB_FIELD_SOLE_L_MU = 16,  /* friction coefficient, eq. (14) (0, 10] */
+  TALOS_HB_FIELD_SOLE_L_COP_X = 17,  /* CoP limits along x, eq. (15) [-1, 1] m */
+  TALOS_HB_FIELD_SOLE_L_COP_Y = 18,  /* CoP limits along y, eq. (15) [-1, 1] m */
+  TALOS_HB_FIELD_SOLE_R_Q = 19,  /* weight of the contact's forces, eq. (12) [1e-06, 1e+06] */
+  TALOS_HB_FIELD_SOLE_R_F_MIN = 20,  /* least normal force, eq. (13) [0, 100000] N */
+  TALOS_HB_FIELD_SOLE_R_F_MAX = 21,  /* largest normal force (0, 100000] N */
+  TALOS_HB_FIELD_SOLE_R_MU = 22,  /* friction coefficient, eq. (14) (0, 10] */
+  TALOS_HB_FIELD_SOLE_R_COP_X = 23,  /* CoP limits along x, eq. (15) [-1, 1] m */
+  TALOS_HB_FIELD_SOLE_R_COP_Y = 24,  /* CoP limits along y, eq. (15) [-1, 1] m */
+  TALOS_HB_FIELD_TAU_MAX = 25,  /* joint torque limits, eq. (16) (the URDF's effort limits) (0, 100000] Nm */
+  TALOS_HB_FIELD_RELAX_W = 26,  /* soft-constraint weights, per hierarchy, per task (Sec. II-E) (0, 1e+12] */
+  TALOS_HB_FIELD_RELAX_LINEAR = 27,  /* exact-penalty factor of the soft constraints [0, 1000] */
+  TALOS_HB_FIELD_WATCHDOG_STEPS = 28,  /* held steps in a row before the watchdog's safe output (0: off) [0, 1e+09] steps */
 } talos_hb_param_field_t;
 
 #ifdef __cplusplus
@@ -269,8 +304,9 @@ HB_API int talos_hierarchy_com_over_int(const casadi_real** arg, casadi_real** r
  * from hb_alloc) or uninitialised pointer is undefined behaviour, as it is for free(): it
  * may pass the check or crash. Parameters: hb_set_params and hb_controller_core refuse a
  * vector hb_check_params refuses (TALOS_HB_PARAMS_BAD_*: NaN/Inf, outside
- * TALOS_HB_PARAM_RANGES (the TOML schema's), CoP min >= max, f_min above
- * TALOS_HB_F_MIN_MAX, soft-constraint weights not distinct or not above Q_sole). */
+ * TALOS_HB_PARAM_RANGES (the TOML schema's), or a broken relation: CoP min >= max,
+ * f_min >= f_max, the f_min adding up to more than m g, soft-constraint weights not
+ * increasing along a hierarchy's relax order or not above every Q). */
 typedef struct talos_hb_ctx talos_hb_ctx;  /* opaque: one controller */
 HB_API talos_hb_ctx* talos_hb_alloc(void);
 HB_API void talos_hb_free(talos_hb_ctx* ctx);
@@ -289,8 +325,10 @@ HB_API int talos_hb_step(talos_hb_ctx* ctx, const double* q, const double* v, co
 HB_API int talos_hb_references_at(talos_hb_ctx* ctx, const double* q, double* ref);
 HB_API int talos_hb_controller_core(talos_hb_ctx* ctx, const double* q, const double* v, const double* ref,
                                    const double* params, int variant, double* out, int* bad_input);
-HB_API int talos_hb_hierarchy(talos_hb_ctx* ctx, const double* q, int variant, double* N2, double* N3,
-                             double* N4, double* Z, double* Jbar, double* Lambda);
+/* Explicit hierarchy of a projected variant: N (an array of one pointer per level below the
+ * contacts, N_2..N_r, NV x NV each; it or any entry may be NULL), Z, Jbar, Lambda (NV x NV). */
+HB_API int talos_hb_hierarchy(talos_hb_ctx* ctx, const double* q, int variant, double* const* N,
+                             double* Z, double* Jbar, double* Lambda);
 HB_API const char* talos_hb_hash(void);
 /* The version the library was built as (TALOS_HB_VERSION of its header): a
  * program compares it with the header's macro, talos_hb_version_number() with
