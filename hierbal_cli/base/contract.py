@@ -656,3 +656,15 @@ def manifest_structure(st: Structure, nv: int) -> dict:
             for f in params_fields(st, n)
         ],
     }
+
+
+def default_F_bal_d(st: Structure, mass: float) -> list[float]:
+    """The default desired contact forces of eq. (12): the weight ``m g`` shared equally by the
+    normal forces of the soles (the ``surface6d`` contacts), nothing on a point contact, no
+    moments; the C library's ``hb_references_at`` gives the same."""
+    soles = [c for c in st.contacts if c.type == "surface6d"]
+    out = [0.0] * st.n_force
+    for c, sl in zip(st.contacts, st.force_slices()):
+        if c.type == "surface6d":
+            out[sl.start + 2] = mass * CONSTANTS["gravity"] / len(soles)
+    return out

@@ -1,4 +1,4 @@
-"""The controller: the hierarchy table, references, the step and its result, and the NumPy
+"""The controller: the model's hierarchies, references, the step and its result, and the NumPy
 reference implementation it is tested against.
 
 ::
@@ -7,14 +7,13 @@ reference implementation it is tested against.
 """
 
 from .controller import CONTROLLER_BACKENDS, Controller
-from .hierarchy import HIERARCHIES, Hierarchy, get_hierarchy
+from .hierarchy import Hierarchy, get_hierarchy
 from .references import References
 from .result import StepResult
 
 __all__ = [
     "CONTROLLER_BACKENDS",
     "Controller",
-    "HIERARCHIES",
     "Hierarchy",
     "References",
     "StepResult",

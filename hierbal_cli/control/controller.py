@@ -10,10 +10,11 @@
 
 One step:
 
-1. the controller core computes the task wrenches of eq. (7) — Cartesian impedances of the hands
-   and of the CoM frame C (CoM position and hip orientation, unit-quaternion orientation
-   potential), the joint impedance ``τ_pose`` — and the projected generalized forces
-   ``N_k J_kᵀ F_k`` of eq. (10) for the hierarchy's level order;
+1. the controller core computes the task wrenches of eq. (7) — one kernel per task type of the
+   model's structure: Cartesian impedances of frames (``frame6d``, ``position3d``,
+   ``orientation3d``) and of the CoM frame C (CoM position and hip orientation, unit-quaternion
+   orientation potential), the joint impedance ``τ_pose`` — and the projected generalized forces
+   ``N_i J_iᵀ F_i`` of eq. (10) over the hierarchy's levels;
 2. the wrench-distribution QP (eqs. 11–16, soft constraints of Sec. II-E) chooses ``F_bal`` and one
    scale factor per task wrench;
 3. ``τ = g_θ − Ξ_l F`` (eq. 17); for HRO the posture term of eq. (21) is added after the QP.
@@ -27,8 +28,9 @@ Backends (one step API, the same ladder and statuses):
   against (its answers agree to round-off);
 * ``"clarabel"``: the same with the exact second-order friction cone (interior point).
 
-The three hierarchies differ only in data (:data:`HIERARCHIES`, from ``hierbal_cli/base/contract.py``): the
-level order and whether the lower levels are projected. Pinocchio is not called in the step.
+The hierarchies differ only in data (the model TOML's ``[hierarchies.NAME]``, carried by
+``robot.structure``): the levels, whether they are projected, the soft constraints and the task
+the ladder protects. Pinocchio is not called in the step.
 
 Threads: a :class:`Controller` may be shared between threads. Its calls that touch its C context
 and buffers (:meth:`Controller.step`, :meth:`Controller.core`, :meth:`Controller.set_gains`,
@@ -48,7 +50,7 @@ Never unsafe: a refused input, a singular hierarchy or a failed QP never give a 
   non-projected (HRO) mapping of the task wrenches through the same QP;
 * ``"relaxed"``: the QP scaled lower task wrenches down (Sec. II-E);
 * ``"saturated"``: the torque limits of joints that ``F_bal`` cannot reach (arms, torso) would make
-  the QP give up the CoM wrench; they are released in a second solve and the torque is saturated
+  the QP give up the protected task's wrench (the CoM frame's in the paper's hierarchies); they are released in a second solve and the torque is saturated
   at the actuators instead — the arms give way, the balance is kept;
 * ``"recovered"``: eqs. (11)–(16) were infeasible even with every task wrench given up (the model
   CoM outside the support, an unmodelled load); the balance recovery QP
@@ -67,33 +69,27 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Mapping
 from dataclasses import replace
 
 import numpy as np
 
-from hierbal_cli.base.contract import CONSTANTS
+from hierbal_cli.base.contract import CONSTANTS, default_F_bal_d
+from hierbal_cli.base.structure import surface_frame
 
 from ..arguments import NotNumbers, choice, float_array, instance, number, robot_model, shown
 from ..errors import ControllerError, LibraryError
-from ..qp import (
-    RELAXED_TOL,
-    TASKS,
-    QPParams,
-    QPResult,
-    RecoveryQP,
-    WrenchDistributionQP,
-    WrenchProblem,
-    certificate_spec,
-    default_F_bal_d,
-)
+from ..qp import QPParams, RecoveryQP, WrenchDistributionQP, WrenchProblem, certificate_spec
 from ..runtime import GeneratedLibrary
 from ..runtime.checks import checked
 from ..runtime.contexts import CoreWorkspace
 from ..runtime.params import params_refusal
+from .embedded import embedded_result
 from .hierarchy import get_hierarchy
+from .ladder import python_ladder
+from .params import qp_into, task_gains_into
 from .references import References
 from .result import StepResult
-from .rotations import rot_to_quat
 
 #: How the controller's step is computed; the first is the default: ``embedded`` (the whole step in
 #: the generated library), ``daqp`` and ``clarabel`` (the core in the library, the QP in Python on
@@ -101,34 +97,7 @@ from .rotations import rot_to_quat
 CONTROLLER_BACKENDS: tuple[str, ...] = ("embedded", "daqp", "clarabel")
 
 
-_SATURATED_MSG = (
-    "CoM wrench kept by releasing the torque limits of the joints F_bal cannot reach "
-    "(arms, torso); the actuators saturate"
-)
-
-
-def _relaxed_message(s) -> str:
-    return ", ".join(f"{t} scaled by {sk:.3f}" for t, sk in zip(TASKS, s) if sk < 1.0 - RELAXED_TOL)
-
-
-def _cartesian_gains(g, what: str) -> tuple:
-    """``(K, D, L, B, e_max)`` of a gains object (each 3 numbers or one; ``e_max`` 0 if absent)."""
-    try:
-        parts = [np.broadcast_to(np.asarray(getattr(g, k), dtype=float), (3,)) for k in "KDLB"]
-        e_max = float(getattr(g, "e_max", 0.0))
-    except AttributeError as exc:
-        raise ControllerError(
-            f"{what} must have K, D, L and B (like the TOML's gains), "
-            f"{type(g).__name__} has no {exc.name}"
-        ) from None
-    except (TypeError, ValueError, OverflowError):
-        raise ControllerError(
-            f"{what}: K, D, L and B must be 3 numbers each (or one), e_max a number"
-        ) from None
-    return (*parts, e_max)
-
-
-def _check_arguments(robot, backend, friction, lib, qp_params, qp_settings) -> None:
+def _check_arguments(robot, backend, friction, lib, qp_params, qp_settings, gains) -> None:
     """The types and combinations of :class:`Controller`'s arguments (each refusal names the fix)."""
     robot_model(robot, ControllerError)
     choice(backend, CONTROLLER_BACKENDS, "backend", ControllerError)
@@ -150,6 +119,10 @@ def _check_arguments(robot, backend, friction, lib, qp_params, qp_settings) -> N
         instance(
             qp_settings, dict, "qp_settings", ControllerError, "a dict of the backend's settings"
         )
+    if gains is not None:
+        instance(
+            gains, Mapping, "gains", ControllerError, 'a mapping task -> {"K": ..., "D": ...}'
+        )
     if backend == "embedded" and friction not in (None, "pyramid"):
         raise ControllerError(
             "backend 'embedded' solves the friction pyramid: use backend='clarabel' for the cone"
@@ -166,13 +139,16 @@ class Controller:
     Parameters
     ----------
     robot : RobotModel from :func:`hierbal_cli.model.load_model`
-    hierarchy : ``"int-over-com"``, ``"com-over-int"`` or ``"hro"``
+    hierarchy : the name of one of the model's hierarchies (``robot.structure.hierarchy_names``;
+        the shipped models declare ``int-over-com``, ``com-over-int`` and ``hro``)
     backend : ``"embedded"`` (default: the whole step in C, DAQP, friction pyramid), ``"daqp"``
         (the Python reference of the same formulation) or ``"clarabel"`` (exact friction cone)
     friction : ``"cone"`` or ``"pyramid"`` (default: the backend's own; the embedded and DAQP
         steps solve the pyramid only)
     lib : a loaded :class:`GeneratedLibrary` (loaded from ``build/<model>`` when omitted)
-    hand_gains, com_gains : optional overrides of the TOML's Cartesian gains (objects with K, D, L, B)
+    gains : optional overrides of the TOML's task gains, ``{task: {"K": ..., "D": ..., "L": ...,
+        "B": ..., "e_max": ...}}`` (3 numbers per axis or one for all; the posture's per joint)
+    qp_params : the QP's parameters (default ``QPParams.from_robot(robot, hierarchy)``)
     cond_min : conditioning of ``J_aug M⁻¹ J_augᵀ`` below which the hierarchy counts as singular
         (estimate of its reciprocal condition number in the 1-norm from its Cholesky factor;
         for HRO also of ``J_h J_hᵀ`` of eq. (21))
@@ -185,22 +161,25 @@ class Controller:
         backend: str = "embedded",
         friction: str | None = None,
         lib: GeneratedLibrary | None = None,
-        hand_gains=None,
-        com_gains=None,
-        K_pose=None,
-        D_pose=None,
+        gains: Mapping[str, Mapping[str, object]] | None = None,
         qp_params: QPParams | None = None,
         qp_settings=None,
         cond_min: float | None = None,
     ):
-        _check_arguments(robot, backend, friction, lib, qp_params, qp_settings)
+        _check_arguments(robot, backend, friction, lib, qp_params, qp_settings, gains)
         self._lock = threading.Lock()  # the C context, its buffers, the held torque, the QPs
         self.robot = robot
+        self.structure = robot.structure
         self.backend = backend
-        self.hierarchy = get_hierarchy(hierarchy)
+        self.hierarchy = get_hierarchy(self.structure, hierarchy)
         self.lib = lib if lib is not None else GeneratedLibrary(robot)
         self.n, self.nv = robot.n, robot.nv
         con = self.lib.contract
+        if con.structure != self.structure:
+            raise LibraryError(
+                "the library was generated for another structure of this model (contacts, tasks, "
+                f"hierarchies): run `hierbal codegen --model {robot.config.rebuild_arg}`"
+            )
         self._ref_off = con.offsets["ref"]
         self._ref_size = int(con.layouts["ref"]["size"])
         self._f_bal_d_slice = slice(self._ref_off["F_bal_d"][0], sum(self._ref_off["F_bal_d"]))
@@ -210,8 +189,8 @@ class Controller:
         self._statuses = con.statuses
         self._qp_statuses = con.qp_statuses
         self._bad_messages = con.bad_input_messages
-        cfg = robot.config
-        self.qp_params = qp_params or QPParams.from_robot(robot)
+        self._protect = self.structure.task_index(self.hierarchy.protect)
+        self.qp_params = qp_params or QPParams.from_robot(robot, hierarchy=self.hierarchy.name)
         r = con.param_ranges["cond_min"]
         self.cond_min = number(
             CONSTANTS["cond_min"] if cond_min is None else cond_min,
@@ -223,17 +202,14 @@ class Controller:
         )
         self._params = self.lib.params_default.copy()
         self._params_addr = self._params.ctypes.data
-        self.F_bal_d = default_F_bal_d(robot.mass)
-        probe = References(
-            np.zeros((2, 3)), np.zeros((2, 4)), np.zeros(3), np.zeros(4), np.zeros(self.n)
-        )
-        if probe.layout() != self._ref_off:
+        self.F_bal_d = np.array(default_F_bal_d(self.structure, robot.mass))
+        if References(self.structure, self.n).layout() != self._ref_off:
             raise LibraryError(
                 "the library's reference layout differs from this hierbal: run `hierbal codegen`"
             )
         # Joints whose torque F_bal cannot change (arms, torso): when their limits would make the
-        # QP give up the CoM wrench (or fail), the step is solved again with those limits released
-        # and the torque saturated afterwards.
+        # QP give up the protected task's wrench (or fail), the step is solved again with those
+        # limits released and the torque saturated afterwards.
         self.passive_rows = self.lib.passive_joints
         self._last_tau = np.zeros(self.n)
         self._held = 0  # steps in a row that held the last torque (the watchdog's count)
@@ -245,12 +221,9 @@ class Controller:
             self._ctx = self.lib.step_context(self.hierarchy.name)
         else:
             self._setup_python_qp(backend, friction, qp_settings)
-        self.set_gains(
-            cfg.hand_gains if hand_gains is None else hand_gains,
-            cfg.com_gains if com_gains is None else com_gains,
-            cfg.K_pose if K_pose is None else K_pose,
-            cfg.D_pose if D_pose is None else D_pose,
-        )
+        params = self._params.copy()
+        task_gains_into(params, self._param_off, self.structure, gains or {})
+        self._commit(qp_into(params, self._param_off, self.structure, self.hierarchy, self.qp_params, self.cond_min))
         self._setup_result_fields()
 
     def _setup_python_qp(self, backend: str, friction: str | None, qp_settings) -> None:
@@ -273,36 +246,41 @@ class Controller:
         )
         self.ws = self.lib.workspace()  # own C context and output buffer
         self._core_ws = self.ws
-        out, sl, nv = self.ws.out, self._sl, self.nv
-        R_ws = (
-            out[sl["R_frames"].start : sl["R_frames"].start + 18]
-            .reshape(2, 3, 3)
-            .transpose(0, 2, 1)
-        )
+        out, sl, nv, st = self.ws.out, self._sl, self.nv, self.structure
+        nfr = len(st.frames)
+        # World-from-contact rotations: the contacts' frames come first among the operational
+        # frames, so the soles' are views into the core's output; a point contact's surface frame
+        # is constant, and then the rotations are copied per step (_contact_rotations).
+        R_all = out[sl["R_frames"]].reshape(nfr, 3, 3).transpose(0, 2, 1)
+        self._points = [i for i, c in enumerate(st.contacts) if c.type != "surface6d"]
+        if self._points:
+            self._R_c = np.array(R_all[: st.n_contacts])
+            self._R_all = R_all
+            for i in self._points:
+                self._R_c[i] = np.array(surface_frame(st.contacts[i].normal))
+        else:
+            self._R_c = R_all[: st.n_contacts]
         self._problem = WrenchProblem(
-            out[sl["Xi_bal"]].reshape((nv, 12), order="F"),  # (nv, 12) J_bal^T
-            out[sl["W"]].reshape((nv, 3), order="F"),  # (nv, 3) projected task columns
+            out[sl["Xi_bal"]].reshape((nv, st.n_force), order="F"),  # J_bal^T
+            out[sl["W"]].reshape((nv, st.n_tasks), order="F"),  # the projected task columns
             out[sl["g"]],
-            R_ws,
+            self._R_c,
             out[sl["F_bal_d"]],
         )
+
+    def _contact_rotations(self) -> None:
+        """This step's sole rotations into the problem when a point contact makes them a copy."""
+        if self._points:
+            for i, c in enumerate(self.structure.contacts):
+                if c.type == "surface6d":
+                    self._R_c[i] = self._R_all[i]
 
     def _setup_result_fields(self) -> None:
         """StepResult fields: (start, stop, shape) in a snapshot. The Python backends copy the span
         of the core buffer after W/g/Xi; the embedded step copies its whole buffer."""
-        kept = (
-            "p_frames",
-            "R_frames",
-            "x_com",
-            "F_int",
-            "F_c",
-            "tau_pose",
-            "e_int",
-            "e_c",
-            "V",
-            "cond",
-        )
-        shapes = {"p_frames": (3, 5), "R_frames": (3, 15)}
+        kept = ("p_frames", "R_frames", "x_com", "xdot_t", "F_t", "tau_pose", "e_t", "V", "sat", "cond")
+        nfr = len(self.structure.frames)
+        shapes = {"p_frames": (3, nfr), "R_frames": (3, 3 * nfr)}
         off0 = min(self._sl[k].start for k in kept)
         self._snap_slice = slice(off0, max(self._sl[k].stop for k in kept))
         self._snap_fields = {
@@ -319,80 +297,14 @@ class Controller:
     @property
     def params(self) -> np.ndarray:
         """The run-time parameter buffer (read-only view; layout ``params`` of the manifest;
-        change it with :meth:`set_gains`)."""
+        change it with :meth:`set_gains` and :meth:`set_watchdog`)."""
         v = self._params.view()
         v.flags.writeable = False
         return v
 
-    def set_watchdog(self, steps) -> None:
-        """Set the watchdog (the params field ``watchdog_steps``): after more than ``steps`` steps
-        in a row that held the last torque, the safe output (status ``watchdog``, see the module
-        docstring); 0 turns it off. Checked against the field's range like every parameter; a
-        refused value raises :class:`ControllerError` and nothing changes."""
-        r = self.lib.contract.param_ranges["watchdog_steps"]
-        n = number(steps, "watchdog_steps", ControllerError, r.lo, r.hi, open_lo=r.lo_open)
-        with self._lock:
-            params = self._params.copy()
-            params[self._param_off["watchdog_steps"][0]] = n
-            why = params_refusal(self.lib.contract, params)
-            if why is not None:
-                raise ControllerError(why.message)
-            self._params[:] = params
-            if self._ctx is not None:
-                self._ctx.set_params(self._params)
-
-    def set_gains(self, hand, com, K_pose, D_pose) -> None:
-        """Write the diagonal gains of eq. (7) and the QP parameters into the parameter buffer,
-        check it and hand it to the embedded step. ``hand`` and ``com``: objects with ``K``, ``D``,
-        ``L``, ``B`` (3 numbers each, or one for all) and optionally ``e_max``; ``K_pose``,
-        ``D_pose``: n numbers or one. The buffer is checked as the library checks it
-        (:func:`hierbal_cli.runtime.params.params_refusal`: the ranges of the model TOML's schema,
-        CoP min < max, f_min at most m g / 2, distinct soft-constraint weights above Q_sole); a
-        refused value raises :class:`ControllerError` naming it and its range, and nothing
-        changes."""
-        params = self._params.copy()
-
-        def put(key, val):
-            off, n = self._param_off[key]
-            if isinstance(val, (bool, np.bool_)):
-                raise ControllerError(
-                    f"gain {key} must be {n} numbers (or one for all), got {val!r}"
-                )
-            try:
-                a = np.broadcast_to(float_array(val), (n,))
-            except (NotNumbers, ValueError):
-                raise ControllerError(
-                    f"gain {key} must be {n} numbers (or one for all), got {shown(val)}"
-                ) from None
-            params[off : off + n] = a
-
-        hK, hD, hL, hB, h_emax = _cartesian_gains(hand, "hand_gains")
-        cK, cD, cL, cB, c_emax = _cartesian_gains(com, "com_gains")
-        p = self.qp_params
-        c = p.contact
-        for key, val in (
-            ("K_h", np.tile(hK, 2)),
-            ("D_h", np.tile(hD, 2)),
-            ("L_h", np.tile(hL, 2)),
-            ("B_h", np.tile(hB, 2)),
-            ("K_c", cK),
-            ("D_c", cD),
-            ("L_c", cL),
-            ("B_c", cB),
-            ("K_pose", K_pose),
-            ("D_pose", D_pose),
-            ("cond_min", self.cond_min),
-            ("Q_sole", p.Q_sole),
-            ("mu", c.mu),
-            ("tau_max", p.tau_max),
-            ("relax_w", [p.relax_weights[t] for t in TASKS]),
-            ("e_max", [h_emax, c_emax]),
-            ("f_min", c.f_min),
-            ("relax_linear", p.relax_linear),
-            ("px", c.px),
-            ("py", c.py),
-        ):
-            put(key, val)
+    def _commit(self, params: np.ndarray) -> None:
+        """Check a whole params vector as the library does and hand it over; a refusal raises
+        :class:`ControllerError` naming it, and nothing changes."""
         why = params_refusal(self.lib.contract, params)
         if why is not None:
             raise ControllerError(why.message)
@@ -401,20 +313,39 @@ class Controller:
             if self._ctx is not None:
                 self._ctx.set_params(self._params)
 
+    def set_watchdog(self, steps) -> None:
+        """Set the watchdog (the params field ``watchdog_steps``): after more than ``steps`` steps
+        in a row that held the last torque, the safe output (status ``watchdog``, see the module
+        docstring); 0 turns it off. Checked against the field's range like every parameter; a
+        refused value raises :class:`ControllerError` and nothing changes."""
+        r = self.lib.contract.param_ranges["watchdog_steps"]
+        n = number(steps, "watchdog_steps", ControllerError, r.lo, r.hi, open_lo=r.lo_open)
+        params = self._params.copy()
+        params[self._param_off["watchdog_steps"][0]] = n
+        self._commit(params)
+
+    def set_gains(self, gains: Mapping[str, Mapping[str, object]]) -> None:
+        """Change task gains of eq. (7): ``{task: {"K": ..., "D": ..., "L": ..., "B": ...,
+        "e_max": ...}}``, only what is given (3 numbers per axis or one for all, repeated for every
+        frame of the task; the posture's K and D per joint or one). The whole buffer is checked as
+        the library checks it (:func:`hierbal_cli.runtime.params.params_refusal`: the ranges of the
+        model TOML's schema and the relations); a refused value raises :class:`ControllerError`
+        naming it and its range, and nothing changes."""
+        instance(gains, Mapping, "gains", ControllerError, 'a mapping task -> {"K": ..., "D": ...}')
+        params = self._params.copy()
+        task_gains_into(params, self._param_off, self.structure, gains)
+        self._commit(params)
+
     def references_at(self, q) -> References:
-        """References equal to the pose at ``q`` with zero velocities (theta_d = q's joints)."""
+        """References equal to the pose at ``q`` with zero velocities (theta_d = q's joints; the
+        library's ``hb_references_at``)."""
         q = checked(q, (self.robot.nq,), "q")
         if not np.isfinite(q).all():
             raise ControllerError("q must be finite to take references at it (NaN/Inf given)")
-        p, R = self.lib.frames(q)
-        x, _ = self.lib.com(q)
-        return References(
-            hand_pos=np.array([p[:, 2], p[:, 3]]),
-            hand_quat=np.array([rot_to_quat(R[:, 6:9]), rot_to_quat(R[:, 9:12])]),
-            com_pos=np.array(x, dtype=float),
-            hip_quat=rot_to_quat(R[:, 12:15]),
-            theta_d=np.array(q[7:], dtype=float),
-        )
+        buf = self.lib.references_at(q)
+        refs = References(self.structure, self.n)
+        refs.buffer[:] = buf
+        return refs
 
     def pack_references(self, refs: References) -> np.ndarray:
         """The core's reference buffer of ``refs`` (its own buffer; the default F_bal^d filled in)."""
@@ -427,10 +358,10 @@ class Controller:
         # Everything the library will read through the buffer's address, checked (a References
         # built by hand or altered could point it at too small a buffer).
         n = d.get("n")
-        if n != self.n:
+        if n != self.n or d.get("structure") != self.structure:
             raise ControllerError(
-                f"references for {n if isinstance(n, int) else '?'} joints: the model has "
-                f"{self.n} joints (build them with references_at or References(...) for it)"
+                f"references for another model ({n if isinstance(n, int) else '?'} joints): build "
+                "them with references_at or References(robot.structure, robot.n)"
             )
         if not (
             isinstance(buf, np.ndarray)
@@ -457,9 +388,7 @@ class Controller:
             if self._core_ws is None:
                 self._core_ws = self.lib.workspace()
             ref = self.pack_references(refs) if isinstance(refs, References) else refs
-            st, out = self._core_ws.controller_core(
-                q, v, ref, self._params, self.hierarchy.core_variant
-            )
+            st, out = self._core_ws.controller_core(q, v, ref, self._params, self.hierarchy.index)
             return st, out.copy()
 
     def reset(self) -> None:
@@ -507,8 +436,8 @@ class Controller:
         addr = refs._address
         if self._ctx is not None:
             self._ctx.step_raw(q, v, addr)
-            return self._embedded_result(self._ctx.out)
-        st, bad = self.ws.core_raw(q, v, addr, self._params_addr, self.hierarchy.core_variant)
+            return embedded_result(self, self._ctx.out)
+        st, bad = self.ws.core_raw(q, v, addr, self._params_addr, self.hierarchy.index)
         t1 = time.perf_counter()
         if bad:
             return self._watchdog(self._bad_input_result(bad, t0, t1), v)
@@ -519,7 +448,8 @@ class Controller:
                 "singular",
                 self.lib.core_status_message(st) + "; non-projected (HRO) mapping used",
             )
-        return self._watchdog(self._python_ladder(st, status, message, t0, t1), v)
+        self._contact_rotations()
+        return self._watchdog(python_ladder(self, st, status, message, t0, t1), v)
 
     def _watchdog(self, r: StepResult, v: np.ndarray | None) -> StepResult:
         """The watchdog of the embedded step (``csrc/hb_step.cpp``), for the Python backends: once
@@ -532,7 +462,9 @@ class Controller:
         limit = float(self._params[off["watchdog_steps"][0]])
         if not held or limit <= 0.0 or self._held <= limit:
             return r
-        d_pose = self._params[off["D_pose"][0] : off["D_pose"][0] + self.n]
+        posture = next(t for t in self.structure.tasks if t.type == "posture").name
+        o = off[f"{posture}_D"][0]
+        d_pose = self._params[o : o + self.n]
         tmax = self._params[off["tau_max"][0] : off["tau_max"][0] + self.n]
         if (
             v is not None
@@ -549,100 +481,30 @@ class Controller:
         r.status = "watchdog"
         return r
 
-    def _python_ladder(
-        self, st: int, status: str, message: str, t0: float, t1: float
-    ) -> StepResult:
-        """The degradation ladder of the Python backends, in the embedded step's order (see the
-        module docstring): main QP, released limits, recovery, the held torque; then the HRO
-        posture term (eq. 21), actuator saturation and the final status."""
-        problem = self._problem  # fixed views into the core's output buffer (no copies)
-        res = self.qp.solve(problem)
-        released = False
-        if (not res.ok or res.s[1] < 1.0 - CONSTANTS["release_s_com"]) and self.passive_rows.size:
-            res2 = self.qp_released.solve(problem)
-            if res2.ok and (not res.ok or res2.s[1] > res.s[1] + CONSTANTS["release_gain"]):
-                res, released = res2, True
-        t2 = time.perf_counter()
-        F_bal, s_k = res.F_bal, res.s
-        if res.ok:
-            tau = res.tau.copy()
-        else:
-            rec = self._recovery.solve(problem)
-            if rec.ok:
-                status = "recovered"
-                message = (
-                    f"QP {res.status}; balance recovery: eq. (11) missed by {rec.miss:.3g} N/Nm, "
-                    f"task scales {np.round(rec.s, 3).tolist()}"
-                )
-                F_bal, s_k, tau = rec.F_bal, rec.s, rec.tau
-            else:
-                status = "qp_fallback"
-                message = f"QP {res.status}: {res.message}; {rec.message}; holding the last torque"
-                tau = self._last_tau.copy()
-        if self.hierarchy.posture_after_qp and st == 0 and status != "qp_fallback":
-            tau -= self.ws.out[
-                self._sl["u_null"]
-            ]  # eq. (21): τ = −Ξ_l F + N_null (−τ_pose), our signs
-        # Actuator saturation: the HRO posture term is added after the optimisation (the paper's
-        # point against HRO), and a released solve leaves the arm/torso limits to the actuators.
-        tmax = self.qp_params.tau_max
-        saturated = bool(np.any(np.abs(tau) > tmax))
-        if saturated:
-            np.clip(tau, -tmax, tmax, out=tau)
-        if status == "ok":
-            if released:
-                status, message = "saturated", _SATURATED_MSG
-            elif res.relaxed:
-                status = "relaxed"
-                message = ", ".join(f"{k} scaled by {1 - d:.3f}" for k, d in res.relaxed.items())
-        if not np.isfinite(tau).all():  # pragma: no cover - defensive, certified results are finite
-            tau = self._last_tau.copy()
-            status, message = "qp_fallback", "non-finite torque replaced by the last valid one"
-        self._last_tau = tau
-        t3 = time.perf_counter()
-        r = self._result(
-            self.ws.out,
-            tau,
-            np.array(F_bal),
-            np.array(s_k),
-            status,
-            message,
-            res,
-            (t1 - t0) * 1e6,
-            (t2 - t1) * 1e6,
-            (t3 - t0) * 1e6,
-        )
-        r.saturated = saturated
-        return r
-
     # ------------------------------------------------------------------ results
 
-    def _result(
-        self, out, tau, F_bal, s, status, message, qp, core_us, qp_us, total_us
-    ) -> StepResult:
-        snap = out[self._snap_slice].copy()  # one copy; the fields are views into it
-        return StepResult(
-            tau, F_bal, s, status, message, snap, self._snap_fields, qp, core_us, qp_us, total_us
-        )
+    def result(self, out, **kw) -> StepResult:
+        """A :class:`StepResult` of a Python backend's step: one copy of the core buffer's span of
+        outputs; the fields are views into it."""
+        snap = out[self._snap_slice].copy()
+        return StepResult(core=snap, fields=self._snap_fields, **kw)
 
     def _bad_input_result(self, bad: int, t0: float, t1: float) -> StepResult:
-        zeros = np.zeros(self.ws.out.size)
-        message = f"{self._bad_messages[bad]}: holding the last torque"
-        return self._result(
-            zeros,
-            self._last_tau.copy(),
-            np.zeros(12),
-            np.zeros(3),
-            "bad_input",
-            message,
-            None,
-            (t1 - t0) * 1e6,
-            0.0,
-            (time.perf_counter() - t0) * 1e6,
+        st = self.structure
+        return self.result(
+            np.zeros(self.ws.out.size),
+            tau=self._last_tau.copy(),
+            F_bal=np.zeros(st.n_force),
+            s=np.zeros(st.n_tasks),
+            status="bad_input",
+            message=f"{self._bad_messages[bad]}: holding the last torque",
+            core_us=(t1 - t0) * 1e6,
+            total_us=(time.perf_counter() - t0) * 1e6,
         )
 
     def _refused(self, why: str, t0: float) -> StepResult:
         """``bad_input`` for an input refused before the library is called (wrong type or shape)."""
+        st = self.structure
         if self._ctx is not None:
             out, fields = self._ctx.out, self._step_fields
             tau = out[self._o["tau"] : self._o["F_bal"]].copy()  # the last torque the step returned
@@ -654,98 +516,13 @@ class Controller:
             )
         us = (time.perf_counter() - t0) * 1e6
         return StepResult(
-            tau,
-            np.zeros(12),
-            np.zeros(3),
-            "bad_input",
-            f"{why}: holding the last torque",
-            np.zeros(out.size),
-            fields,
-            None,
-            us,
-            0.0,
-            us,
+            tau=tau,
+            F_bal=np.zeros(st.n_force),
+            s=np.zeros(st.n_tasks),
+            status="bad_input",
+            message=f"{why}: holding the last torque",
+            core=np.zeros(out.size),
+            fields=fields,
+            core_us=us,
+            total_us=us,
         )
-
-    def _embedded_result(self, out: np.ndarray) -> StepResult:
-        """A StepResult of the embedded step's output buffer (one copy; fields are views, the QP
-        result is built when first read)."""
-        o = self._o
-        snap = out.copy()
-        code = int(snap[o["status"]])
-        status = self._statuses[code]
-        t_core, t_qp, t_total = snap[o["t_us"] : o["t_us"] + 3].tolist()
-        tau, F_bal, s = (
-            snap[o["tau"] : o["F_bal"]],
-            snap[o["F_bal"] : o["s"]],
-            snap[o["s"] : o["s"] + 3],
-        )
-        message = "" if code == 0 else self._embedded_message(status, snap, s)
-        r = StepResult(
-            tau,
-            F_bal,
-            s,
-            status,
-            message,
-            snap,
-            self._step_fields,
-            None,
-            t_core,
-            t_qp,
-            t_total,
-            bool(snap[o["saturated"]]),
-            None if status == "bad_input" else (lambda: self._embedded_qp(snap, status)),
-        )
-        return r
-
-    def _embedded_qp(self, snap: np.ndarray, status: str) -> QPResult:
-        o, S = self._o, self._step_sl
-        s = snap[S["s"]]
-        qst = self._qp_statuses[int(snap[o["qp_status"]])]
-        ok = qst == "solved" and status not in ("qp_fallback", "recovered")
-        relaxed = {t: 1.0 - sk for t, sk in zip(TASKS, s.tolist()) if sk < 1.0 - RELAXED_TOL}
-        t_qp = float(snap[o["t_us"] + 1]) * 1e-6
-        u = snap[S["u"]]
-        return QPResult(
-            snap[S["F_bal"]],
-            s,
-            u[6:],
-            qst,
-            ok,
-            not ok,
-            "embedded",
-            "pyramid",
-            int(snap[o["qp_iterations"]]),
-            0.0,
-            0.0,
-            t_qp,
-            t_qp,
-            0.0,
-            relaxed,
-            0,
-            "",
-            u,
-            snap[S["rc"]].reshape(2, -1),
-            self._spec,
-        )
-
-    def _embedded_message(self, status: str, snap: np.ndarray, s: np.ndarray) -> str:
-        o = self._o
-        qst = self._qp_statuses[int(snap[o["qp_status"]])]
-        if status == "relaxed":
-            return _relaxed_message(s)
-        if status == "saturated":
-            return _SATURATED_MSG
-        if status == "singular":
-            return (
-                self.lib.core_status_message(int(snap[o["core_status"]]))
-                + "; non-projected (HRO) mapping used"
-            )
-        if status == "recovered":
-            return (
-                f"QP {qst}; balance recovery: eq. (11) missed by {snap[o['recovery_miss']]:.3g} N/Nm, "
-                f"task scales {np.round(s, 3).tolist()}"
-            )
-        if status == "qp_fallback":
-            return f"QP {qst}; balance recovery failed; holding the last torque"
-        return f"{self._bad_messages[int(snap[o['bad_input']])]}: holding the last torque"

@@ -1,42 +1,31 @@
-"""The three controllers as data (Table I): the level order and whether the lower levels are
-projected, read from the contract's variant table (``hierbal_cli/base/contract.py``)."""
+"""The controllers as data: a model's hierarchies (Table I and beyond) are declared in its TOML
+(``[hierarchies.NAME]``) and carried by its structure (:mod:`hierbal_cli.base.structure`); the
+paper's Int-over-CoM, CoM-over-Int and HRO are three such entries of the shipped models."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
-from hierbal_cli.base.contract import VARIANTS
+from hierbal_cli.base.structure import Hierarchy, Structure
 
 from ..arguments import shown
 from ..errors import ControllerError
 
 
-@dataclass(frozen=True)
-class Hierarchy:
-    """A controller variant as data: the level order of Table I and what is projected."""
-
-    name: str
-    levels: tuple[str, str, str, str]
-    projected: bool  # N_i of eq. (3); False: N_2 = N_3 = I, N_4 = 0 (HRO, Sec. II-F)
-    core_variant: int  # index understood by the generated library
-    label: str  # the paper's name
-
-    @property
-    def posture_after_qp(self) -> bool:
-        """HRO adds the posture through N_null after the optimisation (eq. 21)."""
-        return not self.projected
+def get_hierarchy(structure: Structure, name: str) -> Hierarchy:
+    """The hierarchy called ``name`` (``int-over-com`` or its C spelling ``int_over_com``) of a
+    model's ``structure``; refused, with the declared names, if unknown."""
+    if isinstance(name, str):
+        for h in structure.hierarchies:
+            if name in (h.name, h.c_name):
+                return h
+    raise ControllerError(
+        f"unknown hierarchy {shown(name)}: this model declares {', '.join(structure.hierarchy_names)}"
+    )
 
 
-HIERARCHIES: dict[str, Hierarchy] = {
-    v.cli_name: Hierarchy(v.cli_name, v.levels, v.projected, v.index, v.label) for v in VARIANTS
-}
+def posture_after_qp(h: Hierarchy) -> bool:
+    """A hierarchy that is not projected (HRO) adds the posture through ``N_null`` after the
+    optimisation (eq. 21)."""
+    return not h.projected
 
 
-def get_hierarchy(name: str) -> Hierarchy:
-    """The hierarchy called ``name`` (``int-over-com`` or ``int_over_com``); refused if unknown."""
-    key = name.replace("_", "-").lower() if isinstance(name, str) else None
-    if key not in HIERARCHIES:
-        raise ControllerError(
-            f"unknown hierarchy {shown(name)}: use one of {', '.join(HIERARCHIES)}"
-        )
-    return HIERARCHIES[key]
+__all__ = ["Hierarchy", "get_hierarchy", "posture_after_qp"]

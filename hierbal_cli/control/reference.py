@@ -10,7 +10,11 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from ..qp import QPParams, WrenchDistributionQP, WrenchProblem, default_F_bal_d
+from hierbal_cli.base.contract import default_F_bal_d
+from hierbal_cli.base.structure import surface_frame
+from hierbal_codegen.model_values import stacked_jacobians
+
+from ..qp import QPParams, WrenchDistributionQP, WrenchProblem
 from .hierarchy import get_hierarchy
 from .references import References
 from .rotations import quat_to_rot
@@ -34,116 +38,137 @@ def saturated_spring(K, e, e_max):
     return Ke if (e_max <= 0 or n <= rho) else Ke * (rho / n)
 
 
-def hro_null_projector(M, J_bal, J_int) -> np.ndarray:
-    """Joint-space projector N_null (n×n) of eq. (21) w.r.t. [J_bal; J_int]: with rigid contacts a
-    joint torque u reaches the hands through Jh = J_int M⁻¹ N_2 Sᵀ (S = [0 I]); N_null = I − Jh⁺ Jh."""
+def hro_null_projector(M, J_bal, J_first) -> np.ndarray:
+    """Joint-space projector N_null (n×n) of eq. (21) w.r.t. the contacts and the first level below
+    them: with rigid contacts a joint torque u reaches that level through
+    Jh = J_first M⁻¹ N_2 Sᵀ (S = [0 I]); N_null = I − Jh⁺ Jh (I when the level is empty)."""
     nv = M.shape[0]
+    if J_first.shape[0] == 0:
+        return np.eye(nv - 6)
     Mi = np.linalg.inv(M)
     P = Mi - Mi @ J_bal.T @ np.linalg.solve(J_bal @ Mi @ J_bal.T, J_bal @ Mi)  # M⁻¹ N_2
-    Jh = (J_int @ P)[:, 6:]
+    Jh = (J_first @ P)[:, 6:]
     return np.eye(nv - 6) - np.linalg.pinv(Jh) @ Jh
 
 
+def task_wrench(t, frames, xd, refs: References, e_max: float) -> np.ndarray:
+    """The wrench of eq. (7) of a non-posture task ``t`` (its rows of ``F_t``): ``frames`` the
+    ``(position, rotation)`` of each of its frames (``com_frame``: the CoM and the hip's
+    rotation), ``xd`` its rows of ``J_t v``."""
+    g = {k: np.asarray(v, dtype=float) for k, v in t.gains.items()}
+    out = []
+    for i, (p, R) in enumerate(frames):
+        if t.type in ("frame6d", "com_frame"):
+            tw = refs.frames(t.name, "twist")[i]
+            m_w, _ = orientation_wrench(R, quat_to_rot(refs.frames(t.name, "quat")[i]), g["L"])
+            x = xd[6 * i : 6 * i + 6]
+            F = np.concatenate(
+                [
+                    saturated_spring(g["K"], p - refs.frames(t.name, "pos")[i], e_max)
+                    + g["D"] * (x[:3] - tw[:3]),
+                    m_w + g["B"] * (x[3:] - tw[3:]),
+                ]
+            )
+        elif t.type == "position3d":
+            x = xd[3 * i : 3 * i + 3]
+            F = saturated_spring(g["K"], p - refs.frames(t.name, "pos")[i], e_max) + g["D"] * (
+                x - refs.frames(t.name, "vel")[i]
+            )
+        else:  # orientation3d
+            x = xd[3 * i : 3 * i + 3]
+            m_w, _ = orientation_wrench(R, quat_to_rot(refs.frames(t.name, "quat")[i]), g["L"])
+            F = m_w + g["B"] * (x - refs.frames(t.name, "omega")[i])
+        out.append(F + refs.frames(t.name, "ff")[i])
+    return np.concatenate(out)
+
+
 class ReferenceController:
-    """The controller step in Pinocchio + NumPy: an independent reference for the generated core."""
+    """The controller step in Pinocchio + NumPy: an independent reference for the generated core,
+    written over the model's structure (every contact, task and level), with the TOML's gains."""
 
     def __init__(self, robot, hierarchy: str = "int-over-com", backend: str = "clarabel"):
         self.robot = robot
-        self.h = get_hierarchy(hierarchy)
+        self.st = robot.structure
+        self.h = get_hierarchy(self.st, hierarchy)
         self.model = robot.model
         self.data = robot.model.createData()
-        self.qp = WrenchDistributionQP(QPParams.from_robot(robot), backend=backend)
-        self.F_bal_d = default_F_bal_d(robot.mass)
-        cfg = robot.config
-        self.hg, self.cg = cfg.hand_gains, cfg.com_gains
-        self.K_pose, self.D_pose = cfg.K_pose, cfg.D_pose
+        self.qp = WrenchDistributionQP(QPParams.from_robot(robot, hierarchy=self.h.name), backend=backend)
+        self.F_bal_d = np.array(default_F_bal_d(self.st, robot.mass))
 
     def core(self, q, v, refs: References) -> dict:
-        m, d, fid = self.model, self.data, self.robot.frame_ids
+        m, d, fid, st, h = self.model, self.data, self.robot.frame_ids, self.st, self.h
         nv = m.nv
         M = pin.crba(m, d, q)
         M = np.triu(M) + np.triu(M, 1).T
         g = pin.computeGeneralizedGravity(m, d, q)
         pin.computeJointJacobians(m, d, q)
         pin.updateFramePlacements(m, d)
-        J = {k: pin.getFrameJacobian(m, d, fid[k], pin.LOCAL_WORLD_ALIGNED) for k in fid}
         com = pin.centerOfMass(m, d, q)
-        J_com = pin.jacobianCenterOfMass(m, d, q, False)
-        J_bal = np.vstack([J["sole_l"], J["sole_r"]])
-        J_int = np.vstack([J["hand_l"], J["hand_r"]])
-        J_c = np.vstack([J_com, J["hip"][3:6]])
+        J_bal, J_t = stacked_jacobians(self.robot, q)
         # task wrenches, eq. (7)
-        F_int = np.zeros(12)
-        for h, key in enumerate(("hand_l", "hand_r")):
-            oMf = d.oMf[fid[key]]
-            xd = J[key] @ v
-            e = oMf.translation - refs.hand_pos[h]
-            m_w, _ = orientation_wrench(oMf.rotation, quat_to_rot(refs.hand_quat[h]), self.hg.L)
-            F_int[6 * h : 6 * h + 3] = saturated_spring(self.hg.K, e, self.hg.e_max) + self.hg.D * (
-                xd[:3] - refs.hand_twist[h][:3]
-            )
-            F_int[6 * h + 3 : 6 * h + 6] = m_w + self.hg.B * (xd[3:] - refs.hand_twist[h][3:])
-        F_int += refs.ff_int
-        xd_c = J_c @ v
-        m_w, _ = orientation_wrench(
-            d.oMf[fid["hip"]].rotation, quat_to_rot(refs.hip_quat), self.cg.L
-        )
-        F_c = (
-            np.concatenate(
-                [
-                    saturated_spring(self.cg.K, com - refs.com_pos, self.cg.e_max)
-                    + self.cg.D * (xd_c[:3] - refs.com_vel),
-                    m_w + self.cg.B * (xd_c[3:] - refs.hip_omega),
-                ]
-            )
-            + refs.ff_c
-        )
-        tau_pose = self.K_pose * (q[7:] - refs.theta_d) + self.D_pose * v[6:]
-        J_pose = np.hstack([np.zeros((nv - 6, 6)), np.eye(nv - 6)])
-        # projectors, eq. (3)
+        F_t: dict[str, np.ndarray] = {}
+        tau_pose = np.zeros(nv - 6)
+        for t in st.tasks:
+            if t.type == "posture":
+                tau_pose = np.asarray(t.gains["K"]) * (q[7:] - refs.frames(t.name, "theta_d")[0]) + np.asarray(
+                    t.gains["D"]
+                ) * v[6:]
+                continue
+            if t.type == "com_frame":
+                frames = [(com, d.oMf[fid[t.keys[0]]].rotation)]
+            else:
+                frames = [(d.oMf[fid[k]].translation, d.oMf[fid[k]].rotation) for k in t.keys]
+            F_t[t.name] = task_wrench(t, frames, J_t[t.name] @ v, refs, t.e_max)
+        # projectors, eq. (3), over the hierarchy's levels
         Mi = np.linalg.inv(M)
 
-        def N(*Js):
-            A = np.vstack(Js)
+        def N(A):
             return np.eye(nv) - A.T @ np.linalg.solve(A @ Mi @ A.T, A @ Mi)
 
-        w_int, w_c, w_pose = J_int.T @ F_int, J_c.T @ F_c, J_pose.T @ tau_pose
+        W = np.zeros((nv, st.n_tasks))
         u_null = np.zeros(nv - 6)
-        if self.h.name == "int-over-com":
-            w_int, w_c, w_pose = (
-                N(J_bal) @ w_int,
-                N(J_bal, J_int) @ w_c,
-                N(J_bal, J_int, J_c) @ w_pose,
-            )
-        elif self.h.name == "com-over-int":
-            w_c, w_int, w_pose = (
-                N(J_bal) @ w_c,
-                N(J_bal, J_c) @ w_int,
-                N(J_bal, J_c, J_int) @ w_pose,
-            )
-        else:
-            u_null = hro_null_projector(M, J_bal, J_int) @ tau_pose
-            w_pose = np.zeros(nv)
+        above = [J_bal]
+        for li, lvl in enumerate(h.levels):
+            Nk = N(np.vstack(above)) if h.projected else np.eye(nv)
+            for name in lvl:
+                k = st.task_index(name)
+                t = st.tasks[k]
+                if t.type == "posture":
+                    if h.projected:
+                        W[:, k] = Nk @ np.concatenate([np.zeros(6), tau_pose])
+                    else:
+                        first = [J_t[x] for x in sorted(h.levels[0], key=st.task_index)] if li > 0 else []
+                        J_first = np.vstack(first) if first else np.zeros((0, nv))
+                        u_null = hro_null_projector(M, J_bal, J_first) @ tau_pose
+                else:
+                    W[:, k] = Nk @ (J_t[name].T @ F_t[name])
+            above += [J_t[x] for x in sorted(lvl, key=st.task_index) if st.task(x).type != "posture"]
         # F_bal^d made consistent with eq. (11) at s = 1 (Q^-1-weighted projection)
         F_d = self.F_bal_d if refs.F_bal_d is None else refs.F_bal_d
-        Qinv = 1.0 / np.tile(self.robot.config.contact.Q, 2)
+        Qinv = 1.0 / np.concatenate([np.asarray(c.Q) for c in st.contacts])
         A = J_bal.T[:6]
-        b = g[:6] - (w_int + w_c + w_pose)[:6] - A @ F_d
+        b = g[:6] - W.sum(axis=1)[:6] - A @ F_d
         F_d = F_d + Qinv * (A.T @ np.linalg.solve((A * Qinv) @ A.T, b))
+        R_c = np.array(
+            [
+                d.oMf[fid[c.name]].rotation if c.type == "surface6d" else np.array(surface_frame(c.normal))
+                for c in st.contacts
+            ]
+        )
+        F_stack = np.concatenate([F_t[t.name] for t in st.tasks if t.name in F_t]) if F_t else np.zeros(0)
         return dict(
             F_bal_d=F_d,
             Xi_bal=J_bal.T,
-            W=np.column_stack([w_int, w_c, w_pose]),
+            W=W,
             g=g,
-            F_int=F_int,
-            F_c=F_c,
+            F_t=F_stack,
             tau_pose=tau_pose,
             u_null=u_null,
-            R_ws=np.array([d.oMf[fid["sole_l"]].rotation, d.oMf[fid["sole_r"]].rotation]),
+            R_c=R_c,
         )
 
     def step(self, q, v, refs: References, qp=None):
         c = self.core(q, v, refs)
         qp = qp or self.qp
-        res = qp.solve(WrenchProblem(c["Xi_bal"], c["W"], c["g"], c["R_ws"], c["F_bal_d"]))
+        res = qp.solve(WrenchProblem(c["Xi_bal"], c["W"], c["g"], c["R_c"], c["F_bal_d"]))
         return res.tau - c["u_null"], res

@@ -4,94 +4,91 @@ from __future__ import annotations
 
 import numpy as np
 
+from hierbal_cli.base.contract import ref_layout
+from hierbal_cli.base.structure import Structure
+
 from ..arguments import NotNumbers, float_array
 from ..errors import ControllerError
 
 
+def ref_shapes(structure: Structure, n: int) -> dict[str, tuple[int, ...]]:
+    """The shape of each reference field (the contract's ``ref_layout``, in its order): a task's
+    field is ``(frames, k)`` for a task of several frames and ``(k,)`` for one (``k`` the size per
+    frame: 3 for a position, 4 for a quaternion, 6 for a twist or wrench); the posture's
+    ``theta_d`` is ``(n,)``, ``F_bal_d`` ``(n_force,)``."""
+    shapes: dict[str, tuple[int, ...]] = {}
+    for t in structure.tasks:
+        if t.type == "posture":
+            shapes[f"{t.name}_theta_d"] = (n,)
+            continue
+        for kind, k in t.kind.refs:
+            shapes[f"{t.name}_{kind}"] = (t.n_frames, k) if t.n_frames > 1 else (k,)
+    shapes["F_bal_d"] = (structure.n_force,)
+    layout = ref_layout(structure, n)
+    if [f for f, _ in layout.fields] != list(shapes):  # pragma: no cover - a contract mismatch
+        raise ControllerError("the references' fields do not match the contract's ref layout")
+    return shapes
+
+
 class References:
-    """Desired values of every task (world frame; quaternions ``(x, y, z, w)``).
+    """Desired values of every task (world frame; quaternions ``(x, y, z, w)``), one field per
+    entry of the contract's ``ref_layout``: for a ``frame6d`` or ``com_frame`` task ``<task>_pos``,
+    ``_quat``, ``_twist`` (LOCAL_WORLD_ALIGNED, linear then angular; ``com_frame``: the CoM
+    velocity and the hip's angular velocity) and ``_ff`` (a feed-forward wrench, zero by
+    default); for ``position3d`` ``_pos``, ``_vel``, ``_ff``; for ``orientation3d`` ``_quat``,
+    ``_omega``, ``_ff``; the posture's ``<task>_theta_d`` [rad]; ``F_bal_d`` the desired contact
+    forces of eq. (12) (None: the controller's default, the weight shared equally by the soles).
 
-    ``hand_pos`` (2, 3) [m], ``hand_quat`` (2, 4), ``hand_twist`` (2, 6) (linear, angular) for the
-    left and right hands; ``com_pos`` (3,), ``com_vel`` (3,), ``hip_quat`` (4,), ``hip_omega`` (3,)
-    for the CoM frame C; ``theta_d`` (n,) [rad] the posture; ``ff_int`` (12,) and ``ff_c`` (6,)
-    optional feed-forward task wrenches (tracking; zero by default); ``F_bal_d`` (12,) the desired
-    sole wrench distribution of eq. (12) (None: the controller's default, the weight shared
-    equally with no moments).
-
-    All fields are views into one flat buffer laid out as the generated core expects
-    (:func:`hierbal_cli.base.contract.ref_layout`), so a step passes it without copying. Write in place
-    (``refs.com_pos[2] += 0.05``) or assign (``refs.com_pos = x``, copied into the buffer).
+    All fields are views into one flat buffer laid out as the generated core expects, so a step
+    passes it without copying. Write in place (``refs.com_pos[2] += 0.05``) or assign
+    (``refs.com_pos = x``, copied into the buffer). Build them with
+    ``Controller.references_at(q)`` or ``References(structure, n, **fields)``: fields not given
+    are zero, quaternions the identity.
     """
 
-    FIELDS: dict[str, tuple[int, ...]] = {
-        "hand_pos": (2, 3),
-        "hand_quat": (2, 4),
-        "hand_twist": (2, 6),
-        "com_pos": (3,),
-        "com_vel": (3,),
-        "hip_quat": (4,),
-        "hip_omega": (3,),
-        "theta_d": (-1,),
-        "ff_int": (12,),
-        "ff_c": (6,),
-        "F_bal_d": (12,),
-    }
-
-    def __init__(
-        self,
-        hand_pos,
-        hand_quat,
-        com_pos,
-        hip_quat,
-        theta_d,
-        hand_twist=None,
-        com_vel=None,
-        hip_omega=None,
-        ff_int=None,
-        ff_c=None,
-        F_bal_d=None,
-    ):
-        try:
-            theta_d = float_array(theta_d).reshape(-1)
-        except NotNumbers:
+    def __init__(self, structure: Structure, n: int, **fields):
+        if not isinstance(structure, Structure):
             raise ControllerError(
-                f"reference theta_d must be n numbers [rad], got {type(theta_d).__name__}"
-            ) from None
-        if theta_d.size == 0:
-            raise ControllerError(
-                "reference theta_d must be n numbers [rad] (one per actuated joint), got none"
+                f"References needs the model's structure (robot.structure), got {type(structure).__name__}"
             )
-        self.n = theta_d.size
-        shapes = {k: (self.n,) if v == (-1,) else v for k, v in self.FIELDS.items()}
+        shapes = ref_shapes(structure, int(n))
+        unknown = sorted(set(fields) - set(shapes))
+        if unknown:
+            raise ControllerError(
+                f"unknown reference field {unknown[0]!r}: valid fields are {', '.join(shapes)}"
+            )
+        object.__setattr__(self, "structure", structure)
+        object.__setattr__(self, "n", int(n))
         size = sum(int(np.prod(sh)) for sh in shapes.values())
-        object.__setattr__(self, "buffer", np.zeros(size))
-        object.__setattr__(self, "_address", self.buffer.ctypes.data)  # fixed for the buffer's life
+        self._bind(np.zeros(size), shapes)
+        for name, sh in shapes.items():
+            if name.endswith("_quat"):
+                self._views[name].reshape(-1, 4)[:, 3] = 1.0
+        object.__setattr__(self, "F_bal_d_default", True)
+        for k, v in fields.items():
+            setattr(self, k, v)
+
+    def _bind(self, buffer: np.ndarray, shapes: dict[str, tuple[int, ...]]) -> None:
+        object.__setattr__(self, "buffer", buffer)
+        object.__setattr__(self, "_address", buffer.ctypes.data)  # fixed for the buffer's life
         views, off = {}, 0
         for k, sh in shapes.items():
             m = int(np.prod(sh))
-            views[k] = self.buffer[off : off + m].reshape(sh)
+            views[k] = buffer[off : off + m].reshape(sh)
             off += m
         object.__setattr__(self, "_views", views)
         for k, view in views.items():  # plain attributes: reading a field costs no __getattr__ call
             if k != "F_bal_d":
                 object.__setattr__(self, k, view)
-        self.F_bal_d_default = F_bal_d is None
-        vals = dict(
-            hand_pos=hand_pos,
-            hand_quat=hand_quat,
-            com_pos=com_pos,
-            hip_quat=hip_quat,
-            theta_d=theta_d,
-            hand_twist=hand_twist,
-            com_vel=com_vel,
-            hip_omega=hip_omega,
-            ff_int=ff_int,
-            ff_c=ff_c,
-            F_bal_d=F_bal_d,
-        )
-        for k, v in vals.items():
-            if v is not None:
-                setattr(self, k, v)
+
+    @property
+    def fields(self) -> tuple[str, ...]:
+        return tuple(self._views)
+
+    def frames(self, task: str, kind: str) -> np.ndarray:
+        """The ``kind`` field of ``task`` as ``(frames, k)`` (a view), whatever its frame count."""
+        view = self._views[f"{task}_{kind}"]
+        return view.reshape(-1, view.shape[-1])
 
     def __getattr__(self, name):
         views = self.__dict__.get("_views")
@@ -120,22 +117,18 @@ class References:
                     f"reference {name} must have shape {views[name].shape}, got {arr.shape}"
                 )
             views[name][...] = arr.reshape(views[name].shape)
+        elif views is not None and name not in ("F_bal_d_default",):
+            raise ControllerError(
+                f"unknown reference field {name!r}: valid fields are {', '.join(views)}"
+            )
         else:
             object.__setattr__(self, name, value)
 
     def copy(self) -> References:
         out = References.__new__(References)
+        object.__setattr__(out, "structure", self.structure)
         object.__setattr__(out, "n", self.n)
-        object.__setattr__(out, "buffer", self.buffer.copy())
-        object.__setattr__(out, "_address", out.buffer.ctypes.data)
-        views, off = {}, 0
-        for k, v in self._views.items():
-            views[k] = out.buffer[off : off + v.size].reshape(v.shape)
-            off += v.size
-        object.__setattr__(out, "_views", views)
-        for k, view in views.items():
-            if k != "F_bal_d":
-                object.__setattr__(out, k, view)
+        out._bind(self.buffer.copy(), {k: v.shape for k, v in self._views.items()})
         object.__setattr__(out, "F_bal_d_default", self.F_bal_d_default)
         return out
 
@@ -147,8 +140,9 @@ class References:
 
     def __reduce__(self):
         kw = {k: np.array(v) for k, v in self._views.items() if k != "F_bal_d"}
-        kw["F_bal_d"] = None if self.F_bal_d_default else np.array(self._views["F_bal_d"])
-        return (_references_from_kwargs, (kw,))
+        if not self.F_bal_d_default:
+            kw["F_bal_d"] = np.array(self._views["F_bal_d"])
+        return (_references_from_kwargs, (self.structure.as_dict(), self.n, kw))
 
     def layout(self) -> dict[str, tuple[int, int]]:
         """Offsets and sizes of the fields in :attr:`buffer`."""
@@ -159,5 +153,5 @@ class References:
         return out
 
 
-def _references_from_kwargs(kw: dict) -> References:
-    return References(**kw)
+def _references_from_kwargs(structure: dict, n: int, kw: dict) -> References:
+    return References(Structure.from_dict(structure), n, **kw)

@@ -8,16 +8,17 @@ from ..qp import QPResult
 class StepResult:
     """What one controller step returns.
 
-    ``tau`` (n,) joint torques [Nm], always finite; ``F_bal`` (12,) sole wrenches (world axes, at
-    the soles); ``s`` (3,) task-wrench scale factors (interaction, com, posture); ``status`` one of
-    ``ok``, ``relaxed``, ``saturated``, ``recovered``, ``qp_fallback``, ``watchdog``, ``singular``,
-    ``bad_input``; ``qp`` the certified QP result (None when no QP was solved); task wrenches
-    ``F_int`` (12,), ``F_c`` (6,), ``tau_pose`` (n,); errors ``e_int`` (12: left pos, left rot,
-    right pos, right rot), ``e_c`` (6: CoM pos, hip rot); potentials ``V`` (interaction, com,
-    posture) [J]; ``x_com`` (3,); ``p_frames`` (3, 5) and ``R_frames`` (3, 15) of sole_l, sole_r,
-    hand_l, hand_r, hip; ``cond_G`` the conditioning of the hierarchy; timings in µs (the
-    embedded step's own clock for ``embedded``); ``saturated``: the final torque was clipped to
-    the limits (HRO posture term, released solve).
+    ``tau`` (n,) joint torques [Nm], always finite; ``F_bal`` the contact forces (world axes, at
+    the contacts, per contact in declaration order); ``s`` the task-wrench scale factors, one per
+    task in declaration order; ``status`` one of ``ok``, ``relaxed``, ``saturated``,
+    ``recovered``, ``qp_fallback``, ``watchdog``, ``singular``, ``bad_input``; ``qp`` the
+    certified QP result (None when no QP was solved). The core's outputs: the stacked task
+    wrenches ``F_t``, twists ``xdot_t`` and errors ``e_t`` of the non-posture tasks (eq. 7; per
+    frame (pos, rot)), ``tau_pose`` (n,), the potentials ``V`` and the spring saturation flags
+    ``sat`` per task, ``x_com`` (3,), ``p_frames`` (3, frames) and ``R_frames`` (3, 3 frames) of
+    the operational frames, ``cond_G`` the conditioning of the hierarchy; timings in µs (the
+    embedded step's own clock for ``embedded``; ``stage_us`` its stages); ``saturated``: the
+    final torque was clipped to the limits (HRO posture term, released solve).
 
     The core outputs are views into one snapshot of the step's buffer, read when accessed.
     """
@@ -32,6 +33,7 @@ class StepResult:
         "core_us",
         "qp_us",
         "total_us",
+        "stage_us",
         "_core",
         "_fields",
         "_qp",
@@ -40,6 +42,7 @@ class StepResult:
 
     def __init__(
         self,
+        *,
         tau,
         F_bal,
         s,
@@ -53,6 +56,7 @@ class StepResult:
         total_us=0.0,
         saturated=False,
         qp_make=None,
+        stage_us=None,
     ):
         self.tau, self.F_bal, self.s, self.status, self.message = tau, F_bal, s, status, message
         self.saturated, self.core_us, self.qp_us, self.total_us = (
@@ -61,6 +65,7 @@ class StepResult:
             qp_us,
             total_us,
         )
+        self.stage_us = stage_us
         self._core, self._fields, self._qp, self._qp_make = core, fields, qp, qp_make
 
     def _get(self, key):
@@ -68,12 +73,12 @@ class StepResult:
         v = self._core[a:b]
         return v if shape is None else v.reshape(shape, order="F")
 
-    F_int = property(lambda self: self._get("F_int"))
-    F_c = property(lambda self: self._get("F_c"))
+    F_t = property(lambda self: self._get("F_t"))
+    xdot_t = property(lambda self: self._get("xdot_t"))
+    e_t = property(lambda self: self._get("e_t"))
     tau_pose = property(lambda self: self._get("tau_pose"))
-    e_int = property(lambda self: self._get("e_int"))
-    e_c = property(lambda self: self._get("e_c"))
     V = property(lambda self: self._get("V"))
+    sat = property(lambda self: self._get("sat"))
     x_com = property(lambda self: self._get("x_com"))
     p_frames = property(lambda self: self._get("p_frames"))
     R_frames = property(lambda self: self._get("R_frames"))

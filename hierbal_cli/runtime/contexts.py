@@ -43,9 +43,11 @@ class CoreWorkspace:
 
     def controller_core(self, q, v, ref, params, variant: int) -> tuple[int, np.ndarray]:
         """Checked call: shapes of q, v, ref, params and the variant. Returns (core code, out)."""
-        if variant not in range(len(self._lib.contract.variants)):
+        names = self._lib.contract.structure.hierarchy_names
+        if variant not in range(len(names)):
             raise ControllerError(
-                f"core variant {variant} unknown: 0 int-over-com, 1 com-over-int, 2 hro"
+                f"core variant {variant} unknown: "
+                + ", ".join(f"{i} {n}" for i, n in enumerate(names))
             )
         ref = np.ascontiguousarray(checked(ref, (self.ref_size,), "ref"))
         params = np.ascontiguousarray(checked(params, (self.params_size,), "params"))

@@ -228,12 +228,11 @@ class GeneratedLibrary:
         nv = robot.nv
         self._lock = threading.Lock()  # self._ctx, self._q and the hierarchy's outputs
         self._q = np.zeros(robot.nq)
-        self._hier_out = {
-            k: np.zeros((nv, nv), order="F") for k in ("N2", "N3", "N4", "Z", "Jbar", "Lambda")
-        }
+        n_levels = max(len(h.levels) for h in self.contract.structure.hierarchies)
+        self._hier_names = (*(f"N{k + 2}" for k in range(n_levels)), "Z", "Jbar", "Lambda")
+        self._hier_out = {k: np.zeros((nv, nv), order="F") for k in self._hier_names}
         self._p_q = _ptr(self._q)
         self._p_hier = {k: _ptr(a) for k, a in self._hier_out.items()}
-        self._hier_ptrs: dict = {}
 
     # -------------------------------------------------------------- checks before the first call
 
@@ -336,7 +335,9 @@ class GeneratedLibrary:
         )
         self._reset = sym("hb_reset", None, [vp])
         self._step = sym("hb_step", ctypes.c_int, [vp] * 5)
-        self._hier = sym("hb_hierarchy", ctypes.c_int, [vp, _DP, ctypes.c_int] + [_DP] * 6)
+        self._hier = sym(
+            "hb_hierarchy", ctypes.c_int, [vp, _DP, ctypes.c_int, ctypes.POINTER(vp)] + [_DP] * 3
+        )
         self._core = sym(
             "hb_controller_core",
             ctypes.c_int,
@@ -353,12 +354,19 @@ class GeneratedLibrary:
     # -------------------------------------------------------------- the contract
 
     def variant_index(self, variant: str) -> int:
-        key = variant.replace("-", "_") if isinstance(variant, str) else None
-        if key not in self.contract.variants:
+        """The library's index of the hierarchy called ``variant`` (``int-over-com`` or its C
+        spelling ``int_over_com``)."""
+        return self.hierarchy_of(variant).index
+
+    def hierarchy_of(self, variant: str):
+        """The declared hierarchy called ``variant`` (see :meth:`variant_index`)."""
+        st = self.contract.structure
+        try:
+            return st.hierarchy(variant) if isinstance(variant, str) else st.hierarchy("")
+        except KeyError:
             raise ControllerError(
-                f"unknown hierarchy {shown(variant)}: use one of {', '.join(v.replace('_', '-') for v in self.contract.variants)}"
-            )
-        return int(self.contract.variants[key]["index"])
+                f"unknown hierarchy {shown(variant)}: this model declares {', '.join(st.hierarchy_names)}"
+            ) from None
 
     def core_status_message(self, st: int) -> str:
         msgs = self.contract.core_messages
@@ -393,8 +401,8 @@ class GeneratedLibrary:
         )
 
     def frames(self, q) -> tuple[np.ndarray, np.ndarray]:
-        """World positions (3, 5) and rotations (3, 15) of sole_l, sole_r, hand_l, hand_r, hip
-        (new arrays)."""
+        """World positions (3, frames) and rotations (3, 3 frames) of the operational frames, in
+        the structure's order (contacts', then tasks'; new arrays)."""
         p, R = self.functions["frames"].call_flat(self._q_of(q))
         return p, R
 
@@ -404,25 +412,28 @@ class GeneratedLibrary:
         return x.reshape(-1), J
 
     def task_jacobians(self, q):
-        """(J_bal (12, nv), J_int (12, nv), J_c (6, nv)) of eqs. (2), (10), LOCAL_WORLD_ALIGNED
-        (new arrays)."""
+        """(J_bal (contact rows, nv), J_t (task rows, nv)) of eqs. (2), (10), LOCAL_WORLD_ALIGNED,
+        in the structure's order (new arrays)."""
         return tuple(self.functions["task_jacobians"].call_flat(self._q_of(q)))
 
     # -------------------------------------------------------------- hierarchy (C++ core)
 
-    def hierarchy(
-        self, q, variant: str = "int_over_com", which=("N2", "N3", "N4", "Z", "Jbar", "Lambda")
-    ):
-        """Explicit N_2..N_4 (eq. 3), stacked Z (eq. 22), stacked Jbar (eqs. 23–24) and
-        Lambda = Jbar⁻ᵀ M Jbar⁻¹ (eq. 8) for ``int_over_com`` or ``com_over_int``.
+    def hierarchy(self, q, variant: str = "int-over-com", which=None) -> dict[str, np.ndarray]:
+        """Explicit ``N_2..N_r`` (eq. 3, one per level below the contacts), stacked ``Z``
+        (eq. 22), stacked ``Jbar`` (eqs. 23–24) and ``Lambda = Jbar⁻ᵀ M Jbar⁻¹`` (eq. 8) of a
+        projected hierarchy; ``which`` a list of those names (default: all).
 
         Returns a dict of new (nv, nv) arrays. A ``q`` the step would refuse raises
         :class:`LibraryError` (the library's own check).
         """
-        vidx = self.variant_index(variant)
-        if not self.contract.variants[variant.replace("-", "_")]["projected"]:
-            raise ControllerError("hro has no hierarchy of projectors (N_2 = N_3 = I, N_4 = 0)")
-        names = ("N2", "N3", "N4", "Z", "Jbar", "Lambda")
+        h = self.hierarchy_of(variant)
+        if not h.projected:
+            raise ControllerError(
+                f"{h.name} is not projected (Sec. II-F): it has no hierarchy of projectors"
+            )
+        names = (*(f"N{k + 2}" for k in range(len(h.levels))), "Z", "Jbar", "Lambda")
+        if which is None:
+            which = names
         if (
             isinstance(which, str)
             or not isinstance(which, (tuple, list))
@@ -430,17 +441,12 @@ class GeneratedLibrary:
         ):
             raise ControllerError(f"which must be a list of {', '.join(names)}, got {shown(which)}")
         q = checked(q, self._q.shape, "q")
-        key = tuple(which)
-        ptrs = self._hier_ptrs.get(key)
-        if ptrs is None:
-            ptrs = [
-                self._p_hier[k] if k in which else None
-                for k in ("N2", "N3", "N4", "Z", "Jbar", "Lambda")
-            ]
-            self._hier_ptrs[key] = ptrs
+        vp = ctypes.c_void_p
+        N = (vp * len(h.levels))(*(self._p_hier[k] if k in which else None for k in names[:-3]))
+        rest = [self._p_hier[k] if k in which else None for k in ("Z", "Jbar", "Lambda")]
         with self._lock:
             self._q[:] = q
-            st = self._hier(self._ctx, self._p_q, vidx, *ptrs)
+            st = self._hier(self._ctx, self._p_q, h.index, N, *rest)
             out = {k: self._hier_out[k].copy(order="F") for k in which} if st == 0 else None
         if st != 0:
             raise LibraryError(self.core_status_message(st))
@@ -464,7 +470,7 @@ class GeneratedLibrary:
         p = np.ascontiguousarray(checked(params, (self.layouts["params"]["size"],), "params"))
         field = ctypes.c_int(-1)
         code = int(self._check_params(p.ctypes.data, ctypes.byref(field)))
-        names = list(self.contract.param_ranges)
+        names = [f.name for f in self.contract.param_fields]
         return code, names[field.value] if 0 <= field.value < len(names) else None
 
     def workspace(self) -> CoreWorkspace:
@@ -475,5 +481,5 @@ class GeneratedLibrary:
         return CoreWorkspace(self)
 
     def step_context(self, variant: str, params: np.ndarray | None = None) -> StepContext:
-        """A context of the whole embedded step (``<m>_hb_step``) for one variant."""
+        """A context of the whole embedded step (``<m>_hb_step``) for one hierarchy."""
         return StepContext(self, variant, params)

@@ -9,6 +9,7 @@ from pathlib import Path
 
 from hierbal_cli.base import contract as _contract
 from hierbal_cli.base.contract import MANIFEST_VERSION
+from hierbal_cli.base.structure import Hierarchy, Structure
 from hierbal_cli.base.stamp import (  # noqa: F401 (re-exported)
     MAX_MANIFEST_BYTES,
     STAMP,
@@ -38,8 +39,7 @@ _MANIFEST_KEYS = {
     "joint_names": list,
     "mass": float,
     "q0": list,
-    "params_fields": dict,
-    "f_min_max": float,
+    "structure": dict,
 }
 
 
@@ -98,19 +98,20 @@ def check_manifest_values(data: dict, robot, path: Path, fix: str) -> None:
     (``hierbal_cli/base/contract.py``, imported) and the model: a manifest that passes carries nothing the
     runtime would misread. Called once its hash, dimensions and model hash are known to match."""
     nq, nv, n = robot.nq, robot.nv, robot.n
+    st = robot.structure
     expected = {
         "contract": json.loads(json.dumps(_contract.manifest_contract())),
         "layouts": {
-            lay.name: json.loads(json.dumps(lay.as_dict())) for lay in _contract.layouts(nv)
+            lay.name: json.loads(json.dumps(lay.as_dict())) for lay in _contract.layouts(st, nv)
         },
-        "params_fields": dict(_contract.params_layout(n).fields),
+        "structure": json.loads(json.dumps(_contract.manifest_structure(st, nv))),
     }
     for key, want in expected.items():
         if data[key] != want:
             raise LibraryError(
                 f"{path} is from another hierbal ({key} differ from this hierbal's contract): {fix}"
             )
-    psize = _contract.params_layout(n).size
+    psize = _contract.params_layout(st, n).size
     bad = [
         k
         for k, ok in (
@@ -120,11 +121,6 @@ def check_manifest_values(data: dict, robot, path: Path, fix: str) -> None:
                 isinstance(data["mass"], (int, float))
                 and math.isfinite(data["mass"])
                 and data["mass"] > 0,
-            ),
-            (
-                "f_min_max",
-                isinstance(data["mass"], (int, float))
-                and data["f_min_max"] == _contract.f_min_max(data["mass"]),
             ),
             ("params_default", _numbers(data["params_default"], psize)),
             (
@@ -158,7 +154,8 @@ def check_manifest_values(data: dict, robot, path: Path, fix: str) -> None:
 
 
 class Contract:
-    """The contract of a library as read from its manifest (see ``hierbal_cli/base/contract.py``)."""
+    """The contract of a library as read from its manifest (see ``hierbal_cli/base/contract.py``):
+    codes, constants, the model's structure, the params fields with their ranges, the layouts."""
 
     def __init__(self, manifest: dict):
         c = manifest["contract"]
@@ -168,27 +165,32 @@ class Contract:
         self.bad_input_messages: tuple[str, ...] = tuple(s["message"] for s in c["bad_input"])
         self.core_messages: tuple[str, ...] = tuple(s["message"] for s in c["core_codes"])
         self.qp_statuses: tuple[str, ...] = tuple(c["qp_statuses"])
-        self.variants: dict[str, dict] = {v["name"]: v for v in c["variants"]}
-        self.tasks: tuple[str, ...] = tuple(c["tasks"])
         self.constants: dict[str, float] = dict(c["constants"])
-        #: The range of each params field, in the layout's order (the TOML schema's ranges).
-        self.param_ranges: dict[str, _contract.ParamRange] = {
-            r["field"]: _contract.ParamRange(
-                float(r["lo"]),
-                float(r["hi"]),
-                bool(r["lo_open"]),
-                r["unit"],
-                tuple(r["toml"]),
-                r["doc"],
+        self.timing_stages: tuple[str, ...] = tuple(c["timing_stages"])
+        #: The model's contacts, tasks and hierarchies.
+        self.structure: Structure = Structure.from_dict(manifest["structure"])
+        self.tasks: tuple[str, ...] = tuple(t.name for t in self.structure.tasks)
+        #: The hierarchies by name (their index is the library's variant).
+        self.variants: dict[str, Hierarchy] = {h.name: h for h in self.structure.hierarchies}
+        ranges = {
+            k: _contract.ParamRange(
+                float(r["lo"]), float(r["hi"]), bool(r["lo_open"]), r["unit"], r["doc"]
             )
-            for r in c["param_ranges"]
+            for k, r in c["param_ranges"].items()
+        }
+        #: The params fields in the layout's order, each with its kind's range.
+        self.param_fields: tuple[_contract.ParamField, ...] = tuple(
+            _contract.ParamField(f["name"], int(f["size"]), f["kind"], f["toml"], f["doc"])
+            for f in manifest["structure"]["params_fields"]
+        )
+        self.param_ranges: dict[str, _contract.ParamRange] = {
+            f.name: ranges[f.kind] for f in self.param_fields
         }
         self.params_refusals: tuple[str, ...] = tuple(s["name"] for s in c["params_refusals"])
         self.params_refusal_messages: tuple[str, ...] = tuple(
             s["message"] for s in c["params_refusals"]
         )
-        #: The largest f_min [N] of this model: its weight per sole.
-        self.f_min_max: float = float(manifest["f_min_max"])
+        self.mass: float = float(manifest["mass"])
         self.layouts: dict[str, dict] = manifest["layouts"]
         self.offsets: dict[str, dict[str, tuple[int, int]]] = {
             name: {k: (int(v[0]), int(v[1])) for k, v in lay.items() if k != "size"}

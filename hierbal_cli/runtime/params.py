@@ -1,12 +1,12 @@
 """The checks of a run-time parameter vector (layout ``params``), the same as the library's
-``<m>_hb_check_params`` and in the same order, with the ranges read from the manifest (declared in
-``hierbal_cli/base/contract.py``: the TOML schema's ranges).
+``<m>_hb_check_params`` and in the same order, with the fields and ranges read from the manifest
+(declared in ``hierbal_cli/base/contract.py``: the TOML schema's ranges).
 
-In order: every entry finite and in its field's range, field by field in the layout's order; the
-CoP intervals ``px``, ``py`` with min < max (eq. 15); ``f_min`` at most the weight per sole
-``m g / 2`` (eq. 13); the soft-constraint weights (Sec. II-E) distinct — their order is the order
-the tasks are given up — and each above every ``Q_sole`` entry. The first failed check is the
-refusal, as in C.
+In order: every entry finite and in its field's range, field by field in the layout's order; then
+the contract's relations (``PARAM_RELATIONS``): each sole's CoP intervals with min < max (eq. 15),
+each contact's ``f_min`` below its ``f_max``, the ``f_min`` adding up to at most the weight ``m g``
+(eq. 13), and per hierarchy the soft-constraint weights (Sec. II-E) strictly increasing along its
+relax order and each above every ``Q`` entry. The first failed check is the refusal, as in C.
 """
 
 from __future__ import annotations
@@ -14,6 +14,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+from hierbal_cli.base.contract import relation_problem
 
 
 @dataclass(frozen=True)
@@ -67,37 +69,12 @@ def params_refusal(contract, params: np.ndarray) -> ParamsRefusal | None:
             f"parameter {field}[{i}] ({where}) = {_g(x[i])} is outside {r.text}: "
             f"give a value in that range",
         )
-    for field in ("px", "py"):
-        o, _ = off[field]
-        if not p[o] < p[o + 1]:
-            return refusal(
-                "cop_interval",
-                field,
-                -1,
-                f"parameter {field} = [{_g(p[o])}, {_g(p[o + 1])}] ({contract.param_ranges[field].doc}) "
-                f"is not (min, max) with min < max: order or widen it",
-            )
-    o, _ = off["f_min"]
-    if not p[o] <= contract.f_min_max:
-        return refusal(
-            "f_min_weight",
-            "f_min",
-            -1,
-            f"parameter f_min = {_g(p[o])} N is above {contract.f_min_max:.6g} N, the weight per sole "
-            f"m g / 2 (no standing robot can meet it): lower it",
-        )
-    o, n = off["relax_w"]
-    w = p[o : o + n]
-    oq, nq = off["Q_sole"]
-    q_max = float(np.max(p[oq : oq + nq]))
-    if not (np.all(w > q_max) and len(set(w.tolist())) == n):
-        tasks = ", ".join(contract.tasks)
-        return refusal(
-            "relax_weights",
-            "relax_w",
-            -1,
-            f"parameters relax_w = [{', '.join(_g(v) for v in w.tolist())}] ({tasks}) must be distinct (their "
-            f"order is the order the tasks are given up) and each above every Q_sole entry (max "
-            f"{_g(q_max)}): fix the weights",
-        )
-    return None
+    values = {f: p[o : o + n].tolist() for f, (o, n) in off.items()}
+    broken = relation_problem(contract.structure, values, contract.mass)
+    if broken is None:
+        return None
+    reason, field = broken
+    messages = dict(zip(contract.params_refusals, contract.params_refusal_messages))
+    shown = values.get(field)
+    now = f" = [{', '.join(_g(v) for v in shown)}]" if shown is not None else ""
+    return refusal(reason, field, -1, f"parameters {field}{now}: {messages[reason]}: fix them")
