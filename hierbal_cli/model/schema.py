@@ -92,6 +92,18 @@ def _param(kind: str) -> Number:
 
 _GAIN = Number(PARAM_RANGES["K"].lo, PARAM_RANGES["K"].hi, "", lo_open=True)
 
+
+class GainValues(PerJoint):
+    """A task gain: one number, or a list (a Cartesian task: 3, per axis; the posture: one per
+    joint, or a table by joint name)."""
+
+    @property
+    def what(self) -> str:
+        return (
+            f"{self.item.what}, or a list of them (3, x y z, for a Cartesian task; one per joint "
+            f'for the posture, or a table joint name = number with "*" for the joints not named)'
+        )
+
 #: One ``[[contacts]]`` entry (the keys of every type; :func:`_contact` checks them by type).
 CONTACT = Table(
     {
@@ -117,10 +129,10 @@ TASK = Table(
         "type": Key(Text(), doc="frame6d, position3d, orientation3d, com_frame or posture"),
         "frames": Key(Names(noun="frame name"), [], "the task's frames (com_frame: the hip)"),
         "keys": Key(Names(noun="key"), None, "short names of the frames (default: derived)"),
-        "K": Key(PerJoint(_GAIN), None, "translational stiffness (posture: per joint)"),
-        "D": Key(PerJoint(_GAIN), None, "translational damping (posture: per joint)"),
-        "L": Key(PerJoint(_GAIN), None, "rotational stiffness"),
-        "B": Key(PerJoint(_GAIN), None, "rotational damping"),
+        "K": Key(GainValues(_GAIN), None, "translational stiffness (posture: per joint)"),
+        "D": Key(GainValues(_GAIN), None, "translational damping (posture: per joint)"),
+        "L": Key(GainValues(_GAIN), None, "rotational stiffness"),
+        "B": Key(GainValues(_GAIN), None, "rotational damping"),
         "e_max": Key(_param("e_max"), None, "error at which the spring saturates (0: never)"),
     }
 )

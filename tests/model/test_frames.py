@@ -1,7 +1,7 @@
-"""The model stage's checks of what the TOML names in the URDF: five distinct operational frames,
-never the world, locked joints that are actuated 1-DoF joints (not the world, not the free-flyer
-root, not a fixed joint), the soles in [left, right] order, and a ``[urdf] path`` that names
-exactly one file of the wheel. Each is refused by the API with a one-line ConfigError/ModelError
+"""The model stage's checks of what the TOML names in the URDF: distinct operational frames (the
+contacts' and the tasks'), never the world, locked joints that are actuated 1-DoF joints (not the
+world, not the free-flyer root, not a fixed joint), and a ``[urdf] path`` that names exactly one
+file of the wheel. Each is refused by the API with a one-line ConfigError/ModelError
 naming the keys, and by the CLI with one ``Error:`` line, exit code 2 and nothing written."""
 
 from __future__ import annotations
@@ -15,25 +15,30 @@ from click.testing import CliRunner
 from test_schema import TALOS, refused, talos, write
 
 from hierbal_cli.cli.main import cli
-from hierbal_cli.errors import ConfigError, ModelError
+from hierbal_cli.errors import ModelError
 from hierbal_cli.model import load_model, locate_package_data, parse_config
-from hierbal_cli.model.schema import FRAME_KEYS, operational_frames
 
 SEED = 20261215
-#: The TOML keys of the five operational frames and how to set each in the Talos document.
-KEYS = [label for _, label in FRAME_KEYS]
+#: Where the TOML names each operational frame of Talos: (label in the messages, setter path).
+KEYS = [
+    ("contacts #1", ("contacts", 0, None)),
+    ("contacts #2", ("contacts", 1, None)),
+    ("tasks #1", ("tasks", 0, 0)),
+    ("tasks #1", ("tasks", 0, 1)),
+    ("tasks #2", ("tasks", 1, 0)),
+]
 
 
-def with_frame(doc: dict, label: str, name: str) -> dict:
-    """``doc`` with the operational frame ``label`` (``soles[0]``, ..., ``hip``) set to ``name``."""
-    fr = doc["frames"]
-    if label == "hip":
-        fr["hip"] = name
+def with_frame(doc: dict, k: int, name: str) -> dict:
+    """``doc`` with the ``k``-th operational frame of :data:`KEYS` set to ``name``."""
+    section, i, j = KEYS[k][1]
+    entry = doc[section][i]
+    if j is None:
+        entry["frame"] = name
     else:
-        level, i = label[:-3], int(label[-2])
-        names = list(fr[level])
-        names[i] = name
-        fr[level] = names
+        frames = list(entry["frames"])
+        frames[j] = name
+        entry["frames"] = frames
     return doc
 
 
@@ -52,36 +57,35 @@ def urdf_frames(robot) -> list[str]:
 
 
 @pytest.mark.parametrize(
-    "a, b", [(a, b) for a, b in itertools.combinations(KEYS, 2) if a[:5] != b[:5]]
+    "a, b", [(a, b) for a, b in itertools.combinations(range(len(KEYS)), 2) if KEYS[a][0] != KEYS[b][0]]
 )
-def test_two_levels_on_one_frame_are_refused_naming_both_keys(tmp_path, robot, a, b):
-    """Each pair of keys of different levels, on a frame drawn (seeded) from the URDF's links."""
-    rng = np.random.default_rng([SEED, KEYS.index(a), KEYS.index(b)])
-    name = str(rng.choice(urdf_frames(robot)))
+def test_two_owners_of_one_frame_are_refused_naming_both(tmp_path, robot, a, b):
+    """Each pair of entries (a contact or a task) on a frame drawn (seeded) from the URDF's links."""
+    rng = np.random.default_rng([SEED, a, b])
+    names = [n for n in urdf_frames(robot) if n not in ("left_sole_link", "right_sole_link",
+             "gripper_left_base_link", "gripper_right_base_link", "base_link")]
+    name = str(rng.choice(names))
     doc = with_frame(with_frame(talos(), a, name), b, name)
-    if (
-        len({n for *_, n in operational_frames(doc["frames"])}) < 4
-    ):  # the drawn name was a third key's too
-        pytest.skip("drawn frame already names another key")
-    msg = refused(tmp_path, doc, f"[frames] {a} and {b} both name {name!r}", "must be distinct")
+    kind = "a contact and a task" if KEYS[a][0][:5] != KEYS[b][0][:5] else "twice"
+    msg = refused(tmp_path, doc, f"frame {name!r} is {kind}", f"[{KEYS[a][0]}]", f"[{KEYS[b][0]}]")
     assert msg.startswith("robot.toml: ")
 
 
-def test_one_level_twice_is_refused(tmp_path):
+def test_one_task_on_one_frame_twice_is_refused(tmp_path):
     refused(
         tmp_path,
-        talos(frames__hands=["left_sole_link", "left_sole_link"]),
-        "[frames] hands must be a list of 2 distinct frame names",
+        talos(tasks__0__frames=["left_sole_link", "left_sole_link"]),
+        "[tasks #1] frames must be a list of distinct frame names",
     )
 
 
 def test_a_custom_frame_at_no_offset_is_the_same_frame(tmp_path):
     doc = talos(frames__custom=[{"name": "left_palm", "parent": "left_sole_link"}])
-    doc = with_frame(doc, "hands[0]", "left_palm")
+    doc = with_frame(doc, 2, "left_palm")
     refused(
         tmp_path,
         doc,
-        "[frames] soles[0] ('left_sole_link') and hands[0] ('left_palm') are the same frame",
+        "[contacts 'sole_l' frame] ('left_sole_link') and [tasks 'interaction' frames] ('left_palm') are the same frame",
     )
 
 
@@ -91,20 +95,19 @@ def test_a_custom_frame_at_an_offset_is_another_frame(tmp_path):
             {"name": "left_palm", "parent": "gripper_left_base_link", "xyz": [0, 0, -0.05]}
         ]
     )
-    robot = load_model(write(tmp_path, with_frame(doc, "hands[0]", "left_palm")))
+    robot = load_model(write(tmp_path, with_frame(doc, 2, "left_palm")))
     assert robot.model.frames[robot.frame_ids["hand_l"]].name == "left_palm"
 
 
 # --------------------------------------------------------------------------- the world
 
 
-@pytest.mark.parametrize("label", KEYS)
-def test_universe_is_not_an_operational_frame(tmp_path, label):
-    refused(
-        tmp_path,
-        with_frame(talos(), label, "universe"),
-        f"[frames] {label} is 'universe', the world frame",
-    )
+@pytest.mark.parametrize(
+    "k, label",
+    [(0, "contacts 'sole_l' frame"), (3, "tasks 'interaction' frames"), (4, "tasks 'com' frames")],
+)
+def test_universe_is_not_an_operational_frame(tmp_path, k, label):
+    refused(tmp_path, with_frame(talos(), k, "universe"), f"[{label}] is 'universe', the world frame")
 
 
 def test_universe_is_not_a_custom_frames_parent(tmp_path):
@@ -148,57 +151,6 @@ def test_locked_multi_dof_joint_is_refused(tmp_path):
     refused(
         tmp_path, doc, "[joints] locked names 'ball_joint'", "6 DoF", "only actuated 1-DoF joints"
     )
-
-
-# --------------------------------------------------------------------------- left and right
-
-
-def test_swapped_soles_are_refused(tmp_path):
-    msg = refused(
-        tmp_path,
-        talos(frames__soles=["right_sole_link", "left_sole_link"]),
-        "the left sole 'right_sole_link' is not to the left of the right sole 'left_sole_link'",
-        "the two are swapped",
-    )
-    assert "in the base frame" in msg
-
-
-def test_swapped_soles_of_romeo_are_refused(tmp_path):
-    import tomllib
-
-    from hierbal_cli.model import models_dir
-
-    doc = tomllib.loads((models_dir() / "romeo.toml").read_text())
-    doc["frames"]["soles"] = doc["frames"]["soles"][::-1]
-    urdf = doc["urdf"]
-    assert "package" in urdf  # the shipped Romeo TOML names its URDF by package: no file to copy
-    with pytest.raises(ConfigError, match="the two are swapped"):
-        load_model(write(tmp_path, doc))
-
-
-def test_soles_in_order_are_left_of_right_at_random_yaws(tmp_path, robot):
-    """The check is done in the base frame: seeded hip-yaw stances (both legs turned by one yaw, feet
-    kept flat) load, and the same with the soles swapped are refused."""
-    pin.seed(SEED)
-    rng = np.random.default_rng(SEED)
-    m = robot.model
-    j = m.joints[m.getJointId("leg_left_1_joint")]
-    lo, hi = m.lowerPositionLimit[j.idx_q], m.upperPositionLimit[j.idx_q]
-    for k in range(2):
-        yaw = float(rng.uniform(max(lo, -0.3), min(hi, 0.3)))
-        stance = {**TALOS["stance"]["joints"], "leg_left_1_joint": yaw, "leg_right_1_joint": yaw}
-        good = load_model(write(tmp_path, talos(stance__joints=stance), f"ok{k}.toml"))
-        assert good.q0 is not None
-        with pytest.raises(ConfigError, match="swapped"):
-            load_model(
-                write(
-                    tmp_path,
-                    talos(
-                        stance__joints=stance, frames__soles=["right_sole_link", "left_sole_link"]
-                    ),
-                    f"bad{k}.toml",
-                )
-            )
 
 
 # --------------------------------------------------------------------------- [urdf] path
@@ -257,8 +209,7 @@ def test_urdf_path_written_with_dot_slash_is_the_same_file(tmp_path, robot):
 @pytest.mark.parametrize(
     "changes, words",
     [
-        ({"frames__hip": "left_sole_link"}, ["soles[0] and hip both name 'left_sole_link'"]),
-        ({"frames__soles": ["right_sole_link", "left_sole_link"]}, ["swapped"]),
+        ({"tasks__1__frames": ["left_sole_link"]}, ["frame 'left_sole_link' is a contact and a task"]),
         ({"joints__locked": ["root_joint"]}, ["free-flyer root joint"]),
         ({"urdf__path": "talos_reduced.urdf"}, ["looked for"]),
     ],

@@ -3,7 +3,8 @@
 Every generated input is a mutation of ``models/talos.toml`` that must be refused: a value of the
 wrong type, out of its range, NaN or infinite, a required key deleted, an unknown key or section
 added, a bad encoding, a model name that is not a C identifier, a value in range that the robot
-rules out (two levels on one frame, the world as a frame or a locked joint, the soles swapped, a
+rules out (two tasks or a contact and a task on one frame, the world as a frame or a locked
+joint, a
 URDF path that is only the tail of the wheel's file). For each, ``hierbal codegen`` or
 ``hierbal simulate -e com-step --duration 0.01`` must exit 2 with exactly one stderr line starting
 with ``Error:``, no traceback, and create no file and no folder (the working folder, the per-user
@@ -39,15 +40,20 @@ from hierbal_cli.errors import ModelError
 from hierbal_cli.model import SCHEMA, is_identifier, load_model, models_dir
 from hierbal_cli.model.spec import (
     REQUIRED,
+    Boolean,
     Identifier,
     Interval,
+    Levels,
     Names,
     Number,
+    NumberList,
     Numbers,
     NumberTable,
     PerJoint,
     Permutation,
     Table,
+    TableArray,
+    TableMap,
     Text,
 )
 
@@ -64,40 +70,64 @@ LOG = os.environ.get("HIERBAL_FUZZ_LOG")
 # --------------------------------------------------------------------------- the document's leaves
 
 
-def _schema_type(path: tuple[str, ...]):
+def _schema_type(path: tuple):
+    """The schema type at ``path`` (an int indexes an array of tables, a name a table of tables)."""
     t = SCHEMA
     for p in path:
-        t = t.keys[p].type if isinstance(t, Table) else t.item  # NumberTable: its entries
+        if isinstance(t, Table):
+            t = t.keys[p].type
+        elif isinstance(t, (TableArray, TableMap)):
+            t = t.table
+        else:
+            t = t.item  # NumberTable: its entries
     return t
 
 
-def _leaves(d: dict, path=()) -> list[tuple[tuple[str, ...], object]]:
+def _leaves(d: dict, path: tuple = ()) -> list[tuple[tuple, object]]:
     out = []
     for k, v in d.items():
         t = _schema_type(path + (k,))
-        if isinstance(v, dict) and isinstance(t, (Table, NumberTable)):
+        if isinstance(v, dict) and isinstance(t, (Table, NumberTable, TableMap)):
             out += _leaves(v, path + (k,))
+        elif isinstance(v, list) and isinstance(t, TableArray):
+            for i, x in enumerate(v):
+                out += _leaves(x, path + (k, i))
         else:
             out.append((path + (k,), t))
     return out
 
 
 LEAVES = _leaves(TALOS)
-NUMERIC = [(p, t) for p, t in LEAVES if isinstance(t, (Number, Numbers, Interval, PerJoint))]
-TABLES = sorted({p[:i] for p, _ in LEAVES for i in range(len(p))})  # every table, the root first
+NUMERIC = [
+    (p, t)
+    for p, t in LEAVES
+    if isinstance(t, (Number, Numbers, Interval, PerJoint, NumberList))
+    and not isinstance(p[-1], int)
+]
+#: every table, the root first (an array of tables itself is not one, its entries are)
+TABLES = sorted(
+    {p[:i] for p, _ in LEAVES for i in range(len(p)) if not isinstance(_schema_type(p[:i]), TableArray)},
+    key=lambda p: (len(p), [str(x) for x in p]),
+)
 
 
-def _required(table: Table, path=()) -> list[tuple[str, ...]]:
+def _required(table: Table, doc: dict, path: tuple = ()) -> list[tuple]:
     out = []
     for k, key in table.keys.items():
         if key.default is REQUIRED:
             out.append(path + (k,))
         if isinstance(key.type, Table) and key.default is REQUIRED:
-            out += _required(key.type, path + (k,))
+            out += _required(key.type, doc[k], path + (k,))
+        if isinstance(key.type, TableArray) and k in doc:
+            for i, x in enumerate(doc[k]):
+                out += _required(key.type.table, x, path + (k, i))
+        if isinstance(key.type, TableMap) and k in doc:
+            for name, x in doc[k].items():
+                out += _required(key.type.table, x, path + (k, name))
     return out
 
 
-REQUIRED_KEYS = _required(SCHEMA) + [("urdf", "package"), ("urdf", "path")]
+REQUIRED_KEYS = _required(SCHEMA, TALOS) + [("urdf", "package"), ("urdf", "path")]
 
 
 def _set(doc: dict, path: tuple[str, ...], value) -> dict:
@@ -148,14 +178,26 @@ def _wrong_type(t):
         return st.one_of(_finite, _text, _tables, bad_lists)
     if isinstance(t, Number):
         return st.one_of(_text, _bools, st.lists(_finite, min_size=1, max_size=3), _tables)
-    if isinstance(t, PerJoint):  # a list must have one value per joint, a table joint names
+    if isinstance(t, PerJoint):  # a list one value per joint (3 per axis for a task), a table joint names
         return st.one_of(
             _text,
             _bools,
-            st.lists(st.floats(0.1, 1.0), min_size=1, max_size=5),
+            st.lists(st.floats(0.1, 1.0), min_size=4, max_size=5),
+            st.lists(st.floats(0.1, 1.0), min_size=2, max_size=2),
             _tables,
             st.just([]),
             st.just(["x"]),
+        )
+    if isinstance(t, Boolean):
+        return st.one_of(_finite, _text, _tables, st.lists(_bools, min_size=1, max_size=2))
+    if isinstance(t, Levels):
+        return st.one_of(
+            _finite, _text, _tables, st.just([]), st.just([[]]), st.lists(_finite, min_size=1, max_size=2)
+        )
+    if isinstance(t, NumberList):  # a length other than the contact's 6 (or one)
+        return st.one_of(
+            _text, _bools, _tables, st.just([]), st.lists(_text, min_size=1, max_size=2),
+            st.lists(st.floats(0.01, 1.0), min_size=2, max_size=5),
         )
     n = t.n if isinstance(t, Numbers) else 2
     return st.one_of(
@@ -172,7 +214,7 @@ def _wrong_type(t):
 def wrong_type(draw):
     path, t = draw(st.sampled_from(LEAVES))
     v = draw(_wrong_type(t))
-    return f"wrong type {'.'.join(path)} = {v!r}", emit(_set(TALOS, path, v)).encode()
+    return f"wrong type {'.'.join(map(str, path))} = {v!r}", emit(_set(TALOS, path, v)).encode()
 
 
 @st.composite
@@ -188,7 +230,7 @@ def non_finite_or_out_of_range(draw):
         v[draw(st.integers(0, len(v) - 1))] = bad
     else:
         v = bad
-    return f"bad number {'.'.join(path)} = {v!r}", emit(_set(TALOS, path, v)).encode()
+    return f"bad number {'.'.join(map(str, path))} = {v!r}", emit(_set(TALOS, path, v)).encode()
 
 
 @st.composite
@@ -206,7 +248,6 @@ def infeasible(draw):
                 "locked",
                 "same_frame",
                 "universe",
-                "swapped",
                 "root_locked",
                 "urdf_tail",
             ]
@@ -220,19 +261,18 @@ def infeasible(draw):
         "base_link",
     ]
     changes = {
-        "f_min": (("contact", "f_min"), draw(st.floats(443.0, 1e5))),
-        "px": (("contact", "px"), [0.10, -0.08]),
+        "f_min": (("contacts", 0, "f_min"), draw(st.floats(836.0, 1e5))),
+        "px": (("contacts", 0, "cop_x"), [0.10, -0.08]),
         "weights": (
-            ("qp", "relax_weights"),
+            ("hierarchies", "hro", "relax_weights"),
             draw(st.permutations([1e4, 1e6, 1e8]).filter(lambda w: list(w) != [1e4, 1e6, 1e8])),
         ),
-        "weights_q": (("qp", "relax_weights"), [draw(st.floats(1e-3, 1.0)), 1e6, 1e8]),
+        "weights_q": (("hierarchies", "hro", "relax_weights"), [draw(st.floats(1e-3, 1.0)), 1e6, 1e8]),
         "stance": (("stance", "joints", "leg_left_4_joint"), draw(st.floats(2.7, 6.2))),
-        "per_joint": (("gains", "posture", "K"), {"no_such_joint": 1.0, "*": 10.0}),
+        "per_joint": (("tasks", 2, "K"), {"no_such_joint": 1.0, "*": 10.0}),
         "locked": (("joints", "locked"), ["gripper_left_joint", "no_such_joint"]),
-        "same_frame": (("frames", "hip"), draw(st.sampled_from(frames[:4]))),
-        "universe": (("frames", "hip"), "universe"),
-        "swapped": (("frames", "soles"), frames[1::-1]),
+        "same_frame": (("tasks", 1, "frames"), [draw(st.sampled_from(frames[:4]))]),
+        "universe": (("tasks", 1, "frames"), ["universe"]),
         "root_locked": (("joints", "locked"), [draw(st.sampled_from(["root_joint", "universe"]))]),
         "urdf_tail": (
             ("urdf", "path"),
@@ -246,7 +286,7 @@ def infeasible(draw):
 @st.composite
 def missing_key(draw):
     path = draw(st.sampled_from(REQUIRED_KEYS))
-    return f"missing {'.'.join(path)}", emit(_set(TALOS, path, _DELETE)).encode()
+    return f"missing {'.'.join(map(str, path))}", emit(_set(TALOS, path, _DELETE)).encode()
 
 
 @st.composite
@@ -263,7 +303,7 @@ def unknown_key(draw):
     )
     name = draw(names.filter(lambda k: k not in valid))
     value = {"x": 1} if not table else draw(st.floats(0.1, 1.0))
-    return f"unknown key {'.'.join(table + (name,))}", emit(
+    return f"unknown key {'.'.join(map(str, table + (name,)))}", emit(
         _set(TALOS, table + (name,), value)
     ).encode()
 

@@ -27,7 +27,7 @@ def romeo():
 def test_romeo_is_a_larger_humanoid(romeo):
     robot, lib = romeo
     assert robot.n == 27 > 24 and robot.nv == 33 and robot.nq == 34
-    assert robot.config.soles == ("l_sole_centre", "r_sole_centre")
+    assert [c.frame for c in robot.structure.contacts] == ["l_sole_centre", "r_sole_centre"]
     assert robot.config.experiments_scaled == ()
     k = robot.joint_names.index("LWristPitch")
     assert robot.config.K_pose[k] == 2.0 and robot.config.K_pose[0] == 10.0  # per-joint gains

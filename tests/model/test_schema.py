@@ -14,9 +14,10 @@ import pytest
 import tomllib
 from toml_text import emit
 
+from hierbal_cli.base import contract
 from hierbal_cli.base.errors import BuildError
 from hierbal_cli.base.paths import project_root
-from hierbal_cli.errors import ConfigError, ModelError, UnknownModelError
+from hierbal_cli.errors import ConfigError, ModelError, UnknownFrameError, UnknownModelError
 from hierbal_cli.model import SCHEMA, load_model, models_dir, parse_config, resolve_toml, workspace
 from hierbal_cli.model.amplitudes import PAPER
 from hierbal_cli.model.resources import chosen_folder
@@ -36,15 +37,27 @@ def write(tmp_path: Path, doc_or_text, name: str = "robot.toml") -> Path:
 
 
 def talos(**changes) -> dict:
-    """A copy of the Talos document with ``section__key=value`` changes (``None`` deletes)."""
+    """A copy of the Talos document with ``section__key=value`` changes (``None`` deletes; a
+    number in the path indexes an array of tables, ``tasks__0__K``; a hierarchy's dashes are
+    written as ``_``: ``hierarchies__int_over_com__levels``)."""
     doc = copy.deepcopy(TALOS)
     for path, v in changes.items():
         *parents, last = path.split("__")
         d = doc
-        for p in parents:
-            d = d.setdefault(p, {})
+        for i, p in enumerate(parents):
+            if p.isdigit():
+                d = d[int(p)]
+            else:
+                if i > 0 and parents[i - 1] == "hierarchies":
+                    p = p.replace("_", "-")
+                d = d.setdefault(p, {})
         if v is None:
-            d.pop(last, None)
+            if isinstance(d, list):
+                d.pop(int(last))
+            else:
+                d.pop(last, None)
+        elif isinstance(d, list):
+            d[int(last)] = v
         else:
             d[last] = v
     return doc
@@ -90,8 +103,8 @@ def test_talos_parsed_values(robot):
     "changes, words",
     [
         (
-            {"gains__hands__D": "x"},
-            ["[gains.hands] D must be 3 positive numbers", "[Ns/m]", 'got "x"', "fix the value"],
+            {"tasks__0__D": "x"},
+            ["[tasks #1] D must be a positive number <= 1e6, or a list of them", 'got "x"', "fix the value"],
         ),
         (
             {"joints__armature": [0.1, 0.1]},
@@ -110,38 +123,62 @@ def test_talos_parsed_values(robot):
             {"stance__joints__leg_left_4_joint": 3.0},
             ["leg_left_4_joint = 3 rad is outside the joint's limits"],
         ),
-        ({"contact__mu": True}, ["[contact] mu must be a positive number", "got true"]),
-        ({"contact__mu": 0.0}, ["[contact] mu must be a positive number", "got 0.0"]),
-        ({"contact__px": [0.1, -0.08]}, ["[contact] px must be [min, max] with min < max"]),
-        ({"contact__Q": {"f": 1}}, ["[contact] Q must be 6 numbers in [1e-6, 1e6]", "got a table"]),
-        ({"contact__f_min": 500.0}, ["f_min = 500 N per sole cannot be met", "at most 442"]),
-        ({"contact__px": [0.3, 0.4]}, ["outside the support polygon"]),
-        ({"gains__com__K": [1000.0, 0.0, 1000.0]}, ["[gains.com] K must be 3 positive numbers"]),
-        ({"gains__posture__K": -1.0}, ["[gains.posture] K must be a positive number"]),
-        (
-            {"qp__relax_weights": [1e8, 1e6, 1e4]},
-            ["[qp] relax_weights must be increasing along relax_order"],
-        ),
-        ({"qp__relax_weights": [0.5, 1e6, 1e8]}, ["above every [contact] Q entry"]),
-        (
-            {"qp__relax_order": ["posture", "com"]},
-            ["[qp] relax_order must be a list ordering exactly"],
-        ),
-        (
-            {"gains__hands__Kp": 1.0},
-            ["unknown key [gains.hands] Kp", "valid keys of [gains.hands] are K, L, D, B, e_max"],
-        ),
-        ({"gain": {"x": 1}}, ["unknown section [gain]", "[gains]"]),
-        ({"gains__hands__K\nx": 1.0}, ['unknown key [gains.hands] "K\\nx"']),
+        ({"contacts__0__mu": True}, ["[contacts #1] mu must be a positive number", "got true"]),
+        ({"contacts__1__mu": 0.0}, ["[contacts #2] mu must be a positive number", "got 0.0"]),
+        ({"contacts__0__cop_x": [0.1, -0.08]}, ["[contacts #1] cop_x must be [min, max] with min < max"]),
+        ({"contacts__0__Q": {"f": 1}}, ["[contacts #1] Q must be", "got a table"]),
+        ({"contacts__0__Q": [1.0, 1.0]}, ["[contacts #1] Q must be 6 weights"]),
+        ({"contacts__0__f_min": 500.0, "contacts__1__f_min": 500.0}, ["f_min adds up to 1000 N", "885.6 N"]),
+        ({"contacts__0__f_max": 40.0}, ["[contacts #1] f_max must be above f_min (50 N)"]),
+        ({"contacts__0__cop_x": [0.3, 0.4], "contacts__1__cop_x": [0.3, 0.4]}, ["outside the support polygon"]),
+        ({"contacts__0__type": "surface"}, ["[contacts #1] type must be one of surface6d, point3d"]),
+        ({"contacts__0__cop_y": None}, ["[contacts #1] cop_y is missing: a surface6d contact needs it"]),
+        ({"contacts__0__normal": [0.0, 0.0, 1.0]}, ["[contacts #1] normal is not a key of a surface6d contact"]),
+        ({"contacts": []}, ["[[contacts]] is empty"]),
+        ({"tasks__1__K": [1000.0, 0.0, 1000.0]}, ["[tasks #2] K[1] must be a positive number", "got 0.0"]),
+        ({"tasks__2__K": -1.0}, ["[tasks #3] K must be a positive number"]),
+        ({"tasks__0__K": [1.0, 2.0]}, ["[tasks #1] K must be 3 numbers (x, y, z) or one for all"]),
+        ({"tasks__0__type": "pose"}, ["[tasks #1] type must be one of frame6d, position3d"]),
+        ({"tasks__0__frames": []}, ["[tasks #1] frames must be a list of one or more frame names"]),
+        ({"tasks__1__frames": ["base_link", "torso_2_link"]}, ["[tasks #2] frames must be one frame, the hip"]),
+        ({"tasks__0__L": None}, ["[tasks #1] L is missing: a frame6d task needs K, D, L, B"]),
+        ({"tasks__2__L": 1.0}, ["[tasks #3] L is not a gain of a posture task (K, D): remove it"]),
+        ({"tasks__2__e_max": 0.1}, ["[tasks #3] e_max: a posture task has no translational spring"]),
+        ({"tasks__0__keys": ["hand_l"]}, ["[tasks #1] keys must be 2 keys, one per frame"]),
+        ({"tasks__2__type": "com_frame", "tasks__2__frames": ["torso_2_link"], "tasks__2__L": 1.0,
+          "tasks__2__B": 1.0, "tasks__2__K": 1.0, "tasks__2__D": 1.0}, ["declares 0 posture tasks"]),
+        ({"tasks__1__name": "sole_l"}, ["[contacts #1] and [tasks #2] are both named 'sole_l'"]),
+        ({"tasks__1__frames": ["left_sole_link"]}, ["frame 'left_sole_link' is a contact and a task", "[contacts #1]", "[tasks #2]"]),
+        ({"tasks__1__frames": ["gripper_left_base_link"]}, ["frame 'gripper_left_base_link' is twice", "[tasks #1] and [tasks #2]"]),
+        ({"tasks__1__keys": ["hand_l"]}, ["both use the frame key 'hand_l'"]),
+        ({"hierarchies__int_over_com__levels": [["interaction"], ["com"], ["posture"], ["hands"]]},
+         ["[hierarchies.int-over-com] levels must be levels of declared tasks", 'got "hands"']),
+        ({"hierarchies__int_over_com__levels": [["interaction"], ["com", "interaction"], ["posture"]]},
+         ["[hierarchies.int-over-com] levels must be each task in one level only"]),
+        ({"hierarchies__int_over_com__levels": [["interaction"], ["posture"], ["com"]]},
+         ['levels must be the posture task "posture" alone in the last level']),
+        ({"hierarchies__int_over_com__levels": [["interaction"], ["com", "posture"]]},
+         ['levels must be the posture task "posture" alone in the last level']),
+        ({"hierarchies__int_over_com__levels": [["interaction"], [], ["com"], ["posture"]]},
+         ["[hierarchies.int-over-com] levels[1] must be a non-empty list of task names"]),
+        ({"hierarchies__int_over_com__relax_order": ["posture", "com"]},
+         ["[hierarchies.int-over-com] relax_order must be an order of exactly this hierarchy's tasks"]),
+        ({"hierarchies__hro__relax_weights": [1e8, 1e6, 1e4]},
+         ["[hierarchies.hro] relax_weights must be increasing along relax_order"]),
+        ({"hierarchies__hro__relax_weights": [0.5, 1e6, 1e8]}, ["above every contact's Q entry"]),
+        ({"hierarchies__hro__relax_weights": [1e6, 1e8]}, ["must be 3 weights, one per task of relax_order"]),
+        ({"hierarchies__hro__protect": "hands"}, ["[hierarchies.hro] protect must be one of this hierarchy's tasks"]),
+        ({"hierarchies__hro__projected": "no"}, ["[hierarchies.hro] projected must be true or false"]),
+        ({"hierarchies": {}}, ["[hierarchies] is empty"]),
+        ({"hierarchies__int_over_com__levelz": 1}, ["unknown key [hierarchies.int-over-com] levelz"]),
+        ({"tasks__0__Kp": 1.0}, ["unknown key [tasks #1] Kp", "valid keys of [tasks #1] are name, type"]),
+        ({"gain": {"x": 1}}, ["unknown section [gain]", "[tasks]"]),
+        ({"tasks__0__K\nx": 1.0}, ['unknown key [tasks #1] "K\\nx"']),
         ({"stance__joints__a\nb": 0.1}, ["[stance] joints names 'a\\nb'"]),
         ({"stance__joints__a\nb": "x"}, ['[stance] joints."a\\nb" must be a number']),
         ({"joints__armature": {"*": 0.1, "é\n": 0.2}}, ['[joints] armature names "\\u00e9\\n"']),
-        ({"contact__mu": None}, ["[contact] mu is missing: add it"]),
-        ({"contact": None}, ["section [contact] is missing"]),
-        (
-            {"frames__soles": ["left_sole_link"]},
-            ["[frames] soles must be a list of 2 distinct frame names"],
-        ),
+        ({"contacts__0__mu": None}, ["[contacts #1] mu is missing: add it"]),
+        ({"tasks": None}, ["[tasks] is missing"]),
         (
             {"frames__custom": [{"name": "x", "parent": "base_link", "xyz": [0, 0]}]},
             ["[frames.custom #1] xyz must be 3 numbers"],
@@ -224,8 +261,8 @@ def test_per_joint_values_in_three_forms(tmp_path, robot):
             tmp_path,
             talos(
                 joints__armature=table,
-                gains__posture__K=listed,
-                gains__posture__D={"*": 1.0, "arm_left_7_joint": 0.5},
+                tasks__2__K=listed,
+                tasks__2__D={"*": 1.0, "arm_left_7_joint": 0.5},
             ),
         )
     )
@@ -242,7 +279,7 @@ def test_per_joint_values_in_three_forms(tmp_path, robot):
 
 def test_equivalent_forms_keep_the_hash(tmp_path, robot):
     r = load_model(
-        write(tmp_path, talos(joints__armature={"*": 0.1}, gains__posture__K=[10.0] * robot.n))
+        write(tmp_path, talos(joints__armature={"*": 0.1}, tasks__2__K=[10.0] * robot.n))
     )
     assert r.content_hash() == robot.content_hash()
 
@@ -250,8 +287,8 @@ def test_equivalent_forms_keep_the_hash(tmp_path, robot):
 def test_table_without_star_must_name_every_joint(tmp_path):
     refused(
         tmp_path,
-        talos(gains__posture__K={"leg_left_4_joint": 5.0}),
-        "[gains.posture] K gives no value for",
+        talos(tasks__2__K={"leg_left_4_joint": 5.0}),
+        "[tasks #3] K gives no value for",
         '"*" = value',
     )
 
@@ -300,7 +337,7 @@ def test_user_toml_named_talos_never_touches_the_shipped_sources(tmp_path, monke
     shipped = workspace(robot)
     assert shipped.shipped and shipped.generated == project_root() / "generated" / "talos"
     # a different content gets a different folder
-    other = load_model(write(tmp_path, talos(gains__posture__K=11.0), "talos2.toml"))
+    other = load_model(write(tmp_path, talos(tasks__2__K=11.0), "talos2.toml"))
     assert workspace(other).generated != ws.generated
 
 
@@ -354,11 +391,78 @@ def test_a_byte_order_mark_is_named(tmp_path):
 @pytest.mark.parametrize(
     "value, words",
     [
-        ({"*": 10.0, "leg_left_1_joint": [5.0]}, "[gains.posture] K.leg_left_1_joint must be"),
-        ([10.0, "x"], "[gains.posture] K[1] must be"),
+        ({"*": 10.0, "leg_left_1_joint": [5.0]}, "[tasks #3] K.leg_left_1_joint must be"),
+        ([10.0, "x"], "[tasks #3] K[1] must be"),
     ],
 )
 def test_a_bad_entry_of_a_per_joint_value_is_named(tmp_path, value, words):
     doc = talos()
-    doc["gains"]["posture"]["K"] = value
+    doc["tasks"][2]["K"] = value
     refused(tmp_path, doc, words)
+
+
+# --------------------------------------------------------------------------- the structure
+
+
+def test_an_old_form_toml_is_refused_with_the_new_form(tmp_path):
+    old = (project_root() / "tests" / "model" / "old_form_talos.toml").read_text()
+    msg = refused(tmp_path, old, "uses the old form", "[contact]", "[gains]", "[qp]", "[frames] soles")
+    assert "[[contacts]]" in msg and "[[tasks]]" in msg and "[hierarchies.int-over-com]" in msg
+
+
+def test_the_paper_hierarchies_are_three_entries(robot):
+    st = robot.structure
+    assert st.hierarchy_names == ("int-over-com", "com-over-int", "hro")
+    h = {x.name: x for x in st.hierarchies}
+    assert h["int-over-com"].levels == (("interaction",), ("com",), ("posture",))
+    assert h["com-over-int"].levels == (("com",), ("interaction",), ("posture",))
+    assert not h["hro"].projected and h["int-over-com"].projected
+    assert {x.protect for x in st.hierarchies} == {"com"}
+    assert [c.name for c in st.contacts] == ["sole_l", "sole_r"]
+    assert st.frame_keys == ("sole_l", "sole_r", "hand_l", "hand_r", "hip")
+    assert st.rows_above_posture(h["hro"]) == 30 and st.n_force == 12 and st.n_contact_rows == 20
+
+
+def test_rows_above_the_posture_must_leave_it_room(tmp_path):
+    doc = talos()
+    doc["tasks"].insert(
+        2,
+        {
+            "name": "arms",
+            "type": "frame6d",
+            "frames": ["arm_left_5_link", "arm_right_5_link"],
+            "K": 100.0, "D": 10.0, "L": 1.0, "B": 0.1,
+        },
+    )
+    for h in doc["hierarchies"].values():
+        h["levels"] = [["interaction"], ["com"], ["arms"], ["posture"]]
+        h["relax_order"] = ["posture", "arms", "interaction", "com"]
+        h["relax_weights"] = [1e3, 1e4, 1e6, 1e8]
+    refused(tmp_path, doc, "[hierarchies.int-over-com] stacks 42 rows above the posture", "nv = 34")
+
+
+def test_an_unknown_frame_is_named_with_its_key(tmp_path):
+    with pytest.raises(UnknownFrameError, match=r"frame 'no_such_frame' \(tasks 'com' frames in robot.toml\)"):
+        load_model(write(tmp_path, talos(tasks__1__frames=["no_such_frame"])))
+
+
+def test_hierarchy_names_that_spell_one_c_name_are_refused(tmp_path):
+    doc = talos()
+    doc["hierarchies"]["int_over_com"] = copy.deepcopy(doc["hierarchies"]["int-over-com"])
+    refused(tmp_path, doc, "names int_over_com twice")
+
+
+def test_a_hierarchy_under_any_name_and_a_subset_of_tasks(tmp_path):
+    doc = talos()
+    doc["hierarchies"]["custom"] = {
+        "levels": [["com"], ["posture"]],
+        "relax_order": ["posture", "com"],
+        "relax_weights": [1e4, 1e8],
+    }
+    r = load_model(write(tmp_path, doc))
+    h = r.structure.hierarchy("custom")
+    assert h.index == 3 and h.protect == "com" and h.label == "custom"
+    assert r.structure.rows_above_posture(h) == 18
+    w = dict(zip([f.name for f in contract.params_fields(r.structure, r.n)], range(1000)))
+    assert "relax_w" in w  # one row of weights per hierarchy: 4 x 3 here
+    assert next(f.size for f in contract.params_fields(r.structure, r.n) if f.name == "relax_w") == 12
