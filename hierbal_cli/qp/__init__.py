@@ -1,7 +1,10 @@
-"""The wrench-distribution QP of the balancing level (eqs. 11-16, Sec. II-E).
+"""The wrench-distribution QP of the balancing level (eqs. 11-16, Sec. II-E), for any contacts
+and tasks.
 
-:class:`WrenchDistributionQP` assembles, solves (one backend per module in :mod:`.backends`) and
-certifies one step; :class:`RecoveryQP` is the last resort when eqs. (11)-(16) are infeasible.
+:class:`QPParams` describes the contacts and the task columns; :class:`WrenchDistributionQP`
+stages the problem once (:class:`StagedProblem`), solves it each step (one backend per module in
+:mod:`.backends`) and certifies the answer; :class:`RecoveryQP` is the last resort when
+eqs. (11)-(16) are infeasible.
 """
 
 from .distribution import WrenchDistributionQP
@@ -9,41 +12,40 @@ from .params import (
     ACTIVE_REL_TOL,
     CERT_REL_TOL,
     DAQP_SETTINGS,
-    DEFAULT_RELAX_WEIGHTS,
     FRICTION_MODELS,
     GRAVITY,
     QP_SOLVERS,
     RELAXED_TOL,
     S_CLIP_TOL,
-    TASKS,
-    ContactModel,
+    QPContact,
     QPParams,
     default_F_bal_d,
 )
-from .problem import WrenchProblem, sole_rows
+from .problem import ContactRows, WrenchProblem, contact_rows
 from .recovery import RecoveryQP, RecoveryResult
 from .result import ContactMargins, QPResult, certificate_spec
+from .staging import StagedProblem
 
 __all__ = [
     "ACTIVE_REL_TOL",
-    "QP_SOLVERS",
     "CERT_REL_TOL",
     "DAQP_SETTINGS",
-    "DEFAULT_RELAX_WEIGHTS",
     "FRICTION_MODELS",
     "GRAVITY",
+    "QP_SOLVERS",
     "RELAXED_TOL",
     "S_CLIP_TOL",
-    "TASKS",
     "ContactMargins",
-    "ContactModel",
+    "ContactRows",
+    "QPContact",
     "QPParams",
     "QPResult",
     "RecoveryQP",
     "RecoveryResult",
+    "StagedProblem",
     "WrenchDistributionQP",
     "WrenchProblem",
     "certificate_spec",
+    "contact_rows",
     "default_F_bal_d",
-    "sole_rows",
 ]

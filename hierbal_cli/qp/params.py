@@ -1,6 +1,7 @@
-"""What the wrench-distribution QP needs that does not change from step to step: the contact
-model of the soles, the torque limits, the weights of eq. (12) and of the soft constraints, and
-the numerical constants of its certificate (from the contract, ``hierbal_cli/base/contract.py``)."""
+"""What the wrench-distribution QP needs that does not change from step to step: the contacts
+(their type and contact model), the task columns and their soft-constraint weights, the torque
+limits, and the numerical constants of its certificate (from the contract,
+``hierbal_cli/base/contract.py``)."""
 
 from __future__ import annotations
 
@@ -10,14 +11,19 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hierbal_cli.base import contract as _contract
+from hierbal_cli.base.structure import (
+    CONTACT_TYPES,
+    NAME_RE,
+    Contact,
+    Hierarchy,
+    Structure,
+    Task,
+    surface_frame,
+)
 
 from ..arguments import NotNumbers, array, float_array, instance, number, robot_model, shown
 from ..errors import QPError
 
-#: Columns of ``W`` and entries of ``s``, in this order (the contract's).
-TASKS: tuple[str, ...] = _contract.TASKS
-#: Default soft-constraint weights (the lowest weight is given up first).
-DEFAULT_RELAX_WEIGHTS: dict[str, float] = {"posture": 1e4, "interaction": 1e6, "com": 1e8}
 #: The solvers of the Python wrench-distribution QP (one module each in :mod:`.backends`).
 QP_SOLVERS: tuple[str, ...] = ("clarabel", "daqp")
 FRICTION_MODELS: tuple[str, ...] = ("cone", "pyramid")
@@ -25,13 +31,13 @@ _C = _contract.CONSTANTS
 GRAVITY = _C["gravity"]  # m/s², for F_bal^d and the certification scales
 
 #: Certification tolerance, relative to each quantity's natural scale: the body weight ``m g`` for
-#: forces [N] (eq. 11 force rows, eqs. 13-14), ``m g · 1 m`` for the base moments of eq. (11) [Nm],
-#: ``m g ·`` (largest CoP bound) for the multiplied-out CoP rows of eq. (15) [Nm], ``τ_max,j`` for
-#: the joint torques [Nm], and 1 for ``s``. Why 1e-6: a healthy solve sits far inside it (Clarabel
-#: stops at 1e-8 relative feasibility; DAQP meets equalities to round-off and inequalities to
-#: 1e-6 *absolute*, i.e. ~1e-9 of m g; round-off itself is ~1e-13), and it is far below anything
-#: physical (1 mN of base-wrench imbalance on a 900 N robot, 3 µNm on a 3 Nm wrist). An answer
-#: outside it is a solver malfunction, not noise, and is refused.
+#: forces [N] (eq. 11 force rows, eqs. 13-14, f_max), ``m g · 1 m`` for the base moments of eq. (11)
+#: [Nm], ``m g ·`` (the contact's largest CoP bound) for the multiplied-out CoP rows of eq. (15)
+#: [Nm], ``τ_max,j`` for the joint torques [Nm], and 1 for ``s``. Why 1e-6: a healthy solve sits far
+#: inside it (Clarabel stops at 1e-8 relative feasibility; DAQP meets equalities to round-off and
+#: inequalities to 1e-6 *absolute*, i.e. ~1e-9 of m g; round-off itself is ~1e-13), and it is far
+#: below anything physical (1 mN of base-wrench imbalance on a 900 N robot, 3 µNm on a 3 Nm wrist).
+#: An answer outside it is a solver malfunction, not noise, and is refused.
 CERT_REL_TOL = _C["cert_rel_tol"]
 #: Joint j counts as torque-saturated when |τ_j| ≥ (1 − ACTIVE_REL_TOL) τ_max,j (an interior-point
 #: answer approaches an active bound only to ~1e-8 relative).
@@ -52,57 +58,156 @@ DAQP_SETTINGS: dict[str, float] = dict(_contract.DAQP_SETTINGS) | {"eps_prox": 0
 _PARAM_RANGES = _contract.PARAM_RANGES
 
 
-def _ranged(value, field: str, what: str) -> float:
-    """``value`` as a number in the range of the params field ``field`` (the contract's, the one
+def _ranged(value, kind: str, what: str) -> float:
+    """``value`` as a number in the range of the params kind ``kind`` (the contract's, the one
     the TOML schema and the library check)."""
-    r = _PARAM_RANGES[field]
+    r = _PARAM_RANGES[kind]
     return number(
         value, what, QPError, r.lo, r.hi, f" {r.unit}" if r.unit else "", open_lo=r.lo_open
     )
 
 
-@dataclass(frozen=True)
-class ContactModel:
-    """Contact model of each sole, eqs. (13)-(15), in the sole frame.
+def _ranged_vector(value, shape: tuple[int, ...], kind: str, what: str) -> np.ndarray:
+    """``value`` as a read-only float array of ``shape`` whose entries are in the range of ``kind``."""
+    a = array(value, shape, what, QPError).astype(float, copy=True)
+    r = _PARAM_RANGES[kind]
+    if not all(r.contains(float(x)) for x in a.reshape(-1)):
+        raise QPError(f"{what} must have every entry in {r.text}, got {shown(a.tolist())}")
+    a.setflags(write=False)
+    return a
 
-    ``f_min`` [N] minimum normal force; ``mu`` friction coefficient; ``px``, ``py`` [m] the CoP
-    rectangle ``(min, max)`` along the sole x/y axes. ``mu_torsion`` [m] (optional, off by default)
-    adds ``|m̃_z| ≤ mu_torsion · f̃_z``, a simple bound on the yaw moment.
+
+@dataclass(frozen=True)
+class QPContact:
+    """One contact of the QP and its contact model (:data:`~hierbal_cli.base.structure.CONTACT_TYPES`).
+
+    - ``type`` ``"surface6d"`` (a sole: a wrench ``(f, m)`` at the contact frame, eqs. 13-15) or
+      ``"point3d"`` (a force ``f`` in the friction pyramid or cone of a surface normal);
+    - ``Q`` (dim,): diagonal weight of the contact's force variables in eq. (12);
+    - ``f_min``, ``f_max`` [N]: the normal force's bounds (eq. 13 and the largest normal force);
+    - ``mu``: friction coefficient, eq. (14);
+    - ``cop_x``, ``cop_y`` [m] (surface6d): the CoP rectangle ``(min, max)`` in the contact frame,
+      eq. (15); ``mu_torsion`` [m] (surface6d, optional, off by default) adds
+      ``|m̃_z| ≤ mu_torsion · f̃_z``, a simple bound on the yaw moment;
+    - ``R_surface`` (3, 3) (point3d): the constant world-from-surface rotation
+      ``surface_frame(normal)``, the rotation the caller passes as the contact's ``R_c``.
     """
 
-    f_min: float = 50.0
-    mu: float = 0.4
-    px: tuple[float, float] = (-0.07, 0.13)
-    py: tuple[float, float] = (-0.045, 0.045)
+    name: str
+    type: str
+    Q: np.ndarray
+    f_min: float
+    f_max: float
+    mu: float
+    cop_x: tuple[float, float] = (0.0, 0.0)
+    cop_y: tuple[float, float] = (0.0, 0.0)
+    R_surface: np.ndarray = field(default_factory=lambda: np.eye(3))
     mu_torsion: float | None = None
 
     def __post_init__(self):
-        _ranged(self.f_min, "f_min", "ContactModel.f_min")
-        _ranged(self.mu, "mu", "ContactModel.mu")
-        for name in ("px", "py"):
-            lo, hi = array(getattr(self, name), (2,), f"ContactModel.{name}", QPError)
-            for x in (lo, hi):
-                _ranged(float(x), name, f"ContactModel.{name}")
-            if not lo < hi:
-                raise QPError(
-                    f"ContactModel.{name} must be (min, max) in metres with min < max, got ({lo}, {hi})"
-                )
-        if self.mu_torsion is not None:
-            number(
-                self.mu_torsion, "ContactModel.mu_torsion", QPError, 0.0, 1.0, " m", open_lo=True
+        if not isinstance(self.name, str) or not NAME_RE.match(self.name):
+            raise QPError(
+                f"QPContact.name must be a lower-case identifier (letters, digits, _), got "
+                f"{shown(self.name)}"
             )
+        what = f"contact {self.name!r}"
+        if not isinstance(self.type, str) or self.type not in CONTACT_TYPES:
+            raise QPError(
+                f"{what}: unknown contact type {shown(self.type)}: use one of "
+                f"{', '.join(CONTACT_TYPES)}"
+            )
+        dim = CONTACT_TYPES[self.type].dim
+        object.__setattr__(
+            self, "Q", _ranged_vector(self.Q, (dim,), "Q", f"{what}: Q ({dim} weights)")
+        )
+        for name in ("f_min", "f_max", "mu"):
+            object.__setattr__(
+                self, name, float(_ranged(getattr(self, name), name, f"{what}: {name}"))
+            )
+        if self.type == "surface6d":
+            for name in ("cop_x", "cop_y"):
+                v = _ranged_vector(getattr(self, name), (2,), "cop", f"{what}: {name} (min, max)")
+                object.__setattr__(self, name, (float(v[0]), float(v[1])))
+            if self.mu_torsion is not None:
+                object.__setattr__(
+                    self,
+                    "mu_torsion",
+                    float(
+                        number(
+                            self.mu_torsion,
+                            f"{what}: mu_torsion",
+                            QPError,
+                            0.0,
+                            1.0,
+                            " m",
+                            open_lo=True,
+                        )
+                    ),
+                )
+        else:
+            if self.mu_torsion is not None:
+                raise QPError(
+                    f"{what}: mu_torsion bounds a sole's yaw moment; a point3d contact has none"
+                )
+            R = array(self.R_surface, (3, 3), f"{what}: R_surface", QPError).astype(
+                float, copy=True
+            )
+            if np.abs(R.T @ R - np.eye(3)).max() > 1e-9 or np.linalg.det(R) < 0:
+                raise QPError(
+                    f"{what}: R_surface must be a rotation (world from surface): build it with "
+                    "surface_frame(normal)"
+                )
+            R.setflags(write=False)
+            object.__setattr__(self, "R_surface", R)
+
+    @property
+    def dim(self) -> int:
+        return CONTACT_TYPES[self.type].dim
+
+    @property
+    def cop_length(self) -> float:
+        """The length [m] of the moment rows' scale: the largest CoP (or torsion) bound, 0 for a point."""
+        return max(abs(v) for v in (*self.cop_x, *self.cop_y, self.mu_torsion or 0.0))
+
+    @classmethod
+    def from_contact(cls, c: Contact, **overrides) -> QPContact:
+        """The QP's contact of a declared :class:`~hierbal_cli.base.structure.Contact`."""
+        kw: dict = dict(name=c.name, type=c.type, Q=c.Q, f_min=c.f_min, f_max=c.f_max, mu=c.mu)
+        if c.type == "surface6d":
+            kw |= dict(cop_x=tuple(c.cop_x), cop_y=tuple(c.cop_y))
+        else:
+            kw["R_surface"] = np.array(surface_frame(c.normal))
+        return cls(**(kw | overrides))
+
+    def as_contact(self) -> Contact:
+        """The declared form (for the contract's relations; the frame is not the QP's business)."""
+        return Contact(
+            self.name,
+            "",
+            self.type,
+            self.mu,
+            self.f_min,
+            self.f_max,
+            tuple(self.Q.tolist()),
+            self.cop_x,
+            self.cop_y,
+        )
 
 
 @dataclass(frozen=True)
 class QPParams:
     """What the QP needs that does not change from step to step.
 
-    - ``contact``: the :class:`ContactModel` of both soles.
-    - ``tau_max`` (n,) [Nm]: joint torque limits, eq. (16).
-    - ``mass`` [kg]: total mass; gives the default ``F_bal^d`` and the certification scales.
-    - ``Q_sole`` (6,): diagonal weight of one sole's (f, m) in eq. (12); Q = blockdiag(Q_sole, Q_sole).
-    - ``relax_weights``: task → ``w_k`` of ``(1 − s_k)²``, exactly the names in :data:`TASKS`; the
-      lowest weight is given up first.
+    - ``contacts``: the :class:`QPContact` of every contact, in declaration order (they stack
+      ``F_bal``);
+    - ``tasks``: the task names in declaration order (the columns of ``W``, the entries of ``s``);
+    - ``relax_weights``: task → ``w_k`` of ``(1 − s_k)²`` for the tasks of the current hierarchy, in
+      its ``relax_order`` (first given up first: the weights increase strictly along it, each above
+      every contact's ``Q``, the contract's ``relax_weights`` relation). A task without a weight is
+      not in the hierarchy: its column of ``W`` is zero and its ``s_k`` is reported as 1 (its
+      variable is scaled with the largest weight, which keeps the Hessian the identity);
+    - ``tau_max`` (n,) [Nm]: joint torque limits, eq. (16);
+    - ``mass`` [kg]: total mass; gives the default ``F_bal^d`` and the certification scales;
     - ``relax_linear`` (default 0, i.e. the cost above as specified): adds
       ``relax_linear · w_k · (1 − s_k)``, an exact penalty. With the quadratic term alone, a task
       wrench whose base-row part pushes ``F_bal`` away from ``F_bal^d`` is always scaled down a
@@ -110,63 +215,120 @@ class QPParams:
       empty); the linear term keeps ``s_k = 1`` exactly while ``relax_linear · w_k`` exceeds the
       task's marginal benefit (0.05 did on every feasible test state), and makes the order strict —
       the next task gives nothing until the previous one is at ``s = 0`` — once
-      ``relax_linear ≥ 2/(r − 1)`` for neighbouring weight ratio ``r`` (0.02 for the default 100).
+      ``relax_linear ≥ 2/(r − 1)`` for neighbouring weight ratio ``r`` (0.02 for the ratio 100).
       Costs Clarabel iterations (9 → 15 measured on random states), not DAQP's.
+
+    Each value is checked against its kind's range (``PARAM_RANGES``) and the whole set against
+    the contract's relations (``relation_problem``); a failure is one :class:`QPError`.
     """
 
-    contact: ContactModel
+    contacts: tuple[QPContact, ...]
+    tasks: tuple[str, ...]
+    relax_weights: Mapping[str, float]
     tau_max: np.ndarray
     mass: float
-    Q_sole: np.ndarray = field(default_factory=lambda: np.array([1e-3, 1e-3, 1e-3, 1.0, 1.0, 1.0]))
-    relax_weights: Mapping[str, float] = field(default_factory=lambda: dict(DEFAULT_RELAX_WEIGHTS))
     relax_linear: float = 0.0
 
     def __post_init__(self):
-        instance(
-            self.contact,
-            ContactModel,
-            "QPParams.contact",
-            QPError,
-            "a ContactModel(f_min, mu, px, py)",
-        )
+        try:
+            contacts = tuple(self.contacts)
+            tasks = tuple(self.tasks)
+        except TypeError:
+            raise QPError(
+                "QPParams.contacts and QPParams.tasks must be sequences (of QPContact, of task names)"
+            ) from None
+        if not contacts:
+            raise QPError("QPParams.contacts is empty: the QP needs at least one contact")
+        for c in contacts:
+            instance(
+                c,
+                QPContact,
+                "QPParams.contacts[...]",
+                QPError,
+                "build it with QPContact(...) or QPContact.from_contact",
+            )
+        names = [c.name for c in contacts]
+        if len(set(names)) != len(names):
+            raise QPError(
+                f"QPParams.contacts has repeated names {shown(names)}: name each contact once"
+            )
+        if not tasks or not all(isinstance(t, str) and NAME_RE.match(t) for t in tasks):
+            raise QPError(
+                f"QPParams.tasks must be one or more task names (lower-case identifiers), got {shown(tasks)}"
+            )
+        if len(set(tasks)) != len(tasks):
+            raise QPError(f"QPParams.tasks has repeated names {shown(tasks)}")
         try:
             tau_max = float_array(self.tau_max, copy=True).reshape(-1)
         except NotNumbers as why:
             raise QPError(f"QPParams.tau_max must be positive torques [Nm], got {why}") from None
-        if tau_max.size == 0 or not np.all(np.isfinite(tau_max)) or np.any(tau_max <= 0):
-            raise QPError(
-                "QPParams.tau_max must be a non-empty vector of positive finite torques [Nm]"
-            )
-        Q_sole = array(self.Q_sole, (6,), "QPParams.Q_sole (6 weights of f, m)", QPError).copy()
-        rq = _PARAM_RANGES["Q_sole"]
-        if not all(rq.contains(float(x)) for x in Q_sole):
-            raise QPError(
-                f"QPParams.Q_sole must be 6 weights of (f, m) in {rq.text} (Q positive definite), "
-                f"got {Q_sole.tolist()}"
-            )
+        r = _PARAM_RANGES["tau_max"]
+        if tau_max.size == 0 or not all(r.contains(float(x)) for x in tau_max):
+            raise QPError(f"QPParams.tau_max must be a non-empty vector of torques in {r.text}")
         number(self.mass, "QPParams.mass", QPError, 0.0, 1e5, " kg", open_lo=True)
         instance(
             self.relax_weights,
             Mapping,
             "QPParams.relax_weights",
             QPError,
-            f"a mapping of {', '.join(TASKS)} to weights",
+            "a mapping of task names to weights, in relax order",
         )
-        weights = dict(self.relax_weights)
-        if sorted(map(str, weights)) != sorted(TASKS):
+        weights = {str(t): w for t, w in self.relax_weights.items()}
+        unknown = sorted(set(weights) - set(tasks))
+        if unknown or not weights:
             raise QPError(
-                f"QPParams.relax_weights must give a weight for exactly {', '.join(TASKS)}, "
-                f"got {shown(sorted(map(str, weights)))}"
+                f"QPParams.relax_weights must weigh some of the tasks {', '.join(tasks)}, got "
+                f"{shown(sorted(weights))}"
+                + (f" (unknown: {', '.join(unknown)})" if unknown else "")
             )
-        for t, w in weights.items():
-            _ranged(w, "relax_w", f"QPParams.relax_weights[{t!r}]")
+        weights = {
+            t: float(_ranged(w, "relax_w", f"QPParams.relax_weights[{t!r}]"))
+            for t, w in weights.items()
+        }
         _ranged(self.relax_linear, "relax_linear", "QPParams.relax_linear")
         tau_max.setflags(write=False)
-        Q_sole.setflags(write=False)
+        object.__setattr__(self, "contacts", contacts)
+        object.__setattr__(self, "tasks", tasks)
         object.__setattr__(self, "tau_max", tau_max)
-        object.__setattr__(self, "Q_sole", Q_sole)
-        object.__setattr__(self, "relax_weights", {t: float(weights[t]) for t in TASKS})
+        object.__setattr__(self, "mass", float(self.mass))
+        object.__setattr__(self, "relax_weights", weights)
+        object.__setattr__(self, "relax_linear", float(self.relax_linear))
+        self._check_relations()
 
+    def _check_relations(self) -> None:
+        """The contract's cross-checks (``relation_problem``) of these values, as one QPError."""
+        st = Structure(
+            tuple(c.as_contact() for c in self.contacts),
+            # only the names matter to the relations: the task kind is not the QP's business
+            tuple(Task(t, "posture") for t in self.tasks),
+            (Hierarchy("qp", 0, (), True, tuple(self.relax_weights), (), ""),),
+        )
+        p: dict[str, list[float]] = {
+            "relax_w": [self.relax_weights.get(t, np.inf) for t in self.tasks]
+        }
+        for c in self.contacts:
+            p |= {
+                f"{c.name}_Q": c.Q.tolist(),
+                f"{c.name}_f_min": [c.f_min],
+                f"{c.name}_f_max": [c.f_max],
+                f"{c.name}_cop_x": list(c.cop_x),
+                f"{c.name}_cop_y": list(c.cop_y),
+            }
+        why = _contract.relation_problem(st, p, self.mass)
+        if why is None:
+            return
+        rel, at = why
+        message = next(r.message for r in _contract.PARAM_RELATIONS if r.name == rel)
+        fixes = {
+            "cop_interval": f"give {at} as (min, max) with min < max",
+            "f_bounds": f"lower {at} below the contact's f_max",
+            "f_min_weight": "lower the contacts' f_min (their sum must not exceed m g)",
+            "relax_weights": "order QPParams.relax_weights as the relax order (first given up first) "
+            "with strictly increasing weights, each above every contact's Q",
+        }
+        raise QPError(f"QP parameters refused ({rel}): {message}; {fixes[rel]}")
+
+    # ---- sizes
     @property
     def n(self) -> int:
         return int(self.tau_max.size)
@@ -176,27 +338,89 @@ class QPParams:
         return self.n + 6
 
     @property
+    def n_force(self) -> int:
+        """Force variables ``F_bal``: Σ contact dims."""
+        return sum(c.dim for c in self.contacts)
+
+    @property
+    def n_tasks(self) -> int:
+        return len(self.tasks)
+
+    def force_slices(self) -> list[slice]:
+        """Each contact's slice of ``F_bal``."""
+        out, off = [], 0
+        for c in self.contacts:
+            out.append(slice(off, off + c.dim))
+            off += c.dim
+        return out
+
+    @property
     def weight(self) -> float:
         """Body weight m g [N]."""
         return self.mass * GRAVITY
 
-    @classmethod
-    def from_robot(cls, robot, **overrides) -> QPParams:
-        """Parameters of a :class:`hierbal_cli.model.RobotModel` (its TOML's ``[contact]``, ``[qp]``)."""
-        c = robot_model(robot, QPError).config.contact
-        kw = dict(
-            contact=ContactModel(f_min=c.f_min, mu=c.mu, px=tuple(c.px), py=tuple(c.py)),
-            tau_max=robot.tau_max,
-            mass=robot.mass,
-            Q_sole=np.asarray(c.Q, dtype=float),
-            relax_weights=dict(zip(robot.config.relax_order, robot.config.relax_weights)),
+    @property
+    def task_weights(self) -> np.ndarray:
+        """``w_k`` per task in declaration order (n_tasks,); a task without a weight gets the largest."""
+        top = max(self.relax_weights.values())
+        return np.array([self.relax_weights.get(t, top) for t in self.tasks])
+
+    @property
+    def Q(self) -> np.ndarray:
+        """The diagonal of eq. (12)'s ``Q`` over ``F_bal`` (n_force,)."""
+        return np.concatenate([c.Q for c in self.contacts])
+
+    def with_relax_weights(self, weights: Mapping[str, float]) -> QPParams:
+        """The same parameters with other soft-constraint weights."""
+        return QPParams(
+            self.contacts, self.tasks, weights, self.tau_max, self.mass, self.relax_linear
         )
-        kw.update(overrides)
-        return cls(**kw)
+
+    # ---- constructors
+    @classmethod
+    def from_structure(
+        cls, structure: Structure, hierarchy_name: str, tau_max, mass: float, **overrides
+    ) -> QPParams:
+        """Parameters of a model's :class:`~hierbal_cli.base.structure.Structure` under the hierarchy
+        ``hierarchy_name`` (its ``relax_order`` and ``relax_weights``); ``overrides`` replace fields."""
+        instance(
+            structure, Structure, "structure", QPError, "a hierbal_cli.base.structure.Structure"
+        )
+        try:
+            h = structure.hierarchy(hierarchy_name)
+        except KeyError:
+            raise QPError(
+                f"unknown hierarchy {shown(hierarchy_name)}: use one of "
+                f"{', '.join(structure.hierarchy_names)}"
+            ) from None
+        kw: dict = dict(
+            contacts=tuple(QPContact.from_contact(c) for c in structure.contacts),
+            tasks=tuple(t.name for t in structure.tasks),
+            relax_weights=dict(zip(h.relax_order, h.relax_weights)),
+            tau_max=tau_max,
+            mass=mass,
+        )
+        return cls(**(kw | overrides))
+
+    @classmethod
+    def from_robot(cls, robot, hierarchy: str = "int-over-com", **overrides) -> QPParams:
+        """Parameters of a :class:`hierbal_cli.model.RobotModel` (its ``structure``, torque limits and mass)."""
+        robot = robot_model(robot, QPError)
+        st = getattr(robot, "structure", None)
+        if not isinstance(st, Structure):
+            raise QPError(
+                "the robot model has no structure (robot.structure, its contacts, tasks and "
+                "hierarchies): load it with hierbal_cli.model.load_model"
+            )
+        kw = dict(tau_max=robot.tau_max, mass=robot.mass) | overrides
+        return cls.from_structure(st, hierarchy, **kw)
 
 
-def default_F_bal_d(mass: float, g0: float = GRAVITY) -> np.ndarray:
-    """Default desired distribution: the weight shared equally by the soles, no moments. (12,) [N, Nm]."""
-    F = np.zeros(12)
-    F[2] = F[8] = 0.5 * mass * g0
+def default_F_bal_d(params: QPParams) -> np.ndarray:
+    """Default desired distribution (n_force,) [N, Nm]: the weight ``m g`` shared equally by the
+    world-z forces of the surface6d contacts, no moments; the point contacts get zero."""
+    F = np.zeros(params.n_force)
+    soles = [sl for c, sl in zip(params.contacts, params.force_slices()) if c.type == "surface6d"]
+    for sl in soles:
+        F[sl.start + 2] = params.weight / len(soles)
     return F

@@ -9,20 +9,23 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import QPError
-from .params import ACTIVE_REL_TOL, CERT_REL_TOL, S_CLIP_TOL, QPParams
-from .problem import sole_rows
+from .params import ACTIVE_REL_TOL, CERT_REL_TOL, S_CLIP_TOL
+from .staging import StagedProblem
 
 
 @dataclass(frozen=True)
 class ContactMargins:
-    """Distance of each sole's wrench to the contact model, sole frame, positive = inside.
+    """Distance of each contact's force to its contact model, contact frame, positive = inside;
+    one entry per contact in declaration order.
 
-    ``normal`` (2,) ``f̃_z − f_min`` [N]; ``friction`` (2,) ``μ f̃_z − ‖f̃_t‖`` (cone) or
-    ``min(μ f̃_z − |f̃_x|, μ f̃_z − |f̃_y|)`` (pyramid) [N]; ``cop`` (2, 4) [m]
-    ``(p_x − px_min, px_max − p_x, p_y − py_min, py_max − p_y)``, −inf where ``f̃_z ≤ 0``.
+    ``normal`` ``f̃_z − f_min`` [N]; ``f_max`` ``f_max − f̃_z`` [N]; ``friction`` ``μ f̃_z − ‖f̃_t‖``
+    (cone) or ``min(μ f̃_z − |f̃_x|, μ f̃_z − |f̃_y|)`` (pyramid) [N]; ``cop`` (n_contacts, 4) [m]
+    ``(p_x − px_min, px_max − p_x, p_y − py_min, py_max − p_y)``, −inf where ``f̃_z ≤ 0``, +inf for
+    a point contact (no CoP).
     """
 
     normal: np.ndarray
+    f_max: np.ndarray
     friction: np.ndarray
     cop: np.ndarray
 
@@ -32,22 +35,39 @@ class _CertSpec:
     """Constants the certificate needs (shared by every result of one QP instance)."""
 
     tau_max: np.ndarray
-    c_sole: np.ndarray  # (n_lin,) right-hand sides of the linear sole rows
-    n_lin: int
-    cone: bool
-    pyr: slice | None  # pyramid rows among the linear rows; None for the cone
+    c_rows: np.ndarray  # (nc,) right-hand sides of the contact rows (0 on cone rows)
+    lin: np.ndarray  # (nc,) True on the linear contact rows
+    cone_rows: np.ndarray  # (cones, 3) rows (μ f̃_z, f̃_x, f̃_y) of each cone
     scale_E: np.ndarray  # (nv,) scales of u: m g on the base rows, τ_max on the joints
-    scale_c: np.ndarray  # (2 rows,) scales of the contact rows (inf on SOC rows)
+    scale_c: np.ndarray  # (nc,) scales of the contact rows (inf on cone rows)
     mg: float
+    contacts: tuple[tuple[slice, tuple[str, ...], int, bool], ...]  # rows, names, n_lin, cone
+
+
+def certificate_spec(staged: StagedProblem) -> _CertSpec:
+    """The constants a :class:`QPResult` needs to derive its certificate numbers (margins,
+    violations) from its residual vectors."""
+    return _CertSpec(
+        tau_max=staged.params.tau_max,
+        c_rows=staged.c_rows,
+        lin=staged.lin,
+        cone_rows=staged.cone_rows,
+        scale_E=staged.scale_E,
+        scale_c=staged.scale_c,
+        mg=staged.params.weight,
+        contacts=tuple(
+            (sl, r.names, r.n_lin, r.cone) for sl, r in zip(staged.row_slices, staged.rows)
+        ),
+    )
 
 
 @dataclass(slots=True)
 class QPResult:
     """Outcome of one :meth:`WrenchDistributionQP.solve`.
 
-    ``F_bal`` (12,), ``s`` (3,) and ``tau`` (n,) are always finite (and read-only). When ``ok``
-    they are this step's certified solution; otherwise ``fallback`` is True and they are the
-    fallback documented in :meth:`WrenchDistributionQP.solve`.
+    ``F_bal`` (n_force,), ``s`` (n_tasks,) and ``tau`` (n,) are always finite (and read-only).
+    When ``ok`` they are this step's certified solution; otherwise ``fallback`` is True and they
+    are the fallback documented in :meth:`WrenchDistributionQP.solve`.
 
     The certificate describes the solver's answer of *this* step, recomputed by this module from
     the step's data. The pass/fail decision (every residual within :data:`CERT_REL_TOL` of its
@@ -74,12 +94,8 @@ class QPResult:
     relaxed: dict[str, float]  # task → 1 − s_k for every returned s_k < 1 − RELAXED_TOL
     consecutive_failures: int
     message: str = ""
-    _u: np.ndarray | None = field(
-        default=None, repr=False
-    )  # (nv,) u = g − Xi F − W s of the answer
-    _rc: np.ndarray | None = field(
-        default=None, repr=False
-    )  # (2, rows) sole rows C̃ w̃ of the answer
+    _u: np.ndarray | None = field(default=None, repr=False)  # (nv,) u = g − Xi F − W s
+    _rc: np.ndarray | None = field(default=None, repr=False)  # (nc,) contact rows C̃ w̃
     _spec: _CertSpec | None = field(default=None, repr=False)
 
     def _cert(self) -> _CertSpec:
@@ -115,31 +131,45 @@ class QPResult:
 
     @property
     def contact_violation(self) -> float:
-        """Worst violation of eqs. (13)-(15) over both soles, at least 0 [N or Nm]."""
+        """Worst violation of the contact rows (eqs. 13-15, f_max) over every contact, at least 0 [N or Nm]."""
         if self._rc is None:
             return math.inf
         sp, rc = self._cert(), self._rc
-        worst = float((rc[:, : sp.n_lin] - sp.c_sole).max())
-        if sp.cone:
-            worst = max(worst, float((np.hypot(rc[:, -2], rc[:, -1]) - rc[:, -3]).max()))
+        worst = float((rc[sp.lin] - sp.c_rows[sp.lin]).max())
+        if sp.cone_rows.size:
+            k = sp.cone_rows
+            worst = max(worst, float((np.hypot(rc[k[:, 1]], rc[k[:, 2]]) - rc[k[:, 0]]).max()))
         return max(0.0, worst)
 
     @property
     def margins(self) -> ContactMargins | None:
         if self._rc is None:
             return None
-        sp, rc = self._cert(), self._rc
-        lin = sp.c_sole - rc[:, : sp.n_lin]  # (2, n_lin) ≥ 0 inside
-        fz = -rc[:, 0]  # row 0 is −f̃_z
-        if sp.pyr is None:  # the cone
-            fric = rc[:, -3] - np.hypot(rc[:, -2], rc[:, -1])  # μ f̃_z − ‖f̃_t‖
-        else:
-            pr = lin[:, sp.pyr]
-            fric = np.minimum(pr[:, :2].min(axis=1), pr[:, 2:].min(axis=1))
-        with np.errstate(divide="ignore", invalid="ignore"):
-            cop = np.where(fz[:, None] > 0, lin[:, 1:5] / fz[:, None], -np.inf)
-        # rows (x max, x min, y max, y min) → (p_x − px_min, px_max − p_x, p_y − py_min, py_max − p_y)
-        return ContactMargins(normal=lin[:, 0], friction=fric, cop=cop[:, [1, 0, 3, 2]])
+        sp = self._cert()
+        normal, f_max, fric, cop = [], [], [], []
+        for sl, names, n_lin, cone in sp.contacts:
+            rc = self._rc[sl]
+            lin = sp.c_rows[sl][:n_lin] - rc[:n_lin]  # ≥ 0 inside
+            fz = -rc[0]  # row 0 is −f̃_z
+            normal.append(lin[0])
+            f_max.append(lin[names.index("f_max")])
+            if cone:  # μ f̃_z − ‖f̃_t‖
+                fric.append(rc[n_lin] - math.hypot(rc[n_lin + 1], rc[n_lin + 2]))
+            else:
+                pr = [lin[names.index(f"friction_{d}")] for d in ("px", "mx", "py", "my")]
+                fric.append(min(min(pr[:2]), min(pr[2:])))
+            if "cop_x_max" in names:
+                # rows (x max, x min, y max, y min) → (p_x − px_min, px_max − p_x, p_y − py_min, py_max − p_y)
+                rows = [lin[names.index(f"cop_{a}")] for a in ("x_min", "x_max", "y_min", "y_max")]
+                cop.append([r / fz if fz > 0 else -math.inf for r in rows])
+            else:
+                cop.append([math.inf] * 4)
+        return ContactMargins(
+            normal=np.array(normal),
+            f_max=np.array(f_max),
+            friction=np.array(fric),
+            cop=np.array(cop),
+        )
 
     @property
     def tau_active(self) -> tuple[int, ...]:
@@ -165,32 +195,7 @@ def _readonly(a: np.ndarray) -> np.ndarray:
     return a
 
 
-def certificate_spec(params: QPParams, friction: str) -> _CertSpec:
-    """The constants a :class:`QPResult` needs to derive its certificate numbers (margins,
-    violations) from its residual vectors, for one parameter set and friction model."""
-    C, c, is_moment, K = sole_rows(params.contact, friction)
-    nl, ns = C.shape[0], 0 if K is None else 3
-    mg = params.weight
-    cop_len = max(
-        abs(v) for v in (*params.contact.px, *params.contact.py, params.contact.mu_torsion or 0.0)
-    )
-    scale_E = np.concatenate([np.full(6, mg), params.tau_max])
-    scale_c = np.where(is_moment, mg * cop_len, mg)
-    if ns:
-        scale_c = np.concatenate([scale_c, np.full(3, np.inf)])
-    return _CertSpec(
-        params.tau_max,
-        c,
-        nl,
-        bool(ns),
-        slice(nl - 4, nl) if friction == "pyramid" else None,
-        scale_E,
-        np.concatenate([scale_c, scale_c]),
-        mg,
-    )
-
-
-def _describe(u, rc, s_viol, spec) -> str:
+def _describe(u, rc, s_viol, spec: _CertSpec) -> str:
     """Which certificate rows failed, in their units (slow path)."""
     parts = []
     eq = float(np.abs(u[:6]).max())
@@ -207,12 +212,13 @@ def _describe(u, rc, s_viol, spec) -> str:
     return ", ".join(parts) or "no row over tolerance (inconsistent check)"
 
 
-def _contact_scaled(rc, spec) -> float:
+def _contact_scaled(rc, spec: _CertSpec) -> float:
     """Worst contact-row residual divided by its scale (≤ CERT_REL_TOL passes)."""
-    nl = spec.n_lin
-    worst = float(((rc[:, :nl] - spec.c_sole) / spec.scale_c[:nl]).max())
-    if spec.cone:
+    lin = spec.lin
+    worst = float(((rc[lin] - spec.c_rows[lin]) / spec.scale_c[lin]).max())
+    if spec.cone_rows.size:
+        k = spec.cone_rows
         worst = max(
-            worst, float(((np.hypot(rc[:, nl + 1], rc[:, nl + 2]) - rc[:, nl]) / spec.mg).max())
+            worst, float(((np.hypot(rc[k[:, 1]], rc[k[:, 2]]) - rc[k[:, 0]]) / spec.mg).max())
         )
     return worst

@@ -128,7 +128,13 @@ def main() -> int:
         for mode, res in (("cold", cold), ("seq", seq)):
             for key, a in answers(res).items():
                 out[f"{tag}_{mode}_{key}"] = a
-        print(tag, {s: int(np.sum(out[f"{tag}_cold_status"] == s)) for s in set(out[f"{tag}_cold_status"])})
+        print(
+            tag,
+            {
+                s: int(np.sum(out[f"{tag}_cold_status"] == s))
+                for s in set(out[f"{tag}_cold_status"])
+            },
+        )
     for backend in ("clarabel", "daqp"):
         rec = RecoveryQP(params, backend=backend)
         res = [rec.solve(p) for p in problems]

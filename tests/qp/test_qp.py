@@ -29,13 +29,13 @@ import pytest
 from hierbal_cli.errors import QPError
 from hierbal_cli.qp import (
     CERT_REL_TOL,
-    TASKS,
-    ContactModel,
     QPParams,
     WrenchDistributionQP,
     WrenchProblem,
     default_F_bal_d,
 )
+
+TASKS = ("interaction", "com", "posture")  # Talos's tasks, in declaration order
 
 N_STATES = 100
 CONFIGS = [("clarabel", "cone"), ("clarabel", "pyramid"), ("daqp", "pyramid")]
@@ -58,7 +58,7 @@ class Kin:
         }
         self.g = pin.computeGeneralizedGravity(model, data, q).copy()
         self.Xi_bal = np.vstack([self.J["sole_l"], self.J["sole_r"]]).T  # (nv, 12) = J_balᵀ
-        self.R_ws = np.stack([data.oMf[fid["sole_l"]].rotation, data.oMf[fid["sole_r"]].rotation])
+        self.R_c = np.stack([data.oMf[fid["sole_l"]].rotation, data.oMf[fid["sole_r"]].rotation])
 
 
 def perturbed_q(robot, rng, scale=1.0):
@@ -87,7 +87,7 @@ def task_columns(kin, rng, hand=(15.0, 0.3), com=(30.0, 8.0), pose=1.0):
 
 
 def problem_at(kin, W, F_bal_d=None):
-    return WrenchProblem(kin.Xi_bal, W, kin.g, kin.R_ws, F_bal_d)
+    return WrenchProblem(kin.Xi_bal, W, kin.g, kin.R_c, F_bal_d)
 
 
 @pytest.fixture(scope="module")
@@ -123,12 +123,12 @@ def solved(params, states):
 # --------------------------------------------------------------------------- independent checks
 
 
-def sole_wrenches(F, R_ws):
-    """(2, 6) sole-frame wrenches (f̃, m̃) = (R_wsᵀ f, R_wsᵀ m)."""
+def sole_wrenches(F, R_c):
+    """(2, 6) sole-frame wrenches (f̃, m̃) = (R_cᵀ f, R_cᵀ m)."""
     out = np.empty((2, 6))
     for i in range(2):
-        out[i, :3] = R_ws[i].T @ F[6 * i : 6 * i + 3]
-        out[i, 3:] = R_ws[i].T @ F[6 * i + 3 : 6 * i + 6]
+        out[i, :3] = R_c[i].T @ F[6 * i : 6 * i + 3]
+        out[i, 3:] = R_c[i].T @ F[6 * i + 3 : 6 * i + 6]
     return out
 
 
@@ -145,25 +145,26 @@ def check_solution(res, prob, params, friction, label):
     )
     assert np.all(np.abs(tau) <= params.tau_max * (1 + tol)), f"{label}: torque limit (16)"
     assert np.all(s >= 0) and np.all(s <= 1), f"{label}: s outside [0, 1]: {s}"
-    c = params.contact
-    for i, w in enumerate(sole_wrenches(F, prob.R_ws)):
+    for i, w in enumerate(sole_wrenches(F, prob.R_c)):
+        c = params.contacts[i]
         fx, fy, fz, mx, my, _ = w
         side = f"{label}, sole {i}"
         assert fz >= c.f_min - tol * mg, f"{side}: f_z {fz:.3f} < f_min (13)"
+        assert fz <= c.f_max + tol * mg, f"{side}: f_z {fz:.3f} > f_max"
         if friction == "cone":
             assert np.hypot(fx, fy) <= c.mu * fz + tol * mg, f"{side}: friction cone (14)"
         else:
             assert max(abs(fx), abs(fy)) <= c.mu * fz + tol * mg, f"{side}: friction pyramid (14)"
         cop_tol = tol * mg * 0.1
-        assert c.px[0] * fz - cop_tol <= -my <= c.px[1] * fz + cop_tol, f"{side}: CoP x (15)"
-        assert c.py[0] * fz - cop_tol <= mx <= c.py[1] * fz + cop_tol, f"{side}: CoP y (15)"
+        assert c.cop_x[0] * fz - cop_tol <= -my <= c.cop_x[1] * fz + cop_tol, f"{side}: CoP x (15)"
+        assert c.cop_y[0] * fz - cop_tol <= mx <= c.cop_y[1] * fz + cop_tol, f"{side}: CoP y (15)"
 
 
 def kkt_solution(prob, params):
     """Closed form of eq. (12) with only eq. (11): min (x−x_d)ᵀH(x−x_d) s.t. A x = b, x = (F, s)."""
-    H = np.concatenate([params.Q_sole, params.Q_sole, [params.relax_weights[t] for t in TASKS]])
+    H = np.concatenate([params.Q, [params.relax_weights[t] for t in TASKS]])
     A = np.hstack([prob.Xi_bal[:6], prob.W[:6]])
-    x_d = np.concatenate([default_F_bal_d(params.mass), np.ones(3)])
+    x_d = np.concatenate([default_F_bal_d(params), np.ones(3)])
     lam = np.linalg.solve((A / H) @ A.T, prob.g[:6] - A @ x_d)
     x = x_d + (A.T @ lam) / H
     return x[:12], x[12:]
@@ -171,18 +172,18 @@ def kkt_solution(prob, params):
 
 def inequality_slack(F, s, prob, params):
     """Smallest margin of the contact and torque inequalities at (F, s), in N / Nm."""
-    c = params.contact
+    c = params.contacts[0]  # both soles alike
     tau = prob.g[6:] - prob.Xi_bal[6:] @ F - prob.W[6:] @ s
     m = [np.min(params.tau_max - np.abs(tau))]
-    for fx, fy, fz, mx, my, _ in sole_wrenches(F, prob.R_ws):
+    for fx, fy, fz, mx, my, _ in sole_wrenches(F, prob.R_c):
         m += [
             fz - c.f_min,
             c.mu * fz - max(abs(fx), abs(fy)),
             c.mu * fz - np.hypot(fx, fy),
-            -my - c.px[0] * fz,
-            c.px[1] * fz + my,
-            mx - c.py[0] * fz,
-            c.py[1] * fz - mx,
+            -my - c.cop_x[0] * fz,
+            c.cop_x[1] * fz + my,
+            mx - c.cop_y[0] * fz,
+            c.cop_y[1] * fz - mx,
         ]
     return min(m)
 
@@ -203,18 +204,20 @@ def test_every_constraint_holds_at_perturbed_states(backend, friction, params, s
 
 
 def test_reported_certificate_matches_an_independent_evaluation(params, states, solved):
-    c = params.contact
+    c = params.contacts[0]  # both soles alike
     for (backend, friction), results in solved.items():
         for k in (0, 37, 99):
             res, prob = results[k], states[k]
             label = f"{backend}/{friction} state {k}"
             u = prob.g - prob.Xi_bal @ res.F_bal - prob.W @ res.s
             assert res.eq_residual == pytest.approx(np.abs(u[:6]).max(), abs=1e-9), label
-            w = sole_wrenches(res.F_bal, prob.R_ws)
+            w = sole_wrenches(res.F_bal, prob.R_c)
             m = res.margins
             np.testing.assert_allclose(m.normal, w[:, 2] - c.f_min, atol=1e-9, err_msg=label)
+            np.testing.assert_allclose(m.f_max, c.f_max - w[:, 2], atol=1e-9, err_msg=label)
             px, py = -w[:, 4] / w[:, 2], w[:, 3] / w[:, 2]
-            cop = np.stack([px - c.px[0], c.px[1] - px, py - c.py[0], c.py[1] - py], axis=1)
+            cx, cy = c.cop_x, c.cop_y
+            cop = np.stack([px - cx[0], cx[1] - px, py - cy[0], cy[1] - py], axis=1)
             np.testing.assert_allclose(m.cop, cop, atol=1e-12, err_msg=label)
             fric = (
                 c.mu * w[:, 2] - np.hypot(w[:, 0], w[:, 1])
@@ -341,7 +344,7 @@ def test_support_pattern_grows_when_a_new_nonzero_appears(robot, nominal):
     Xi = nominal.Xi_bal.copy()
     Xi[6:12, 0:6] = 0.0  # first problem: as if the left leg did not move the left sole
     qp = WrenchDistributionQP(p, "clarabel")
-    qp.solve(WrenchProblem(Xi, W, nominal.g, nominal.R_ws))
+    qp.solve(WrenchProblem(Xi, W, nominal.g, nominal.R_c))
     assert qp.n_setups == 1
     res = qp.solve(prob)
     assert res.ok and qp.n_setups == 2, (res.status, res.message, qp.n_setups)
@@ -361,13 +364,13 @@ def test_clarabel_reduced_rows_equal_full_rows(params, states):
     (observed ≤ 2e-3 N: the force weights are 1e-3, so F_bal is the loosest part of the optimum)."""
     red = WrenchDistributionQP(params, "clarabel")
     full = WrenchDistributionQP(params, "clarabel")
-    full._impl._passive_rows_implied = lambda rE: False
+    full._impl._passive_rows_implied = lambda: False
     used = []
     for k, prob in enumerate(states[:30]):
         a, b = red.solve(prob), full.solve(prob)
         assert a.ok and b.ok, k
-        used.append(red._impl.active is red._impl.rows_reduced)
-        assert full._impl.active is full._impl.rows_full
+        used.append(red._impl.active is red._impl.sets.get((True, False)))
+        assert full._impl.active is full._impl.sets[(False, False)]
         np.testing.assert_allclose(
             a.F_bal, b.F_bal, rtol=0, atol=1e-5 * params.weight, err_msg=f"state {k}"
         )
@@ -395,7 +398,7 @@ def test_passive_rows_are_dropped_only_when_implied(robot, nominal, margin):
     qp = WrenchDistributionQP(p, "clarabel")
     res = qp.solve(prob)
     assert res.ok, res.message
-    assert (qp._impl.active is qp._impl.rows_reduced) == (margin > 1.0)
+    assert (qp._impl.active is qp._impl.sets.get((True, False))) == (margin > 1.0)
     check_solution(res, prob, p, "cone", f"margin {margin}")
     ref = WrenchDistributionQP(p, "daqp").solve(prob)  # all rows, always
     assert np.abs(res.s - ref.s).max() <= 1e-3, (res.s, ref.s)
@@ -447,7 +450,7 @@ def test_huge_hand_force_is_given_up_in_the_documented_order(backend, robot, par
     res = WrenchDistributionQP(params, backend=backend).solve(prob)
     assert res.ok and not res.fallback, res.message
     check_solution(res, prob, params, "pyramid" if backend == "daqp" else "cone", backend)
-    order = robot.config.relax_order  # posture, interaction, com: lowest weight first
+    order = tuple(params.relax_weights)  # posture, interaction, com: lowest weight first
     gave = [1 - res.s[TASKS.index(t)] for t in order]
     assert gave[0] == pytest.approx(1.0, abs=1e-6), f"{order[0]} must be dropped first: {res.s}"
     assert gave[0] > gave[1] > gave[2], f"relaxed out of order {order}: {dict(zip(order, gave))}"
@@ -526,7 +529,7 @@ def com_outside(robot, nominal):
         60.0, np.array([1.0, 0.0, 0.0]), 0.01 * np.eye(3)
     )
     g = pin.computeGeneralizedGravity(heavy, heavy.createData(), robot.q0).copy()
-    return WrenchProblem(nominal.Xi_bal, np.zeros((robot.nv, 3)), g, nominal.R_ws)
+    return WrenchProblem(nominal.Xi_bal, np.zeros((robot.nv, 3)), g, nominal.R_c)
 
 
 @pytest.mark.parametrize("backend", ["clarabel", "daqp"])
@@ -553,7 +556,7 @@ def test_infeasible_even_without_tasks_falls_back_to_the_last_certified(
 def test_first_step_infeasible_gives_the_safe_default(params, com_outside):
     res = WrenchDistributionQP(params, "daqp").solve(com_outside)
     assert not res.ok and res.fallback
-    np.testing.assert_array_equal(res.F_bal, default_F_bal_d(params.mass))
+    np.testing.assert_array_equal(res.F_bal, default_F_bal_d(params))
     np.testing.assert_array_equal(res.s, np.zeros(3))
     expected = np.clip(
         com_outside.g[6:] - com_outside.Xi_bal[6:] @ res.F_bal, -params.tau_max, params.tau_max
@@ -592,13 +595,13 @@ def test_an_uncertified_answer_is_never_used(backend, params, states, monkeypatc
         ("Xi_bal", np.zeros((34, 11)), r"Xi_bal has shape \(34, 11\), expected \(34, 12\)"),
         ("W", np.zeros((34, 2)), r"W has shape"),
         ("g", np.zeros(33), r"g has shape"),
-        ("R_ws", np.zeros((3, 3)), r"R_ws has shape"),
+        ("R_c", np.zeros((3, 3)), r"R_c has shape"),
         ("F_bal_d", np.zeros(6), r"F_bal_d has shape"),
     ],
 )
 def test_wrong_shapes_are_refused(field, value, match, params, states):
     prob = states[0]
-    kw = dict(Xi_bal=prob.Xi_bal, W=prob.W, g=prob.g, R_ws=prob.R_ws, F_bal_d=None)
+    kw = dict(Xi_bal=prob.Xi_bal, W=prob.W, g=prob.g, R_c=prob.R_c, F_bal_d=None)
     kw[field] = value
     with pytest.raises(QPError, match=match):
         WrenchDistributionQP(params, "daqp").solve(WrenchProblem(**kw))
@@ -608,7 +611,7 @@ def test_wrong_shapes_are_refused(field, value, match, params, states):
 @pytest.mark.parametrize("backend", ["clarabel", "daqp"])
 @pytest.mark.parametrize(
     "field,index",
-    [("Xi_bal", (20, 3)), ("W", (3, 2)), ("g", (7,)), ("R_ws", (1, 2, 0)), ("F_bal_d", (4,))],
+    [("Xi_bal", (20, 3)), ("W", (3, 2)), ("g", (7,)), ("R_c", (1, 2, 0)), ("F_bal_d", (4,))],
 )
 @pytest.mark.parametrize("bad", [np.nan, np.inf])
 def test_non_finite_inputs_are_refused(backend, field, index, bad, params, states):
@@ -617,8 +620,8 @@ def test_non_finite_inputs_are_refused(backend, field, index, bad, params, state
         Xi_bal=prob.Xi_bal.copy(),
         W=prob.W.copy(),
         g=prob.g.copy(),
-        R_ws=prob.R_ws.copy(),
-        F_bal_d=default_F_bal_d(params.mass),
+        R_c=prob.R_c.copy(),
+        F_bal_d=default_F_bal_d(params),
     )
     kw[field][index] = bad
     qp = WrenchDistributionQP(params, backend)
@@ -639,16 +642,10 @@ def test_bad_configuration_is_refused(robot, params):
     for scale in ("fast", None, [100.0], -1.0, "nan"):  # a non-number is refused like a bad one
         with pytest.raises(QPError, match="objective_scale must be 'auto' or > 0"):
             WrenchDistributionQP(params, "clarabel", settings={"objective_scale": scale})
-    with pytest.raises(QPError, match=r"mu must be a finite number in \(0, 10\], got -0.1"):
-        ContactModel(mu=-0.1)
-    with pytest.raises(QPError, match="px"):
-        ContactModel(px=(0.1, -0.1))
-    with pytest.raises(QPError, match="exactly interaction, com, posture"):
-        QPParams.from_robot(robot, relax_weights={"posture": 1.0, "com": 1.0})
+    with pytest.raises(QPError, match="unknown: hands"):
+        QPParams.from_robot(robot, relax_weights={"posture": 1e4, "hands": 1e6})
     with pytest.raises(QPError, match="tau_max"):
         QPParams.from_robot(robot, tau_max=-robot.tau_max)
-    with pytest.raises(QPError, match="Q_sole"):
-        QPParams.from_robot(robot, Q_sole=np.zeros(6))
     with pytest.raises(QPError) as info:
         WrenchDistributionQP(params, "osqp")
     assert "\n" not in str(info.value)
@@ -668,20 +665,18 @@ def test_a_result_without_certificate_constants_says_so(solved):
 
 
 def test_default_distribution_shares_the_weight(params):
-    F = default_F_bal_d(params.mass)
+    F = default_F_bal_d(params)
     assert F[2] == F[8] == pytest.approx(params.mass * 9.81 / 2)
     assert np.count_nonzero(F) == 2
 
 
 def test_optional_yaw_moment_bound(robot, states):
+    base = QPParams.from_robot(robot)
     p = QPParams.from_robot(
-        robot,
-        contact=ContactModel(
-            f_min=50.0, mu=0.4, px=(-0.08, 0.10), py=(-0.05, 0.05), mu_torsion=0.002
-        ),
+        robot, contacts=tuple(dataclasses.replace(c, mu_torsion=0.002) for c in base.contacts)
     )
     for backend in ("clarabel", "daqp"):
         res = WrenchDistributionQP(p, backend).solve(states[3])
         assert res.ok, backend
-        w = sole_wrenches(res.F_bal, states[3].R_ws)
+        w = sole_wrenches(res.F_bal, states[3].R_c)
         assert np.all(np.abs(w[:, 5]) <= 0.002 * w[:, 2] + 1e-6 * p.weight * 0.1), backend

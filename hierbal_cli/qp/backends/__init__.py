@@ -1,13 +1,16 @@
 """The QP backends behind one interface (qpsolvers style): one module per solver.
 
-A backend solves the assembled problem of :class:`~hierbal_cli.qp.WrenchDistributionQP` (its
-staging matrix and right-hand sides, in the scaled variables) and returns a
+A backend solves the staged problem (:class:`~hierbal_cli.qp.staging.StagedProblem`: the
+staging matrix, right-hand sides, bounds and cost, in the scaled variables) and returns a
 :class:`~.base.BackendAnswer`; the certificate, the fallback and the result are the distribution
 QP's, the same for every backend. Adding a backend touches one new module and :data:`BACKEND_CLASSES`.
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
+from ..staging import StagedProblem
 from .base import Backend, BackendAnswer
 from .clarabel_ import ClarabelBackend
 from .daqp_ import DaqpBackend
@@ -28,6 +31,6 @@ __all__ = [
 ]
 
 
-def make_backend(name: str, qp) -> Backend:
-    """The backend ``name`` for the distribution QP ``qp``."""
-    return BACKEND_CLASSES[name](qp)
+def make_backend(name: str, staged: StagedProblem, settings: Mapping[str, object]) -> Backend:
+    """The backend ``name`` on the staged problem ``staged`` with the solver's ``settings``."""
+    return BACKEND_CLASSES[name](staged, settings)

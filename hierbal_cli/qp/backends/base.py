@@ -23,10 +23,14 @@ class BackendAnswer:
 
 
 class Backend(Protocol):
-    """The interface of a backend (see :class:`~hierbal_cli.qp.WrenchDistributionQP`)."""
+    """The interface of a backend: built as ``Backend(staged, settings)`` on the
+    :class:`~hierbal_cli.qp.staging.StagedProblem` it solves (the distribution QP assembles it in
+    place before every :meth:`solve`) and the solver's settings."""
 
     #: all-zero columns of ``W`` in this step (their ``s_k`` is reported as 1), or None
     unused_columns: list[bool] | None
+    #: solver set-ups so far (workspaces, patterns)
+    n_setups: int
 
     def cost_changed(self) -> None:
         """The cost (weights) changed: take it at the next solve."""
@@ -40,6 +44,5 @@ class Backend(Protocol):
     def retry(self, status: str) -> bool:
         """After a failed solve: prepare one more attempt and say whether it is worth it."""
 
-    def solve(self, rE: np.ndarray, h_c: np.ndarray) -> BackendAnswer:
-        """Solve the assembled problem with the right-hand sides ``rE`` (eq. 11 and torques) and
-        ``h_c`` (sole rows)."""
+    def solve(self) -> BackendAnswer:
+        """Solve the staged problem as assembled for this step (``D``, ``h``)."""

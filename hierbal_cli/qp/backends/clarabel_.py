@@ -6,7 +6,8 @@ from __future__ import annotations
 import itertools
 import math
 import time
-from typing import TYPE_CHECKING, Any
+from collections.abc import Mapping
+from typing import Any
 
 import clarabel
 import numpy as np
@@ -14,10 +15,8 @@ import scipy.sparse
 
 from ...arguments import shown
 from ...errors import QPError
+from ..staging import StagedProblem
 from .base import BackendAnswer
-
-if TYPE_CHECKING:
-    from ..distribution import WrenchDistributionQP
 
 # =========================================================================== backend: Clarabel
 
@@ -35,9 +34,10 @@ CLARABEL_STATUS = {
 class ClarabelRows:
     """One row set of the Clarabel problem: its CSC pattern, the gather maps and the solver.
 
-    ``jt``: the joints whose torque rows are in it. Rows, in the order of ``b``: zero cone (6,
-    eq. 11); nonnegative cone: −δ ≤ 0, δ ≤ 1, τ upper (jt), τ lower (jt), the linear sole rows
-    (2 n_lin); then two 3-D second-order cones (friction; cone model only). Every step,
+    ``jt``: the joints whose torque rows are in it; ``f_max``: whether the contacts' f_max rows
+    are. Rows, in the order of ``b``: zero cone (6, eq. 11); nonnegative cone: −δ ≤ 0, δ ≤ 1,
+    τ upper (jt), τ lower (jt), the linear contact rows (contact by contact); then one 3-D
+    second-order cone per contact (friction; cone model only). Every step,
     ``A.data = sign · D[idx]`` and ``b = b0 + b_sign · h[b_idx]`` (``h = (h_E, h_c)``, the
     assembly's right-hand sides).
     """
@@ -53,8 +53,9 @@ class ClarabelRows:
     A: Any  # scipy.sparse.csc_matrix (no type information)
     cones: list[Any]
 
-    def __init__(self, jt: np.ndarray):
+    def __init__(self, jt: np.ndarray, f_max: bool):
         self.jt = jt
+        self.f_max = f_max
         self.solver: Any = None  # clarabel.DefaultSolver (no type information), None before _setup
         self.can_update = False
         self.cost_dirty = False
@@ -64,23 +65,30 @@ class ClarabelBackend:
     """Interior point: ``min ½ x̂ᵀ(cI)x̂ + qᵀx̂  s.t.  A x̂ + z = b, z ∈ K``, a fixed CSC pattern.
 
     Rows (:class:`ClarabelRows`): zero cone (6, eq. 11); nonnegative cone: −δ ≤ 0, δ ≤ 1,
-    τ upper, τ lower, the linear sole rows (2 n_lin); then two 3-D second-order cones (friction;
-    cone model only).
+    τ upper, τ lower, the linear contact rows; then a 3-D second-order cone per contact
+    (friction; cone model only).
 
     The pattern is dense where data change, except the joint rows of ``Xi_bal``: a joint outside
-    a sole's kinematic chain has an exactly zero Jacobian column. That support is read per
-    (joint, sole) 6-block from the first problem. A later nonzero outside it is not looked for
+    a contact's kinematic chain has an exactly zero Jacobian column. That support is read per
+    (joint, contact) block from the first problem. A later nonzero outside it is not looked for
     every step: the certificate is computed from the full data, so such an entry matters only if
     the step fails — then the pattern is checked, the solver set up again with the union (counted
-    in ``WrenchDistributionQP.n_setups``) and the step solved once more.
+    in ``n_setups``) and the step solved once more.
 
-    Passive joints (outside both soles' chains: arms, torso) have torques ``τ_j = rE_j + W_j δ``
-    that depend on ``δ = 1 − s`` only. When none of them can reach its limit anywhere in the box
-    ``0 ≤ δ ≤ 1`` (``|τ_j| ≤ τ_max,j`` at its 8 corners, checked every step), their rows are
-    implied by the bounds on δ and the step is solved without them (a second solver on the
-    reduced rows: Talos 52 instead of 84 rows, 13 iterations either way, ~25 % less solve time);
-    otherwise with all rows. The certificate checks every row either way. Each row set gets its
-    workspace at its first use (``n_setups`` counts patterns, not row-set workspaces).
+    Passive joints (outside every contact's chain: arms, torso) have torques
+    ``τ_j = rE_j + W_j δ`` that depend on ``δ = 1 − s`` only. When none of them can reach its limit
+    anywhere in the box ``0 ≤ δ ≤ 1`` (``|τ_j| ≤ τ_max,j`` at its ``2^n_tasks`` corners, checked
+    every step; not tried beyond 10 tasks), their rows are implied by the bounds on δ and the step
+    is solved without them (a second solver on the reduced rows: Talos 52 instead of 84 rows, 13
+    iterations either way, ~25 % less solve time); otherwise with all rows.
+
+    The f_max rows (the largest normal force of each contact) are left out first: the problem
+    without them is a relaxation, so when its optimum meets every f_max row it is the optimum of
+    the whole problem. Only when it does not is the step solved again with them (a row set of its
+    own). On Talos (f_max 10 kN) they are never needed, and the problem Clarabel sees is the one
+    of the two-sole controller, row for row. The certificate checks every row either way. Each
+    row set gets its workspace at its first use (``n_setups`` counts patterns, not row-set
+    workspaces).
 
     Each step gathers ``A.data`` from the staging matrix and calls ``solver.update`` (passing
     Python lists: Clarabel 0.11 converts a list ~4× faster than a NumPy array). Setting
@@ -102,11 +110,13 @@ class ClarabelBackend:
     """
 
     AUTO_COST, AUTO_MIN, AUTO_MAX = 2000.0, 1e-3, 1e4
+    MAX_BOX_TASKS = 10  # the passive-row test visits 2^n_tasks corners
 
-    def __init__(self, qp: WrenchDistributionQP):
+    def __init__(self, staged: StagedProblem, settings: Mapping[str, object]):
         self.clarabel, self.sparse = clarabel, scipy.sparse
-        self.qp = qp
-        user = dict(qp._settings)
+        self.st = staged
+        self.n_setups = 0
+        user = dict(settings)
         self.rebuild = bool(user.pop("rebuild", False))
         scale = user.pop("objective_scale", "auto")
         self.auto_scale = scale == "auto"
@@ -145,12 +155,13 @@ class ClarabelBackend:
                     f"clarabel.DefaultSettings().{k}"
                 ) from None
         self.settings = st
-        self.support: np.ndarray | None = None  # (n, 2) bool: joint j is in the chain of sole i
-        self.rows_full: ClarabelRows | None = None
-        self.rows_reduced: ClarabelRows | None = None
+        self.support: np.ndarray | None = (
+            None  # (n, n_contacts) bool: joint j is in contact k's chain
+        )
+        self.sets: dict[tuple[bool, bool], ClarabelRows] = {}  # (reduced, f_max) → row set
         self.active: ClarabelRows | None = None
-        self.unused = np.zeros(3, dtype=bool)
-        # this step's all-zero columns of W (list of 3 bools)
+        self.unused = np.zeros(staged.n_tasks, dtype=bool)
+        # this step's all-zero columns of W (list of n_tasks bools)
         self.unused_columns: list[bool] | None = None
         self.cost_changed()
 
@@ -160,15 +171,15 @@ class ClarabelBackend:
         return None if self.active is None else self.active.solver
 
     def cost_changed(self):
-        c = self.objective_scale
+        st, c = self.st, self.objective_scale
+        nx = st.nx
         self.P = self.sparse.csc_matrix(
-            (c * self.qp._P_hat, np.arange(15), np.arange(16)), shape=(15, 15)
+            (c * st.P_hat, np.arange(nx), np.arange(nx + 1)), shape=(nx, nx)
         )
-        self.q = np.zeros(15)
-        self.q[:3] = c * self.qp._q_lin_hat
-        for rows in (self.rows_full, self.rows_reduced):
-            if rows is not None:
-                rows.cost_dirty = rows.solver is not None
+        self.q = np.zeros(nx)
+        self.q[: st.n_tasks] = c * st.q_lin_hat
+        for rows in self.sets.values():
+            rows.cost_dirty = rows.solver is not None
 
     def reset(self):
         pass  # interior point: nothing carried over between steps
@@ -179,91 +190,106 @@ class ClarabelBackend:
     # ------------------------------------------------------------------ patterns
 
     def _grow_support(self):
-        qp = self.qp
-        support = np.any(qp._D[6 : qp.nv, 3:15].reshape(qp.n, 2, 6) != 0, axis=2)
+        st = self.st
+        n, nx = st.n, st.nx
+        rows = st.D[6 : st.nv]
+        support = np.stack([np.any(rows[:, fc] != 0, axis=1) for fc in st.force_cols], axis=1)
         self.support = support if self.support is None else (self.support | support)
-        n = qp.n
         passive = np.flatnonzero(~self.support.any(axis=1))
-        self.rows_full = ClarabelRows(np.arange(n))
-        self.rows_reduced = None
-        if passive.size:
-            self.rows_reduced = ClarabelRows(np.flatnonzero(self.support.any(axis=1)))
+        self.sets = {}
+        self.reducible = bool(passive.size) and st.n_tasks <= self.MAX_BOX_TASKS
+        self.active_joints = np.flatnonzero(self.support.any(axis=1))
         # the box test of the passive rows (_passive_rows_implied): their rows of D and rE, τ_max
         self.p_rows: np.ndarray | slice = 6 + passive
         if passive.size and np.array_equal(passive, np.arange(passive[0], passive[-1] + 1)):
             self.p_rows = slice(6 + passive[0], 7 + passive[-1])  # contiguous (Talos: torso, arms)
-        self.p_tmax = qp.params.tau_max[passive][:, None]
-        # the 8 corners of the box 0 ≤ δ̂ ≤ 1/S_δ, as columns (3, 8)
-        corners = np.array(list(itertools.product((0.0, 1.0), repeat=3))).T
-        self.box_corners = corners * qp._inv_S_d[:, None]
+        self.p_tmax = st.params.tau_max[passive][:, None]
+        # the corners of the box 0 ≤ δ̂ ≤ 1/S_δ, as columns (n_tasks, 2^n_tasks)
+        if self.reducible:
+            corners = np.array(list(itertools.product((0.0, 1.0), repeat=st.n_tasks))).T
+            self.box_corners = corners * st.inv_S_d[:, None]
         out = [
-            (6 + j) * 15 + 3 + 6 * i + k
+            (6 + j) * nx + col
             for j in range(n)
-            for i in range(2)
-            if not self.support[j, i]
-            for k in range(6)
+            for k, fc in enumerate(st.force_cols)
+            if not self.support[j, k]
+            for col in range(fc.start, fc.stop)
         ]
         self.out_idx = np.array(out, dtype=np.intp)  # entries of D that must stay zero
-        qp.n_setups += 1
+        self.n_setups += 1
 
-    def _row_list(self, jt):
+    def _row_set(self, reduced: bool, f_max: bool) -> ClarabelRows:
+        key = (reduced, f_max)
+        rs = self.sets.get(key)
+        if rs is None:
+            jt = self.active_joints if reduced else np.arange(self.st.n)
+            rs = self.sets[key] = ClarabelRows(jt, f_max)
+        return rs
+
+    def _row_list(self, rs: ClarabelRows):
         """Clarabel rows as (staging row of D, sign, column mask, b0, b_sign, h row), in b's order."""
-        qp = self.qp
-        nv, nl, ns, npr = qp.nv, qp.n_lin, qp.n_soc, qp.npr
-        tau_max = qp.params.tau_max
+        st, support = self.st, self.support
+        if support is None:  # _grow_support sets it before any row set exists
+            raise QPError("Clarabel backend: row list asked for before the pattern set-up")
+        nv, nc, nt, nx = st.nv, st.nc, st.n_tasks, st.nx
+        tau_max = st.params.tau_max
 
         def mask(cols):
-            m = np.zeros(15, dtype=bool)
+            m = np.zeros(nx, dtype=bool)
             m[cols] = True
             return m
 
-        rows = [(r, 1.0, mask(slice(0, 15)), 0.0, 1.0, r) for r in range(6)]  # eq. (11): b = rE
+        rows = [(r, 1.0, mask(slice(0, nx)), 0.0, 1.0, r) for r in range(6)]  # eq. (11): b = rE
         # −δ ≤ 0 (b set per step: 1 for an all-zero column of W), δ ≤ 1: the rows are S_δ δ̂, i.e.
         # written in δ (12 → 7 iterations against δ̂ ≤ 1/S_δ)
         rows += [
-            (nv + qp.nc + k, sign, mask(k), b0, 0.0, 0)
+            (nv + nc + k, sign, mask(k), b0, 0.0, 0)
             for sign, b0 in ((-1.0, 0.0), (1.0, 1.0))
-            for k in range(3)
+            for k in range(nt)
         ]
         for sign in (1.0, -1.0):  # τ upper: b = τ_max + rE;  τ lower: b = τ_max − rE
-            for j in jt:
-                m = mask(slice(0, 3))
-                for i in range(2):
-                    m[3 + 6 * i : 9 + 6 * i] = self.support[j, i]
+            for j in rs.jt:
+                m = mask(slice(0, nt))
+                for k, fc in enumerate(st.force_cols):
+                    m[fc] = support[j, k]
                 rows.append((6 + j, sign, m, float(tau_max[j]), sign, 6 + j))
-        Cfm, c = qp._Cfm, qp._spec.c_sole
-        for sign, rng in (
-            (1.0, range(nl)),
-            (-1.0, range(nl, nl + ns)),
-        ):  # linear: b = c − h_c; SOC: b = h_c
-            for i in range(2):
+        for cone in (False, True):  # linear: b = c − h_c; SOC: b = h_c
+            sign = -1.0 if cone else 1.0
+            for cr, sl, fc in zip(st.rows, st.row_slices, st.force_cols):
+                rng = range(cr.n_lin, cr.n_rows) if cone else range(cr.n_lin)
                 for r in rng:
-                    m = np.zeros(15, dtype=bool)
-                    m[3 + 6 * i : 6 + 6 * i] = bool(np.any(Cfm[0, r]))
-                    m[6 + 6 * i : 9 + 6 * i] = bool(np.any(Cfm[1, r]))
-                    b0 = float(c[r]) if r < nl else 0.0
-                    rows.append((nv + i * npr + r, sign, m, b0, -sign, nv + i * npr + r))
+                    if not cone and not rs.f_max and cr.names[r] == "f_max":
+                        continue
+                    m = np.zeros(nx, dtype=bool)
+                    for p in range((fc.stop - fc.start) // 3):
+                        m[fc.start + 3 * p : fc.start + 3 * p + 3] = bool(
+                            np.any(cr.C[r, 3 * p : 3 * p + 3])
+                        )
+                    b0 = 0.0 if cone else float(cr.c[r])
+                    rows.append((nv + sl.start + r, sign, m, b0, -sign, nv + sl.start + r))
         return rows
 
     def _setup(self, rs: ClarabelRows):
-        qp = self.qp
-        rows = self._row_list(rs.jt)
+        st = self.st
+        nx = st.nx
+        rows = self._row_list(rs)
         m = len(rows)
-        pattern = np.array([r[2] for r in rows])  # (m, 15)
+        pattern = np.array([r[2] for r in rows])  # (m, nx)
         cols, rws = np.nonzero(pattern.T)  # column-major order, rows sorted within a column
-        rs.idx = np.array([rows[r][0] * 15 + c for r, c in zip(rws, cols)], dtype=np.intp)
+        rs.idx = np.array([rows[r][0] * nx + c for r, c in zip(rws, cols)], dtype=np.intp)
         rs.sign = np.array([rows[r][1] for r in rws])
-        indptr = np.concatenate([[0], np.cumsum(np.bincount(cols, minlength=15))])
+        indptr = np.concatenate([[0], np.cumsum(np.bincount(cols, minlength=nx))])
         rs.b0 = np.array([r[3] for r in rows])
         rs.b_sign = np.array([r[4] for r in rows])
         rs.b_idx = np.array([r[5] for r in rows], dtype=np.intp)
         rs.b = np.empty(m)
         rs.Adata = np.empty(rs.idx.size)
         self._fill(rs)
-        rs.A = self.sparse.csc_matrix((rs.Adata.copy(), rws, indptr), shape=(m, 15))
-        n_lin_rows = 6 + 2 * rs.jt.size + 2 * qp.n_lin
+        rs.A = self.sparse.csc_matrix((rs.Adata.copy(), rws, indptr), shape=(m, nx))
+        n_cones = st.cone_rows.shape[0]
+        n_lin_rows = m - 6 - 3 * n_cones
         rs.cones = [self.clarabel.ZeroConeT(6), self.clarabel.NonnegativeConeT(n_lin_rows)]
-        rs.cones += [self.clarabel.SecondOrderConeT(3)] * (2 if qp.n_soc else 0)
+        rs.cones += [self.clarabel.SecondOrderConeT(3)] * n_cones
         rs.solver = self.clarabel.DefaultSolver(self.P, self.q, rs.A, rs.b, rs.cones, self.settings)
         rs.can_update = bool(rs.solver.is_data_update_allowed())
         rs.cost_dirty = False
@@ -279,7 +305,7 @@ class ClarabelBackend:
           or report infeasibility): retry at ``c = 1``, which solves every measured case.
         """
         again = False
-        if self.support is not None and np.count_nonzero(self.qp._Dflat.take(self.out_idx)):
+        if self.support is not None and np.count_nonzero(self.st.D_flat.take(self.out_idx)):
             self._grow_support()
             again = True
         if self.auto_scale and self.objective_scale != 1.0:
@@ -289,43 +315,34 @@ class ClarabelBackend:
         return again
 
     def _fill(self, rs: ClarabelRows):
-        """The step's ``A.data`` and ``b`` of the row set (b rows 6..8: −δ ≤ 0, see solve)."""
-        qp = self.qp
-        np.take(qp._Dflat, rs.idx, out=rs.Adata, mode="clip")  # "clip": no buffering of out
+        """The step's ``A.data`` and ``b`` of the row set (b rows 6..6+n_tasks: −δ ≤ 0, see solve)."""
+        st = self.st
+        np.take(st.D_flat, rs.idx, out=rs.Adata, mode="clip")  # "clip": no buffering of out
         rs.Adata *= rs.sign
-        b = np.take(qp._h, rs.b_idx, out=rs.b, mode="clip")
+        b = np.take(st.h, rs.b_idx, out=rs.b, mode="clip")
         b *= rs.b_sign
         b += rs.b0
-        b[6:9] = self.unused
+        b[6 : 6 + st.n_tasks] = self.unused
 
-    def _passive_rows_implied(self, rE) -> bool:
+    def _passive_rows_implied(self) -> bool:
         """No passive joint can reach its torque limit for any 0 ≤ δ ≤ 1 (see the class doc)."""
         # τ_j = rE_j − Wp δ̂ with Wp = −W S_δ (staging): linear in δ̂, so |τ_j| peaks at a corner
-        tau = self.qp._D_W[self.p_rows].dot(self.box_corners)  # (np, 8)
+        rE = self.st.h_E
+        tau = self.st.D_W[self.p_rows].dot(self.box_corners)  # (np, 2^n_tasks)
         np.subtract(rE[self.p_rows, None], tau, out=tau)
         np.abs(tau, out=tau)
         tau -= self.p_tmax
         return np.maximum.reduce(tau, axis=None) <= 0.0  # False on NaN
 
-    def solve(self, rE, h_c):  # noqa: ARG002 (the backends' one signature)
-        qp = self.qp
-        # An all-zero column of W leaves its δ_k decoupled at the bound δ_k ≥ 0 with a zero
-        # multiplier — degenerate, slow for an interior point (9 vs 7 iterations for HRO, which has
-        # no posture column). Relaxing that bound to δ_k ≥ −1 puts the optimum δ_k = 0 inside.
-        np.logical_not(qp._D_W.T.any(axis=1), out=self.unused)
-        self.unused_columns = self.unused.tolist()
+    def _f_max_met(self, x) -> bool:
+        """The answer ``x`` of the problem without the f_max rows meets every one of them."""
+        st = self.st
+        rows = st.nv + st.f_max_rows
+        return bool(np.all(st.D[rows].dot(x) + st.h[rows] <= st.c_rows[st.f_max_rows]))
 
+    def _solve_rows(self, rs: ClarabelRows):
+        """One solve on the row set ``rs``: (solution, set-up time, solve time)."""
         t_setup = 0.0
-        if self.support is None:
-            ts = time.perf_counter()
-            self._grow_support()
-            t_setup = time.perf_counter() - ts
-        rs = self.rows_reduced
-        if rs is None or not self._passive_rows_implied(rE):
-            rs = self.rows_full
-        if rs is None:  # _grow_support sets it
-            raise QPError("Clarabel backend: no row set after the pattern set-up")
-        self.active = rs
         if rs.solver is None or self.rebuild or not rs.can_update:
             ts = time.perf_counter()
             if rs.solver is None:
@@ -336,7 +353,7 @@ class ClarabelBackend:
                 rs.solver = self.clarabel.DefaultSolver(
                     self.P, self.q, rs.A, rs.b, rs.cones, self.settings
                 )
-            t_setup += time.perf_counter() - ts
+            t_setup = time.perf_counter() - ts
         else:
             self._fill(rs)
             if rs.cost_dirty:
@@ -346,12 +363,44 @@ class ClarabelBackend:
                 rs.cost_dirty = False
             else:
                 rs.solver.update(A=rs.Adata.tolist(), b=rs.b.tolist())
+        solver: Any = rs.solver  # set up above
         t1 = time.perf_counter()
-        sol = rs.solver.solve()
-        t_solve = time.perf_counter() - t1
+        sol = solver.solve()
+        return sol, t_setup, time.perf_counter() - t1
+
+    def solve(self):
+        st = self.st
+        # An all-zero column of W leaves its δ_k decoupled at the bound δ_k ≥ 0 with a zero
+        # multiplier — degenerate, slow for an interior point (9 vs 7 iterations for HRO, which has
+        # no posture column). Relaxing that bound to δ_k ≥ −1 puts the optimum δ_k = 0 inside.
+        np.logical_not(st.D_W.T.any(axis=1), out=self.unused)
+        self.unused_columns = self.unused.tolist()
+
+        t_setup = 0.0
+        if self.support is None:
+            ts = time.perf_counter()
+            self._grow_support()
+            t_setup = time.perf_counter() - ts
+        reduced = self.reducible and self._passive_rows_implied()
+        rs = self._row_set(reduced, False)
+        self.active = rs
+        sol, t_s, t_solve = self._solve_rows(rs)
+        t_setup += t_s
+        iterations = sol.iterations
         name = str(sol.status)
         status = CLARABEL_STATUS.get(name, "failed")
         x = np.array(sol.x) if status in ("solved", "almost_solved") else None
+        if x is not None and not self._f_max_met(x):
+            rs = self.active = self._row_set(reduced, True)
+            sol, t_s, t_solve2 = self._solve_rows(rs)
+            t_setup, t_solve, iterations = (
+                t_setup + t_s,
+                t_solve + t_solve2,
+                iterations + sol.iterations,
+            )
+            name = str(sol.status)
+            status = CLARABEL_STATUS.get(name, "failed")
+            x = np.array(sol.x) if status in ("solved", "almost_solved") else None
         if self.auto_scale and x is not None:
             # Next step's cost scale from this step's optimal cost J (the loop moves slowly): aim at
             # c·J ≈ AUTO_COST, change only by factors > 2 (each change is a P update).
@@ -363,7 +412,7 @@ class ClarabelBackend:
         return BackendAnswer(
             x,
             status,
-            sol.iterations,
+            iterations,
             t_setup,
             t_solve,
             "" if status == "solved" else f"Clarabel: {name}",

@@ -4,7 +4,7 @@ from the previous working set (the Python reference of the embedded step)."""
 from __future__ import annotations
 
 import time
-from typing import TYPE_CHECKING
+from collections.abc import Mapping
 
 import daqp
 import numpy as np
@@ -12,10 +12,8 @@ import numpy as np
 from ...arguments import number, shown
 from ...errors import QPError
 from ..params import DAQP_SETTINGS
+from ..staging import StagedProblem
 from .base import BackendAnswer
-
-if TYPE_CHECKING:
-    from ..distribution import WrenchDistributionQP
 
 # =========================================================================== backend: DAQP
 
@@ -48,9 +46,10 @@ class DaqpBackend:
     # An all-zero column of W gives δ_k = 0 exactly here (zero gradient, active set): nothing to fix.
     unused_columns: list[bool] | None = None
 
-    def __init__(self, qp: WrenchDistributionQP):
-        self.daqp, self.qp = daqp, qp
-        self.user = DAQP_SETTINGS | dict(qp._settings)
+    def __init__(self, staged: StagedProblem, settings: Mapping[str, object]):
+        self.daqp, self.st = daqp, staged
+        self.n_setups = 0
+        self.user = DAQP_SETTINGS | dict(settings)
         known = daqp.Model().settings
         unknown = sorted(map(str, set(self.user) - set(known)))
         if unknown:
@@ -67,19 +66,19 @@ class DaqpBackend:
                 open_lo=k.endswith("tol") or k == "iter_limit",
             )
         self.model = None
-        nv, nc = qp.nv, qp.nc
-        m = 3 + nv + nc
+        nv, nc, nt = staged.nv, staged.nc, staged.n_tasks
+        m = nt + nv + nc
         self.bu, self.bl = np.empty(m), np.empty(m)
-        self.bl[:3] = 0.0
-        self.bl[3 + nv :] = -np.inf
+        self.bl[:nt] = 0.0
+        self.bl[nt + nv :] = -np.inf
         self.sense0 = np.zeros(m, dtype=np.int32)
-        self.sense0[3:9] = SENSE_EQ
-        self.f = np.zeros(15)
+        self.sense0[nt : nt + 6] = SENSE_EQ
+        self.f = np.zeros(staged.nx)
         # views written every step
         self.bu_E, self.bl_E, self.bu_c = (
-            self.bu[3 : 3 + nv],
-            self.bl[3 : 3 + nv],
-            self.bu[3 + nv :],
+            self.bu[nt : nt + nv],
+            self.bl[nt : nt + nv],
+            self.bu[nt + nv :],
         )
         self.cost_dirty = False
         self.cost_changed()
@@ -88,9 +87,10 @@ class DaqpBackend:
     def cost_changed(self):
         # In the scaled variables the Hessian is the identity (P_hat = P S² = 1 up to round-off);
         # the embedded step passes DAQP the exact identity, and so does this backend.
-        self.H = np.eye(self.qp._P_hat.size)
-        self.f[:3] = self.qp._q_lin_hat
-        self.bu[:3] = self.qp._inv_S_d
+        st, nt = self.st, self.st.n_tasks
+        self.H = np.eye(st.nx)
+        self.f[:nt] = st.q_lin_hat
+        self.bu[:nt] = st.inv_S_d
         self.cost_dirty = self.model is not None
 
     def reset(self):
@@ -102,12 +102,12 @@ class DaqpBackend:
     def retry(self, status: str) -> bool:  # noqa: ARG002 (the backends' one signature)
         return False
 
-    def solve(self, rE, h_c):
-        qp = self.qp
+    def solve(self):
+        st = self.st
         bu, bl = self.bu, self.bl
-        np.add(rE, qp._tmax_ext, out=self.bu_E)
-        np.subtract(rE, qp._tmax_ext, out=self.bl_E)
-        np.subtract(qp._c_lin2, h_c, out=self.bu_c)
+        np.add(st.h_E, st.tmax_ext, out=self.bu_E)
+        np.subtract(st.h_E, st.tmax_ext, out=self.bl_E)
+        np.subtract(st.c_rows, st.h_c, out=self.bu_c)
         t_setup = 0.0
         model = self.model
         if model is None:
@@ -120,7 +120,7 @@ class DaqpBackend:
                         f"unknown DAQP setting(s) {unknown}: use {', '.join(sorted(model.settings))}"
                     )
                 model.settings = self.user
-            flag, _ = model.setup(self.H, self.f, qp._Dv, bu, bl, self.sense0.copy())
+            flag, _ = model.setup(self.H, self.f, st.Dv, bu, bl, self.sense0.copy())
             if (
                 flag < 0
             ):  # data-dependent (e.g. dependent equality rows): fail this step, retry next
@@ -130,7 +130,7 @@ class DaqpBackend:
             self.model = model
             self.cold = self.cost_dirty = False
             t_setup = time.perf_counter() - ts
-            qp.n_setups += 1
+            self.n_setups += 1
         elif self.cost_dirty or self.cold:
             kw = {}
             if self.cost_dirty:
@@ -139,11 +139,11 @@ class DaqpBackend:
             if self.cold:
                 kw["sense"] = self.sense0.copy()  # forget the working set
                 self.cold = False
-            flag = model.update(A=qp._Dv, bupper=bu, blower=bl, **kw)
+            flag = model.update(A=st.Dv, bupper=bu, blower=bl, **kw)
             if flag < 0:
                 return BackendAnswer(None, "failed", message=f"DAQP update failed ({flag})")
         else:
-            flag = model.update(A=qp._Dv, bupper=bu, blower=bl)  # keeps the working set: hot start
+            flag = model.update(A=st.Dv, bupper=bu, blower=bl)  # keeps the working set: hot start
             if flag < 0:
                 return BackendAnswer(None, "failed", message=f"DAQP update failed ({flag})")
         t1 = time.perf_counter()
