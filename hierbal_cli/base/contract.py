@@ -432,27 +432,43 @@ PARAMS_REFUSALS: tuple[tuple[str, str], ...] = (
 )
 
 
-def relation_problem(st: Structure, p: dict[str, list[float]], mass: float) -> tuple[str, str] | None:
+def relation_problem(
+    st: Structure, p: dict[str, list[float]], mass: float
+) -> tuple[str, str, str] | None:
     """The first :data:`PARAM_RELATIONS` entry the params ``p`` (field → values) break, as
-    ``(relation name, the field or key at fault)``, or None: the Python twin of the library's
-    check (the same order and rules)."""
+    ``(relation name, the params field the library reports, what is wrong)``, or None: the Python
+    twin of the library's check (the same order, rules and field). The field: a sole's
+    ``<c>_cop_x`` / ``_cop_y``; a contact's ``<c>_f_min`` (``f_bounds``); the first contact's
+    ``<c>_f_min`` (``f_min_weight``); ``relax_w`` (``relax_weights``)."""
     for c in st.contacts:
         if c.type == "surface6d":
             for ax in ("cop_x", "cop_y"):
                 lo, hi = p[f"{c.name}_{ax}"]
                 if not lo < hi:
-                    return "cop_interval", f"{c.name}_{ax}"
+                    return "cop_interval", f"{c.name}_{ax}", f"{c.name}'s {ax} = [{lo:g}, {hi:g}]"
     for c in st.contacts:
-        if not p[f"{c.name}_f_min"][0] < p[f"{c.name}_f_max"][0]:
-            return "f_bounds", f"{c.name}_f_min"
-    if sum(p[f"{c.name}_f_min"][0] for c in st.contacts) > mass * CONSTANTS["gravity"]:
-        return "f_min_weight", "f_min"
+        lo, hi = p[f"{c.name}_f_min"][0], p[f"{c.name}_f_max"][0]
+        if not lo < hi:
+            return "f_bounds", f"{c.name}_f_min", f"{c.name}'s f_min = {lo:g} N, f_max = {hi:g} N"
+    total = sum(p[f"{c.name}_f_min"][0] for c in st.contacts)
+    weight = mass * CONSTANTS["gravity"]
+    if not total <= weight:
+        return (
+            "f_min_weight",
+            f"{st.contacts[0].name}_f_min",
+            f"the f_min add up to {total:g} N, the weight is {weight:.6g} N",
+        )
     q_max = max(max(p[f"{c.name}_Q"]) for c in st.contacts)
     w = p["relax_w"]
     for h in st.hierarchies:
         row = [w[h.index * st.n_tasks + st.task_index(t)] for t in h.relax_order]
         if any(not a < b for a, b in zip(row[:-1], row[1:])) or any(not x > q_max for x in row):
-            return "relax_weights", f"hierarchies.{h.name}.relax_weights"
+            shown = ", ".join(f"{t} {x:g}" for t, x in zip(h.relax_order, row))
+            return (
+                "relax_weights",
+                "relax_w",
+                f"{h.name}'s weights along its relax_order: {shown} (the largest Q is {q_max:g})",
+            )
     return None
 
 

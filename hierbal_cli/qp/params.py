@@ -317,7 +317,7 @@ class QPParams:
         why = _contract.relation_problem(st, p, self.mass)
         if why is None:
             return
-        rel, at = why
+        rel, at, detail = why
         message = next(r.message for r in _contract.PARAM_RELATIONS if r.name == rel)
         fixes = {
             "cop_interval": f"give {at} as (min, max) with min < max",
@@ -326,7 +326,7 @@ class QPParams:
             "relax_weights": "order QPParams.relax_weights as the relax order (first given up first) "
             "with strictly increasing weights, each above every contact's Q",
         }
-        raise QPError(f"QP parameters refused ({rel}): {message}; {fixes[rel]}")
+        raise QPError(f"QP parameters refused ({rel}: {detail}): {message}; {fixes[rel]}")
 
     # ---- sizes
     @property

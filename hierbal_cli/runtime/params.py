@@ -73,8 +73,6 @@ def params_refusal(contract, params: np.ndarray) -> ParamsRefusal | None:
     broken = relation_problem(contract.structure, values, contract.mass)
     if broken is None:
         return None
-    reason, field = broken
+    reason, field, detail = broken
     messages = dict(zip(contract.params_refusals, contract.params_refusal_messages))
-    shown = values.get(field)
-    now = f" = [{', '.join(_g(v) for v in shown)}]" if shown is not None else ""
-    return refusal(reason, field, -1, f"parameters {field}{now}: {messages[reason]}: fix them")
+    return refusal(reason, field, -1, f"parameters refused ({detail}): {messages[reason]}: fix them")

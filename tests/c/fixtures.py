@@ -112,12 +112,12 @@ def _bad_inputs(robot, ctrl):
         (q_with(3, 1e160), v0, ref0),
         (q0, np.full(robot.nv, 1e308), ref0),
         (q_with(10, 500.0), v0, ref0),
-        (q0, v0, ref_with("ff_c", 0, 1e9)),
+        (q0, v0, ref_with("com_ff", 0, 1e9)),
         (q_with(None, 0, scale_quat=0.0), v0, ref0),  # zero base quaternion
         (q_with(None, 0, scale_quat=1.1), v0, ref0),  # |quat| = 1.1: refused
         (q_with(None, 0, scale_quat=1 + 5e-4), v0, ref0),  # within the tolerance: normalised
-        (q0, v0, ref_with("hip_quat", 0, 0, scale=0.0)),  # zero reference quaternion
-        (q0, v0, ref_with("hand_quat", 3, 2.0)),  # non-unit reference quaternion
+        (q0, v0, ref_with("com_quat", 0, 0, scale=0.0)),  # zero reference quaternion
+        (q0, v0, ref_with("interaction_quat", 3, 2.0)),  # non-unit reference quaternion
     ]
     for b in bad:
         cases.append((q0, v0, ref0))
@@ -153,7 +153,7 @@ def replay_segments(robot, lib):
             ("hand-load", 0.8),
         ):
             ctrl, rows = _closed_loop(robot, lib, h, exp, dur)
-            yield f"{exp}/{h}", ctrl.hierarchy.core_variant, ctrl.params.copy(), (1e-9, 1e-8), rows
+            yield f"{exp}/{h}", ctrl.hierarchy.index, ctrl.params.copy(), (1e-9, 1e-8), rows
     ctrl, rows = _closed_loop(robot, lib, "int-over-com", "hand-load", 1.0, load=5.0)
     yield "hand-load 5 kg/int-over-com", 0, ctrl.params.copy(), (1e-9, 1e-8), rows
 
@@ -182,7 +182,7 @@ def replay_segments(robot, lib):
         "int-over-com",
         backend="daqp",
         lib=lib,
-        qp_params=replace(p, contact=replace(p.contact, px=(0.06, 0.10))),
+        qp_params=replace(p, contacts=tuple(replace(c, cop_x=(0.06, 0.10)) for c in p.contacts)),
     )
     yield (
         "infeasible contact model (recovered)/int-over-com",
@@ -212,11 +212,11 @@ def replay_segments(robot, lib):
         for q, v, rng in _hostile(robot, 120, seed):
             refs = ctrl.references_at(robot.q0)
             refs.com_pos += rng.normal(scale=0.1, size=3)
-            refs.hand_pos += rng.normal(scale=0.2, size=(2, 3))
+            refs.interaction_pos += rng.normal(scale=0.2, size=(2, 3))
             states.append((q, v, ctrl.pack_references(refs).copy()))
         yield (
             f"hostile/{h}",
-            ctrl.hierarchy.core_variant,
+            ctrl.hierarchy.index,
             ctrl.params.copy(),
             (1e-6, 1e-4),
             _replay_steps(ctrl, states),

@@ -49,9 +49,11 @@ def test_a_tie_goes_to_the_lowest_index_whatever_the_round_off():
 @pytest.mark.parametrize("name", known_models())
 def test_every_shipped_model_gets_its_committed_partition(name):
     robot = load_model(name)
-    piv, free, cond = basis_partition(robot)
     manifest = json.loads((project_root() / "generated" / name / "manifest.json").read_text())
-    assert manifest["basis_partition"]["pivots"] == piv
-    assert manifest["basis_partition"]["free"] == free
-    assert sorted(piv + free) == list(range(robot.nv))
-    assert np.isfinite(cond) and cond < 1e4
+    for h in robot.structure.hierarchies:
+        piv, free, cond = basis_partition(robot, h)
+        assert manifest["basis_partition"][h.name]["pivots"] == piv
+        assert manifest["basis_partition"][h.name]["free"] == free
+        assert sorted(piv + free) == list(range(robot.nv))
+        assert len(piv) == robot.structure.rows_above_posture(h)
+        assert np.isfinite(cond) and cond < 1e4

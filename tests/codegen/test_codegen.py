@@ -3,6 +3,8 @@ foreign libraries and manifests before any call, repair by ``hierbal codegen``."
 
 from __future__ import annotations
 
+import json
+
 import shutil
 
 import pytest
@@ -41,8 +43,9 @@ def test_manifest_carries_the_contract(robot, lib):
     assert m["model_hash"] == robot.content_hash()
     assert m["params_default"] == params_vector(robot)
     assert [s["name"] for s in m["contract"]["statuses"]] == [s for s, _ in contract.STATUSES]
-    assert [v["name"] for v in m["contract"]["variants"]] == [v.name for v in contract.VARIANTS]
-    for lay in contract.layouts(robot.nv):
+    assert [h["name"] for h in m["structure"]["hierarchies"]] == list(robot.structure.hierarchy_names)
+    assert m["structure"] == json.loads(json.dumps(contract.manifest_structure(robot.structure, robot.nv)))
+    for lay in contract.layouts(robot.structure, robot.nv):
         assert m["layouts"][lay.name] == lay.as_dict()
     names = {f["name"] for f in m["functions"]}
     for fn in (
@@ -57,7 +60,9 @@ def test_manifest_carries_the_contract(robot, lib):
     ):
         assert fn in names
     tj = next(f for f in m["functions"] if f["name"] == "talos_task_jacobians")
-    assert [o["shape"] for o in tj["outputs"]] == [[12, 34], [12, 34], [6, 34]]
+    assert [o["shape"] for o in tj["outputs"]] == [[12, 34], [18, 34]]  # J_bal, J_t (hands, CoM frame)
+    pj = next(f for f in m["functions"] if f["name"] == "talos_projectors_int_over_com")
+    assert [o["name"] for o in pj["outputs"]] == ["N2", "N3", "N4"]
 
 
 def test_public_header_declares_the_contract(robot):
@@ -65,8 +70,9 @@ def test_public_header_declares_the_contract(robot):
     text = (project_root() / "generated" / "talos" / "talos_hierbal.h").read_text()
     for i, (name, _) in enumerate(contract.STATUSES):
         assert f"TALOS_HB_STATUS_{name.upper()} = {i}," in text
-    for lay in contract.layouts(robot.nv):
+    for lay in contract.layouts(robot.structure, robot.nv):
         assert f"#define TALOS_HB_{lay.name.upper()}_SIZE {lay.size} " in text
+    assert "#define TALOS_HB_N_CONTACTS 2 " in text and "#define TALOS_HB_MAX_AUG 30 " in text
     assert (
         f'#define TALOS_HB_HASH "{formulation_hash(robot)}"'
         in (project_root() / "generated" / "talos" / "talos_params.h").read_text()
@@ -104,7 +110,7 @@ def test_codegen_repairs_a_corrupt_manifest_without_force(robot, lib, tmp_path):
     for f in (lib.lib_path, lib.lib_path.parent / STAMP):
         shutil.copy2(f, root / "build" / robot.name / f.name)
     good = (root / "generated" / robot.name / "manifest.json").read_bytes()
-    size = contract.step_layout(robot.nv).size
+    size = contract.step_layout(robot.structure, robot.nv).size
     edited = good.replace(f'"size": {size}'.encode(), f'"size": {size - 10}'.encode())
     assert edited != good
     for raw in (b"[]", edited, b"\xff"):

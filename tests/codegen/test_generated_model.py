@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from hierbal_cli.base.contract import FRAME_KEYS
+from hierbal_codegen.model_values import stacked_jacobians
 
 RTOL = 1e-9
 
@@ -48,33 +48,35 @@ def test_armature_in_mass_matrix(robot, lib):
 
 
 def test_frames_jacobians_com(robot, lib, random_states):
+    """The generated frames (in the structure's order), CoM and stacked Jacobians (the contacts'
+    ``J_bal``, the tasks' ``J_t``) against Pinocchio."""
     m, d = robot.model, robot.model.createData()
+    st = robot.structure
     for q, _ in zip(*random_states):
         pin.computeJointJacobians(m, d, q)
         pin.framesForwardKinematics(m, d, q)
         p, R = lib.frames(q)
-        J_bal, J_int, J_c = (np.array(x) for x in lib.task_jacobians(q))
-        J = {}
-        for k, key in enumerate(FRAME_KEYS):
+        J_bal, J_t = (np.array(x) for x in lib.task_jacobians(q))
+        for k, key in enumerate(st.frame_keys):
             oMf = d.oMf[robot.frame_ids[key]]
             assert rel(p[:, k], oMf.translation) < RTOL, f"position of {key}"
             assert rel(R[:, 3 * k : 3 * k + 3], oMf.rotation) < RTOL, f"rotation of {key}"
-            J[key] = pin.getFrameJacobian(m, d, robot.frame_ids[key], pin.LOCAL_WORLD_ALIGNED)
-        assert rel(J_bal, np.vstack([J["sole_l"], J["sole_r"]])) < RTOL
-        assert rel(J_int, np.vstack([J["hand_l"], J["hand_r"]])) < RTOL
+        ref_bal, ref_t = stacked_jacobians(robot, q)
+        assert rel(J_bal, ref_bal) < RTOL
+        for t, sl in st.task_row_slices().items():
+            assert rel(J_t[sl], ref_t[t]) < RTOL, t
         x, Jcom = lib.com(q)
         assert rel(x, pin.centerOfMass(m, d, q)) < RTOL
-        Jcom_ref = pin.jacobianCenterOfMass(m, d, q)
-        assert rel(Jcom, Jcom_ref) < RTOL
-        assert rel(J_c, np.vstack([Jcom_ref, J["hip"][3:6]])) < RTOL
+        assert rel(Jcom, pin.jacobianCenterOfMass(m, d, q)) < RTOL
 
 
 def test_jacobian_finite_difference(robot, lib):
-    """J_int against central differences of the generated frame placements, on the manifold."""
+    """The interaction task's rows of J_t (the left hand first) against central differences of
+    the generated frame placements, on the manifold."""
     rng = np.random.default_rng(7)
     m = robot.model
     q = pin.integrate(m, robot.q0, 0.3 * rng.normal(size=m.nv))
-    J_int = np.array(lib.task_jacobians(q)[1])
+    J_int = np.array(lib.task_jacobians(q)[1])[robot.structure.task_row_slices()["interaction"]]
     eps = 1e-6
     for i in rng.choice(m.nv, 8, replace=False):
         dv = np.zeros(m.nv)

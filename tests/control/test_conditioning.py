@@ -15,9 +15,10 @@ import pytest
 def _exact(lib, robot, q):
     """(rcond₁ of G, squared pivot ratio of its Cholesky factor, rcond₁ of J_h J_hᵀ) at q."""
     M = lib.mass_matrix(q)
-    J_bal, J_int, J_c = lib.task_jacobians(q)
+    J_bal, J_t = lib.task_jacobians(q)
+    J_int = J_t[robot.structure.task_row_slices()["interaction"]]  # HRO's first level
     Minv = np.linalg.inv(M)
-    A = np.vstack([J_bal, J_int, J_c])
+    A = np.vstack([J_bal, J_t])
     G = A @ Minv @ A.T
 
     def rcond(X):
@@ -36,7 +37,7 @@ def _core(robot, lib, hierarchy, q, cond_min=None):
 
     ctrl = Controller(robot, hierarchy=hierarchy, backend="daqp", lib=lib, cond_min=cond_min)
     refs = ctrl.references_at(q)
-    refs.theta_d[:] += 0.1  # a posture error: a posture torque to project
+    refs.posture_theta_d[:] += 0.1  # a posture error: a posture torque to project
     st, out = ctrl.core(q, np.zeros(robot.nv), refs)
     sl = lib.contract.slices("core")
     return st, out[sl["cond"]], out[sl["u_null"]]

@@ -15,7 +15,7 @@ from hierbal_cli.control.reference import ReferenceController
 from hierbal_cli.errors import ControllerError
 from hierbal_cli.sim import RigidContactPlant
 
-HIERARCHIES = ("int-over-com", "com-over-int", "hro")
+HIERARCHIES = ("int-over-com", "com-over-int", "hro")  # Talos's, the paper's three
 
 
 @pytest.fixture(scope="module")
@@ -31,8 +31,9 @@ def base_residual(res, ctrl, q, v):
     """Base rows of u = g − Ξ F, eq. (11), from the step's own outputs."""
     st, out = ctrl.core(q, v, ctrl._last_refs)
     sl = ctrl._sl
-    Xi = out[sl["Xi_bal"]].reshape((ctrl.nv, 12), order="F")
-    W = out[sl["W"]].reshape((ctrl.nv, 3), order="F")
+    st_ = ctrl.structure
+    Xi = out[sl["Xi_bal"]].reshape((ctrl.nv, st_.n_force), order="F")
+    W = out[sl["W"]].reshape((ctrl.nv, st_.n_tasks), order="F")
     u = out[sl["g"]] - Xi @ res.F_bal - W @ res.s
     return np.abs(u[:6]).max()
 
@@ -71,10 +72,10 @@ def test_core_matches_reference(robot, controllers):
             assert st == 0
             c = ref.core(q, v, refs)
             sl = ctrl._sl
-            for key in ("F_int", "F_c", "tau_pose", "u_null", "F_bal_d"):
+            for key in ("F_t", "tau_pose", "u_null", "F_bal_d"):
                 a, b = out[sl[key]], c[key]
                 assert np.abs(a - b).max() <= 1e-9 * max(1.0, np.abs(b).max()), f"{key} ({h})"
-            W = out[sl["W"]].reshape((robot.nv, 3), order="F")
+            W = out[sl["W"]].reshape((robot.nv, robot.structure.n_tasks), order="F")
             assert np.abs(W - c["W"]).max() <= 1e-9 * max(1.0, np.abs(c["W"]).max()), f"W ({h})"
 
 
@@ -84,8 +85,9 @@ def accelerations(robot, ctrl, refs):
     res = ctrl.step(robot.q0, np.zeros(robot.nv), refs)
     assert res.ok, res.message
     ddq = plant.step(res.tau).ddq
-    J_bal, J_int, J_c = (np.array(x) for x in ctrl.lib.task_jacobians(robot.q0))
-    return J_int @ ddq, J_c @ ddq  # at v = 0 the J̇ v terms vanish
+    _, J_t = (np.array(x) for x in ctrl.lib.task_jacobians(robot.q0))
+    rows = robot.structure.task_row_slices()
+    return J_t[rows["interaction"]] @ ddq, J_t[rows["com"]] @ ddq  # at v = 0 the J̇ v terms vanish
 
 
 def test_decoupling(robot, lib):
@@ -100,8 +102,8 @@ def test_decoupling(robot, lib):
 
     def hands_only(ctrl):
         refs = ctrl.references_at(robot.q0)
-        refs.hand_pos[:, 2] += 0.03
-        refs.hand_pos[0, 0] += 0.02
+        refs.interaction_pos[:, 2] += 0.03
+        refs.interaction_pos[0, 0] += 0.02
         return refs
 
     for h, make, moved, still in (
@@ -125,7 +127,7 @@ def test_large_hand_request_is_relaxed(robot, lib):
     for backend in ("clarabel", "daqp"):
         ctrl = Controller(robot, "int-over-com", backend=backend, lib=lib)
         refs = ctrl.references_at(robot.q0)
-        refs.hand_pos[:, 0] += 0.8  # 480 N per hand: far beyond the arms' torques
+        refs.interaction_pos[:, 0] += 0.8  # 480 N per hand: far beyond the arms' torques
         res = ctrl.step(robot.q0, np.zeros(robot.nv), refs)
         assert res.status == "relaxed", res.message
         assert "interaction" in res.relaxed and "com" not in res.relaxed
@@ -145,7 +147,7 @@ def test_cut_torque_limits_relax_in_order(robot, lib):
         robot, "int-over-com", lib=lib, qp_params=QPParams.from_robot(robot, tau_max=tau_max)
     )
     refs = ctrl.references_at(robot.q0)
-    refs.hand_pos[0, 2] += 0.1  # 60 N up at the left hand: ~18 Nm more at the elbow
+    refs.interaction_pos[0, 2] += 0.1  # 60 N up at the left hand: ~18 Nm more at the elbow
     res = ctrl.step(robot.q0, np.zeros(robot.nv), refs)
     assert res.status == "relaxed", res.message
     # interior-point noise on the untouched tasks stays below 1e-3
@@ -225,11 +227,13 @@ def test_bad_inputs(robot, lib, backend):
     assert "expected q" in ctrl.step(robot.q0[:-1], np.zeros(robot.nv), refs).message
     with pytest.raises(ControllerError, match="shape"):
         refs.com_pos = np.zeros(4)
-    from hierbal_cli.model import CartesianGains
-
-    bad = CartesianGains(np.array([1.0, -1.0, 1.0]), np.ones(3), np.ones(3), np.ones(3))
-    with pytest.raises(ControllerError, match=r"K_h\[1\] .* = -1 is outside \(0, 1e\+06\] N/m"):
-        Controller(robot, "hro", lib=lib, hand_gains=bad)
+    bad = {"interaction": {"K": [1.0, -1.0, 1.0]}}
+    with pytest.raises(ControllerError, match=r"interaction_K\[1\] .* = -1 is outside \(0, 1e\+06\] N/m"):
+        Controller(robot, "hro", lib=lib, gains=bad)
+    with pytest.raises(ControllerError, match="gains for unknown task 'hands': the model's tasks are interaction, com, posture"):
+        Controller(robot, "hro", lib=lib, gains={"hands": {"K": 1.0}})
+    with pytest.raises(ControllerError, match="a posture task has K, D"):
+        Controller(robot, "hro", lib=lib, gains={"posture": {"L": 1.0}})
 
 
 def test_references_are_one_buffer(robot, lib):
@@ -252,10 +256,11 @@ def test_references_copy_and_controllers_do_not_share_outputs(robot, lib):
     r2 = copy.deepcopy(refs)
     r2.com_pos[2] += 0.05
     res = a.step(robot.q0, np.zeros(robot.nv), r2)
-    assert res.e_c[2] == pytest.approx(-0.05), "a deep copy must drive the core with its own buffer"
+    e_com = res.e_t[robot.structure.task_row_slices()["com"]]
+    assert e_com[2] == pytest.approx(-0.05), "a deep copy must drive the core with its own buffer"
     r3 = pickle.loads(pickle.dumps(r2))
     assert all(
-        np.array_equal(getattr(r3, k), getattr(r2, k)) for k in ("hand_pos", "com_pos", "theta_d")
+        np.array_equal(getattr(r3, k), getattr(r2, k)) for k in ("interaction_pos", "com_pos", "posture_theta_d")
     )
     assert r3.F_bal_d is None
     q = robot.q0.copy()
@@ -274,7 +279,7 @@ def test_references_copy_and_controllers_do_not_share_outputs(robot, lib):
 def test_zero_quaternion_is_bad_input(robot, lib):
     ctrl = Controller(robot, "com-over-int", lib=lib)
     refs = ctrl.references_at(robot.q0)
-    refs.hip_quat = np.zeros(4)
+    refs.com_quat = np.zeros(4)
     assert ctrl.step(robot.q0, np.zeros(robot.nv), refs).status == "bad_input"
 
 
@@ -282,32 +287,27 @@ def test_task_wrenches_are_gradients_of_their_potentials(robot, lib):
     """F^K of each level equals ∂V/∂x: Jᵀ F^K against central differences of V on the manifold,
     with anisotropic gains and large orientation errors (2 rad) to catch frame and sign errors.
     Tolerance 1e-6 relative: truncation O(eps²) and round-off O(1e-16/eps) at eps = 1e-6."""
-    from types import SimpleNamespace
-
     from hierbal_cli.control.rotations import axis_angle_to_rot, quat_to_rot, rot_to_quat
 
     ctrl = Controller(robot, "int-over-com", lib=lib)
-    hg = SimpleNamespace(
-        K=np.array([600.0, 300.0, 100.0]), D=np.ones(3), L=np.array([10.0, 4.0, 1.0]), B=np.ones(3)
+    ctrl.set_gains(
+        {
+            "interaction": {"K": [600.0, 300.0, 100.0], "D": 1.0, "L": [10.0, 4.0, 1.0], "B": 1.0},
+            "com": {"K": [1000.0, 500.0, 200.0], "D": 1.0, "L": [300.0, 100.0, 30.0], "B": 1.0},
+            "posture": {"K": 10.0, "D": 1.0},
+        }
     )
-    cg = SimpleNamespace(
-        K=np.array([1000.0, 500.0, 200.0]),
-        D=np.ones(3),
-        L=np.array([300.0, 100.0, 30.0]),
-        B=np.ones(3),
-    )
-    ctrl.set_gains(hg, cg, 10.0, 1.0)
     with pytest.raises(
-        ControllerError, match="K_pose"
+        ControllerError, match="posture.K"
     ):  # text is not a number, though NumPy would read it
-        ctrl.set_gains(hg, cg, "10", 1.0)
+        ctrl.set_gains({"posture": {"K": "10"}})
     rng = np.random.default_rng(0)
     q = pin.integrate(robot.model, robot.q0, 0.2 * rng.normal(size=robot.nv))
     refs = ctrl.references_at(robot.q0)
     axis = np.array([0.3, 0.5, 0.8]) / np.linalg.norm([0.3, 0.5, 0.8])
-    refs.hip_quat = rot_to_quat(axis_angle_to_rot(axis, 2.2) @ quat_to_rot(refs.hip_quat))
-    refs.hand_quat[1] = rot_to_quat(
-        axis_angle_to_rot([1, 0, 0], 2.0) @ quat_to_rot(refs.hand_quat[1])
+    refs.com_quat = rot_to_quat(axis_angle_to_rot(axis, 2.2) @ quat_to_rot(refs.com_quat))
+    refs.interaction_quat[1] = rot_to_quat(
+        axis_angle_to_rot([1, 0, 0], 2.0) @ quat_to_rot(refs.interaction_quat[1])
     )
     ref = ctrl.pack_references(refs).copy()
     sl = ctrl._sl
@@ -319,11 +319,13 @@ def test_task_wrenches_are_gradients_of_their_potentials(robot, lib):
         return out.copy()
 
     o = core(q)
-    J_bal, J_int, J_c = (np.array(x) for x in lib.task_jacobians(q))
+    _, J_t = (np.array(x) for x in lib.task_jacobians(q))
+    rows = robot.structure.task_row_slices()
+    F_t = o[sl["F_t"]]
     grad = np.column_stack(
         [
-            J_int.T @ o[sl["F_int"]],
-            J_c.T @ o[sl["F_c"]],
+            J_t[rows["interaction"]].T @ F_t[rows["interaction"]],
+            J_t[rows["com"]].T @ F_t[rows["com"]],
             np.concatenate([np.zeros(6), o[sl["tau_pose"]]]),
         ]
     )
@@ -341,16 +343,25 @@ def test_task_wrenches_are_gradients_of_their_potentials(robot, lib):
         assert err < 1e-6, f"{name}: dV/dq differs from J^T F^K by {err:.2e}"
 
 
-def test_unreachable_target_gives_bounded_wrench(robot, lib):
+@pytest.mark.parametrize("backend", ["embedded", "daqp"])
+def test_unreachable_target_gives_bounded_wrench_and_is_flagged(robot, lib, backend):
     """Beyond e_max the translational spring saturates: the wrench keeps its direction and is
-    bounded by K e_max (TOML [gains.hands].e_max), the potential stays consistent (C¹)."""
-    ctrl = Controller(robot, "int-over-com", lib=lib)
-    hg = robot.config.hand_gains
+    bounded by K e_max (the task's e_max in the TOML), the potential stays consistent (C¹), and
+    the step flags the task (``sat``): an unreachable reference is not a silent ``ok``."""
+    ctrl = Controller(robot, "int-over-com", lib=lib, backend=backend)
+    hg = robot.structure.task("interaction")
     refs = ctrl.references_at(robot.q0)
-    refs.hand_pos[0] += np.array([2.0, 0.0, 0.0])  # 2 m away
     res = ctrl.step(robot.q0, np.zeros(robot.nv), refs)
-    f = res.F_int[0:3]
-    assert np.linalg.norm(f) == pytest.approx(hg.K[0] * hg.e_max, rel=1e-9)
+    assert not res.sat.any()
+    refs.interaction_pos[0] += np.array([2.0, 0.0, 0.0])  # 2 m away
+    res = ctrl.step(robot.q0, np.zeros(robot.nv), refs)
+    f = res.F_t[0:3]
+    assert np.linalg.norm(f) == pytest.approx(hg.gains["K"][0] * hg.e_max, rel=1e-9)
     assert f[0] < 0 and abs(f[1]) < 1e-9 and abs(f[2]) < 1e-9
+    assert res.sat.tolist() == [1.0, 0.0, 0.0]
     ref = ReferenceController(robot, "int-over-com")
-    assert np.allclose(ref.core(robot.q0, np.zeros(robot.nv), refs)["F_int"], res.F_int, atol=1e-9)
+    assert np.allclose(ref.core(robot.q0, np.zeros(robot.nv), refs)["F_t"], res.F_t, atol=1e-9)
+    refs = ctrl.references_at(robot.q0)
+    refs.com_pos[2] += 2.0  # the CoM 2 m up
+    res = ctrl.step(robot.q0, np.zeros(robot.nv), refs)
+    assert res.sat.tolist() == [0.0, 1.0, 0.0]

@@ -18,7 +18,6 @@ import pytest
 from hierbal_cli.control import Controller
 from hierbal_cli.errors import ControllerError
 
-HIERARCHIES = ("int-over-com", "com-over-int", "hro")
 
 
 def _fixtures():
@@ -43,7 +42,7 @@ def test_embedded_step_equals_the_python_daqp_path(robot, lib, segments):
     mg = robot.mass * 9.81
     seen = set()
     for name, variant, params, (tol, tol_active), rows in segments:
-        h = HIERARCHIES[variant]
+        h = robot.structure.hierarchies[variant].name
         emb = Controller(robot, h, backend="embedded", lib=lib)
         emb._ctx.set_params(params)
         tau_max = params[emb._param_off["tau_max"][0] :][: robot.n]
@@ -95,14 +94,14 @@ def test_refused_inputs(robot, lib, backend):
         "base quaternion q[3:7] is not unit": (q_with(3, 1e160), v0, None),
         "velocity v is out of range": (q0, np.full(robot.nv, 1e308), None),
         "base quaternion q[3:7] is zero": (q_with(quat=0.0), v0, None),
-        "reference quaternion (hand_quat or hip_quat) is zero": (q0, v0, ("hip_quat", np.zeros(4))),
-        "reference quaternion (hand_quat or hip_quat) is not unit": (
+        "reference quaternion (a task's _quat field) is zero": (q0, v0, ("com_quat", np.zeros(4))),
+        "reference quaternion (a task's _quat field) is not unit": (
             q0,
             v0,
-            ("hip_quat", 1.1 * refs.hip_quat),
+            ("com_quat", 1.1 * refs.com_quat),
         ),
         "NaN/Inf in the references": (q0, v0, ("com_pos", np.array([0.0, np.nan, 0.0]))),
-        "a reference is out of range": (q0, v0, ("ff_c", np.full(6, 1e9))),
+        "a reference is out of range": (q0, v0, ("com_ff", np.full(6, 1e9))),
     }
     for words, (q, v, edit) in cases.items():
         r_refs = refs.copy()

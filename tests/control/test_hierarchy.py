@@ -13,26 +13,24 @@ import pinocchio as pin
 import pytest
 import scipy.linalg as sla
 
+from hierbal_codegen.model_values import stacked_jacobians
+
 TOL = 1e-9
-VARIANTS = ("int_over_com", "com_over_int")
+VARIANTS = ("int-over-com", "com-over-int")
 
 
 def levels(robot, q, variant):
+    """M and the row blocks of the hierarchy ``variant`` at ``q`` (Pinocchio): the contacts, each
+    level's task rows (inside a level in declaration order), the posture ``[0 I]``."""
     m, d = robot.model, robot.model.createData()
-    pin.computeJointJacobians(m, d, q)
-    pin.framesForwardKinematics(m, d, q)
-    J = {
-        k: pin.getFrameJacobian(m, d, robot.frame_ids[k], pin.LOCAL_WORLD_ALIGNED)
-        for k in robot.frame_ids
-    }
-    J_bal = np.vstack([J["sole_l"], J["sole_r"]])
-    J_int = np.vstack([J["hand_l"], J["hand_r"]])
-    J_c = np.vstack([pin.jacobianCenterOfMass(m, d, q), J["hip"][3:6]])
+    st = robot.structure
+    h = st.hierarchy(variant)
+    J_bal, J_t = stacked_jacobians(robot, q)
     J_pose = np.hstack([np.zeros((robot.nv - 6, 6)), np.eye(robot.nv - 6)])
     M = pin.crba(m, d, q)
     M = np.triu(M) + np.triu(M, 1).T
-    Ls = [J_bal, J_int, J_c, J_pose] if variant == "int_over_com" else [J_bal, J_c, J_int, J_pose]
-    return M, Ls
+    Ls = [J_bal] + [np.vstack([J_t[t] for t in sorted(lvl, key=st.task_index)]) for lvl in h.levels[:-1]]
+    return M, Ls + [J_pose]
 
 
 def stance_samples(robot, n=12, seed=3):
@@ -49,7 +47,7 @@ def test_projectors(robot, lib, variant):
         M, Ls = levels(robot, q, variant)
         Mi = np.linalg.inv(M)
         H = {k: np.array(v) for k, v in lib.hierarchy(q, variant).items()}
-        for i, key in ((2, "N2"), (3, "N3"), (4, "N4")):
+        for i, key in ((i, f"N{i}") for i in range(2, len(Ls) + 1)):
             N = H[key]
             assert np.abs(N @ N - N).max() < TOL, f"{key} not idempotent ({variant})"
             for j in range(i - 1):
@@ -66,14 +64,16 @@ def test_bases_jbar_lambda(robot, lib, variant):
         M, Ls = levels(robot, q, variant)
         Mi = np.linalg.inv(M)
         H = {k: np.array(v) for k, v in lib.hierarchy(q, variant).items()}
-        sizes = [L.shape[0] for L in Ls[:3]] + [nv - 30]
+        r = len(Ls)
+        n_aug = sum(L.shape[0] for L in Ls[:-1])
+        sizes = [L.shape[0] for L in Ls[:-1]] + [nv - n_aug]
         starts = np.cumsum([0] + sizes)
         Z = H["Z"]
         # Z_1, eq. (22)
         Z1 = np.linalg.solve(Ls[0] @ Mi @ Ls[0].T, Ls[0] @ Mi)
-        assert np.abs(Z[:12] - Z1).max() < TOL
+        assert np.abs(Z[: sizes[0]] - Z1).max() < TOL
         # Z_i for 1 < i < r with an SVD basis Y of null(J_{i-1}^aug) (paper's form) == basis free
-        for i in (1, 2):
+        for i in range(1, r - 1):
             A = np.vstack(Ls[:i])
             Y = sla.null_space(A).T
             Zi_paper = Ls[i] @ Y.T @ np.linalg.solve(Y @ M @ Y.T, Y)
@@ -81,10 +81,10 @@ def test_bases_jbar_lambda(robot, lib, variant):
             scale = max(1.0, np.abs(Zi_paper).max())
             assert np.abs(Zi - Zi_paper).max() / scale < TOL, f"Z_{i + 1} != J M^-1 N ({variant})"
         # Z_r spans null(J_aug) with full row rank
-        Zr = Z[30:]
-        A = np.vstack(Ls[:3])
+        Zr = Z[n_aug:]
+        A = np.vstack(Ls[:-1])
         assert np.abs(A @ Zr.T).max() < TOL
-        assert np.linalg.matrix_rank(Zr) == nv - 30
+        assert np.linalg.matrix_rank(Zr) == nv - n_aug
         # Jbar invertible, Λ block diagonal (eq. 8)
         Jb, Lam = H["Jbar"], H["Lambda"]
         assert np.linalg.cond(Jb) < 1e8
@@ -97,7 +97,7 @@ def test_bases_jbar_lambda(robot, lib, variant):
         T = np.linalg.solve(Jb.T, np.vstack(Ls).T)
         col_sizes = [L.shape[0] for L in Ls]
         cstarts = np.cumsum([0] + col_sizes)
-        for bi in range(4):
+        for bi in range(r):
             for bj in range(bi):
                 blk = T[starts[bi] : starts[bi + 1], cstarts[bj] : cstarts[bj + 1]]
                 assert np.abs(blk).max() / np.abs(T).max() < TOL, (
@@ -110,7 +110,7 @@ def test_hro_has_no_projectors(lib, robot):
 
     with pytest.raises(ControllerError):
         lib.hierarchy(robot.q0, "hro")
-    with pytest.raises(ControllerError, match="unknown hierarchy"):
+    with pytest.raises(ControllerError, match="unknown hierarchy 'bottom-up': this model declares int-over-com, com-over-int, hro"):
         lib.hierarchy(robot.q0, "bottom-up")
 
 

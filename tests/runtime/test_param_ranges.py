@@ -4,8 +4,9 @@ values, for the same reason and the same field.
 
 The table of values: each end of every field's range, a little inside and a little outside, NaN
 and both infinities, in the first, the last and a seeded random entry of the field, then seeded
-random vectors with several entries replaced and the cross-checks of a whole vector (CoP
-min < max, f_min against the weight per sole, distinct soft-constraint weights above Q_sole)."""
+random vectors with several entries replaced and the relations of a whole vector (a sole's CoP
+min < max, f_min below f_max, the f_min adding up to at most the weight, each hierarchy's
+soft-constraint weights increasing along its relax order and above every Q)."""
 
 from __future__ import annotations
 
@@ -17,7 +18,7 @@ import numpy as np
 import pytest
 import tomllib
 
-from hierbal_cli.base.contract import PARAM_RANGES, f_min_max
+from hierbal_cli.base.contract import CONSTANTS, PARAM_RANGES, params_fields
 from hierbal_cli.control import Controller
 from hierbal_cli.errors import ConfigError, ControllerError
 from hierbal_cli.model import SCHEMA, models_dir, parse_config
@@ -76,9 +77,11 @@ def test_the_contract_ranges_are_the_manifest_s(lib):
     """Python reads the ranges from the manifest: the contract's, field for field in the layout's
     order."""
     off = lib.contract.offsets["params"]
+    robot = lib.robot
     assert list(lib.contract.param_ranges) == sorted(off, key=lambda f: off[f][0])
-    assert lib.contract.param_ranges == PARAM_RANGES
-    assert lib.contract.f_min_max == f_min_max(lib.manifest["mass"])
+    assert lib.contract.param_ranges == {
+        f.name: PARAM_RANGES[f.kind] for f in params_fields(robot.structure, robot.n)
+    }
     assert _python(lib, lib.params_default) == lib.check_params(lib.params_default) == (0, None)
 
 
@@ -96,14 +99,7 @@ def test_c_and_python_refuse_the_same_single_values(lib):
                 field,
                 x,
             )
-    assert {
-        "none",
-        "nonfinite",
-        "range",
-        "cop_interval",
-        "f_min_weight",
-        "relax_weights",
-    } <= seen, seen
+    assert {"none", "nonfinite", "range", "cop_interval", "f_bounds", "relax_weights"} <= seen, seen
 
 
 def test_c_and_python_agree_on_random_vectors_and_the_cross_checks(lib):
@@ -121,18 +117,20 @@ def test_c_and_python_agree_on_random_vectors_and_the_cross_checks(lib):
         vectors.append(p)
     d = lib.params_default
     o = {k: v[0] for k, v in off.items()}
-    fmax = lib.contract.f_min_max
+    fmax = lib.robot.mass * CONSTANTS["gravity"] - d[o["sole_r_f_min"]]  # the largest sole_l f_min
+    nt = lib.robot.structure.n_tasks
     for edit in (
-        {o["px"]: d[o["px"] + 1], o["px"] + 1: d[o["px"]]},
-        {o["py"] + 1: d[o["py"]]},
-        {o["f_min"]: fmax},
-        {o["f_min"]: fmax * (1 + 1e-12)},
-        {o["f_min"]: np.nextafter(fmax, np.inf)},
-        {o["relax_w"] + 1: d[o["relax_w"]]},
-        {o["relax_w"] + 2: 1.0},
-        {o["relax_w"] + 2: 1.0 + 1e-12},
-        {o["Q_sole"] + 3: 1e4},
-        {o["Q_sole"] + 3: 1e4 - 1e-6},
+        {o["sole_l_cop_x"]: d[o["sole_l_cop_x"] + 1], o["sole_l_cop_x"] + 1: d[o["sole_l_cop_x"]]},
+        {o["sole_r_cop_y"] + 1: d[o["sole_r_cop_y"]]},
+        {o["sole_l_f_min"]: fmax},
+        {o["sole_l_f_min"]: fmax * (1 + 1e-12)},
+        {o["sole_l_f_min"]: np.nextafter(fmax, np.inf)},
+        {o["sole_r_f_max"]: d[o["sole_r_f_min"]]},
+        {o["relax_w"] + 1: d[o["relax_w"]]},  # int-over-com: com's weight tied with the interaction's
+        {o["relax_w"] + nt + 2: 1.0},  # com-over-int: the posture's weight at the largest Q
+        {o["relax_w"] + 2 * nt + 2: 1.0 + 1e-12},
+        {o["sole_l_Q"] + 3: 1e4},
+        {o["sole_l_Q"] + 3: 1e4 - 1e-6},
     ):
         p = d.copy()
         for k, x in edit.items():
@@ -179,64 +177,61 @@ def test_the_step_and_the_core_refuse_what_the_checks_refuse(lib):
 def test_set_gains_raises_naming_the_value_and_its_range(robot, lib):
     ctrl = Controller(robot, "int-over-com", lib=lib)
     before = ctrl.params.copy()
-    cfg = robot.config
-    hands = cfg.hand_gains
-    for gains, K_pose, field in (
-        (replace(hands, K=np.array([-1.0, 600, 600])), 10.0, "K_h"),
-        (replace(hands, B=np.array([np.nan, 3, 3])), 10.0, "B_h"),
-        (replace(hands, e_max=11.0), 10.0, "e_max"),
-        (hands, 2e6, "K_pose"),
-        (hands, 0.0, "K_pose"),
+    ranges = lib.contract.param_ranges
+    for gains, field in (
+        ({"interaction": {"K": [-1.0, 600, 600]}}, "interaction_K"),
+        ({"interaction": {"B": [np.nan, 3, 3]}}, "interaction_B"),
+        ({"interaction": {"e_max": 11.0}}, "interaction_e_max"),
+        ({"posture": {"K": 2e6}}, "posture_K"),
+        ({"posture": {"K": 0.0}}, "posture_K"),
+        ({"com": {"L": 1e7}}, "com_L"),
     ):
         with pytest.raises(ControllerError) as exc:
-            ctrl.set_gains(gains, cfg.com_gains, K_pose, cfg.D_pose)
+            ctrl.set_gains(gains)
         msg = str(exc.value)
-        assert f"{field}[" in msg and PARAM_RANGES[field].text in msg and "\n" not in msg, msg
+        assert f"{field}[" in msg and ranges[field].text in msg and "\n" not in msg, msg
         np.testing.assert_array_equal(ctrl.params, before)
     with pytest.raises(ControllerError, match="cond_min"):
         Controller(robot, "int-over-com", lib=lib, cond_min=1.5)
-    ctrl.set_gains(
-        replace(hands, K=np.array([1e6, 1e6, 1e6])), cfg.com_gains, 1e6, cfg.D_pose
-    )  # the closed end
+    ctrl.set_gains({"interaction": {"K": 1e6}, "posture": {"K": 1e6}})  # the closed end
 
 
-#: params field -> (TOML section, key, entry of its list (None: one value for all), the params
-#: entry it gives (None: all)). relax_order is (posture, interaction, com) and relax_w is in TASKS
-#: order (interaction, com, posture): the TOML's third weight is the params' second.
-_TOML = {
-    "K_h": ("gains.hands", "K", None, None),
-    "D_h": ("gains.hands", "D", None, None),
-    "L_h": ("gains.hands", "L", None, None),
-    "B_h": ("gains.hands", "B", None, None),
-    "K_c": ("gains.com", "K", None, None),
-    "D_c": ("gains.com", "D", None, None),
-    "L_c": ("gains.com", "L", None, None),
-    "B_c": ("gains.com", "B", None, None),
-    "K_pose": ("gains.posture", "K", None, None),
-    "D_pose": ("gains.posture", "D", None, None),
-    "e_max": ("gains.hands", "e_max", None, 0),
-    "Q_sole": ("contact", "Q", None, None),
-    "f_min": ("contact", "f_min", None, None),
-    "mu": ("contact", "mu", None, None),
-    "px": ("contact", "px", 0, 0),
-    "py": ("contact", "py", 1, 1),
-    "relax_w": ("qp", "relax_weights", 2, 1),
-}
+def _toml_targets(robot) -> list[tuple[str, tuple, int | None, int | None]]:
+    """Every params field that comes from the TOML: (field, where it is in the parsed document,
+    the entry of its list there (None: one value for all), the params entry it gives (None:
+    all)). A hierarchy's weights are in its relax order, the params' row by task: the TOML's third
+    int-over-com weight (com) is the params' com entry of row 0."""
+    st = robot.structure
+    out = []
+    for f in params_fields(st, robot.n):
+        parts = f.toml.split(".")
+        if parts[0] == "tasks":
+            out.append((f.name, ("tasks", st.task_index(parts[1]), parts[2]), None, None))
+        elif parts[0] == "contacts":
+            i = [c.name for c in st.contacts].index(parts[1])
+            entry = {"cop_x": 0, "cop_y": 1}.get(parts[2])
+            out.append((f.name, ("contacts", i, parts[2]), entry, entry))
+        elif parts[0] == "hierarchies":
+            out.append((f.name, ("hierarchies", "int-over-com", "relax_weights"), 2, st.task_index("com")))
+    return out
 
 
 def test_the_toml_schema_refuses_the_same_values(lib):
     """The schema of the model TOML (the walk of a parsed document) refuses a value exactly when
-    the parameter checks refuse it for its range (for px, py: or for min < max)."""
+    the parameter checks refuse it for its range (for a CoP interval: or for min < max)."""
     reasons = lib.contract.params_refusals
     off = lib.contract.offsets["params"]
-    assert set(_TOML) == {f for f, r in PARAM_RANGES.items() if r.toml}
-    for field, (section, key, entry, p_entry) in _TOML.items():
-        assert f"{section}.{key}" in PARAM_RANGES[field].toml
-        for x in _values(PARAM_RANGES[field]):
+    targets = _toml_targets(lib.robot)
+    assert {t[0] for t in targets} == {
+        f.name for f in params_fields(lib.robot.structure, lib.robot.n) if f.toml
+    }
+    for field, where, entry, p_entry in targets:
+        for x in _values(lib.contract.param_ranges[field]):
             doc = tomllib.loads(TALOS_TEXT)
             table = doc
-            for part in section.split("."):
+            for part in where[:-1]:
                 table = table[part]
+            key = where[-1]
             if entry is None:
                 table[key] = x
             else:
@@ -249,17 +244,16 @@ def test_the_toml_schema_refuses_the_same_values(lib):
             else:
                 p[o + p_entry] = x
             code, _ = lib.check_params(p)
+            cop = field.endswith(("_cop_x", "_cop_y"))
             refused = reasons[code] in (
-                ("nonfinite", "range", "cop_interval")
-                if field in ("px", "py")
-                else ("nonfinite", "range")
+                ("nonfinite", "range", "cop_interval") if cop else ("nonfinite", "range")
             )
             try:
                 walk(doc, SCHEMA, Path("talos.toml"))
                 toml_refused = False
             except ConfigError as exc:
                 toml_refused = True
-                assert f"[{section}] {key}" in str(exc), str(exc)
+                assert f"] {key}" in str(exc), str(exc)
             assert toml_refused == refused, (
                 f"{field} = {x}: TOML {toml_refused}, params {reasons[code]}"
             )
@@ -268,7 +262,7 @@ def test_the_toml_schema_refuses_the_same_values(lib):
 @pytest.mark.parametrize(
     "line,new",
     [
-        ("mu = 0.4 ", "mu = nan "),
+        ("mu = 0.4\n", "mu = nan\n"),
         ("f_min = 50.0 ", "f_min = inf "),
         ("K = 10.0 ", "K = -inf "),
         ("e_max = 0.15 ", "e_max = 10.000001 "),
@@ -283,22 +277,24 @@ def test_the_toml_loader_refuses_nan_inf_and_out_of_range_text(tmp_path, line, n
 
 
 def test_the_toml_loader_and_the_checks_agree_on_the_cross_checks(robot, lib, tmp_path):
-    """f_min against the weight per sole (the loader's feasibility check), and soft-constraint
-    weights that are tied or below Q (the loader's relax check)."""
+    """The f_min against the weight (the loader's feasibility check), and soft-constraint weights
+    that are tied or below Q (the schema's hierarchy check)."""
     off = lib.contract.offsets["params"]
-    fmax = lib.contract.f_min_max
+    fmax = robot.mass * CONSTANTS["gravity"] - robot.structure.contacts[1].f_min
     cfg = robot.config
     for f_min, refused in ((fmax, False), (np.nextafter(fmax, np.inf), True), (fmax * 1.01, True)):
         p = lib.params_default.copy()
-        p[off["f_min"][0]] = f_min
+        p[off["sole_l_f_min"][0]] = f_min
         assert (
             (lib.check_params(p)[0] != 0)
             == refused
             == (params_refusal(lib.contract, p) is not None)
         )
-        cfg2 = replace(cfg, contact=replace(cfg.contact, f_min=float(f_min)))
+        st = cfg.structure
+        contacts = (replace(st.contacts[0], f_min=float(f_min)), *st.contacts[1:])
+        cfg2 = replace(cfg, structure=replace(st, contacts=contacts))
         if refused:
-            with pytest.raises(ConfigError, match="cannot be met"):
+            with pytest.raises(ConfigError, match="f_min adds up to"):
                 check_feasible(robot.model, robot.q0, robot.frame_ids, cfg2)
         else:
             check_feasible(robot.model, robot.q0, robot.frame_ids, cfg2)
@@ -308,7 +304,7 @@ def test_the_toml_loader_and_the_checks_agree_on_the_cross_checks(robot, lib, tm
         ([0.5, 1e6, 1e8], [1e6, 1e8, 0.5]),
     ):
         p = lib.params_default.copy()
-        p[o : o + 3] = params_w  # TASKS order: interaction, com, posture
+        p[o : o + 3] = params_w  # row 0 (int-over-com) by task: interaction, com, posture
         assert lib.check_params(p) == (
             lib.contract.params_refusals.index("relax_weights"),
             "relax_w",
@@ -318,6 +314,7 @@ def test_the_toml_loader_and_the_checks_agree_on_the_cross_checks(robot, lib, tm
             TALOS_TEXT.replace(
                 "relax_weights = [1e4, 1e6, 1e8]",
                 f"relax_weights = [{', '.join(repr(w) for w in toml_w)}]",
+                1,
             )
         )
         with pytest.raises(ConfigError, match="relax_weights"):
@@ -352,9 +349,10 @@ def test_a_context_of_another_model_is_refused(lib):
 
 def _random_accepted(lib, rng) -> np.ndarray:
     """The default params vector with one to four fields drawn across their whole range
-    (log-uniform over the decades of a positive range), made to pass the cross-checks."""
+    (log-uniform over the decades of a positive range), made to pass the relations."""
     p = lib.params_default.copy()
     off = lib.contract.offsets["params"]
+    st = lib.robot.structure
     fields = list(lib.contract.param_ranges)
     drawn = set(rng.choice(fields, size=int(rng.integers(1, 5)), replace=False).tolist())
     for field, r in lib.contract.param_ranges.items():
@@ -367,18 +365,25 @@ def _random_accepted(lib, rng) -> np.ndarray:
         else:
             x = rng.uniform(r.lo, r.hi, n)
         p[o : o + n] = np.clip(x, np.nextafter(r.lo, np.inf) if r.lo_open else r.lo, r.hi)
-    for field in ("px", "py"):
-        o, _ = off[field]
-        p[o : o + 2] = np.sort(p[o : o + 2])
-        if p[o] == p[o + 1]:  # pragma: no cover - a draw of probability zero
-            p[o + 1] = np.nextafter(p[o], np.inf)
-    if "f_min" in drawn:
-        p[off["f_min"][0]] = rng.uniform(0.0, lib.contract.f_min_max)
-    oq, nq = off["Q_sole"]
-    o, n = off["relax_w"]
-    q_max = p[oq : oq + nq].max()
-    if "relax_w" in drawn or "Q_sole" in drawn:
-        p[o : o + n] = q_max * 10 ** rng.uniform(0.1, np.log10(1e12 / q_max), n)
+    weight = lib.robot.mass * CONSTANTS["gravity"]
+    for c in st.contacts:
+        for ax in ("cop_x", "cop_y"):
+            if f"{c.name}_{ax}" in off:
+                o, _ = off[f"{c.name}_{ax}"]
+                p[o : o + 2] = np.sort(p[o : o + 2])
+                if p[o] == p[o + 1]:  # pragma: no cover - a draw of probability zero
+                    p[o + 1] = np.nextafter(p[o], np.inf)
+        of, ox = off[f"{c.name}_f_min"][0], off[f"{c.name}_f_max"][0]
+        if f"{c.name}_f_min" in drawn or f"{c.name}_f_max" in drawn:
+            p[ox] = max(p[ox], 1.0)
+            p[of] = rng.uniform(0.0, min(p[ox], weight / st.n_contacts)) * (1 - 1e-9)
+    q_max = max(p[off[f"{c.name}_Q"][0] : sum(off[f"{c.name}_Q"])].max() for c in st.contacts)
+    o, _ = off["relax_w"]
+    if "relax_w" in drawn or any(f"{c.name}_Q" in drawn for c in st.contacts):
+        for h in st.hierarchies:
+            w = np.sort(q_max * 10 ** rng.uniform(0.1, np.log10(1e12 / q_max), len(h.relax_order)))
+            for t, x in zip(h.relax_order, w):
+                p[o + h.index * st.n_tasks + st.task_index(t)] = x
     return p
 
 
@@ -390,10 +395,11 @@ def test_accepted_parameters_never_give_a_nan(lib):
     q0, nv = lib.robot.q0, lib.robot.nv
     ws = lib.workspace()
     statuses = set()
+    names = lib.robot.structure.hierarchy_names
     for k in range(80):
         p = _random_accepted(lib, rng)
         assert lib.check_params(p) == (0, None) and params_refusal(lib.contract, p) is None
-        ctx = lib.step_context(("int-over-com", "com-over-int", "hro")[k % 3], p)
+        ctx = lib.step_context(names[k % len(names)], p)
         ref = lib.references_at(q0)
         for _ in range(3):
             q = q0.copy()
@@ -402,6 +408,6 @@ def test_accepted_parameters_never_give_a_nan(lib):
             st = ctx.step_raw(q, v, ref.ctypes.data)
             statuses.add(lib.contract.statuses[st])
             assert np.isfinite(ctx.out).all(), (k, lib.contract.statuses[st])
-            code, bad = ws.core_raw(q, v, ref.ctypes.data, p.ctypes.data, k % 3)
+            code, bad = ws.core_raw(q, v, ref.ctypes.data, p.ctypes.data, k % len(names))
             assert bad == 0 and np.isfinite(ws.out).all(), (k, code)
     assert len(statuses) >= 3, statuses
