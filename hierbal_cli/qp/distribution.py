@@ -45,6 +45,9 @@ Formulation choices (each measured on Talos with the QP alone):
 - The torque rows of the joints outside every contact's chain (arms, torso) depend on ``s`` only;
   while no ``s ∈ [0, 1]^n_tasks`` can take them to their limits, Clarabel solves without them (52 instead
   of 84 rows on Talos, see :class:`~hierbal_cli.qp.backends.clarabel_.ClarabelBackend`). The certificate always checks every row.
+- Each contact's f_max row (its largest normal force) is a row of ``D`` and of DAQP's problem;
+  Clarabel solves without them first and again with them only when its answer breaks one (the
+  problem without them is a relaxation, so an answer that meets them is the optimum).
 - The certificate is one product of ``D`` with the answer and one max over the stacked residuals
   (:meth:`WrenchDistributionQP._solve_assembled`); the detailed numbers are derived when read.
 

@@ -303,17 +303,9 @@ class QPParams:
             tuple(Task(t, "posture") for t in self.tasks),
             (Hierarchy("qp", 0, (), True, tuple(self.relax_weights), (), ""),),
         )
-        p: dict[str, list[float]] = {
+        p = self.params_values() | {
             "relax_w": [self.relax_weights.get(t, np.inf) for t in self.tasks]
         }
-        for c in self.contacts:
-            p |= {
-                f"{c.name}_Q": c.Q.tolist(),
-                f"{c.name}_f_min": [c.f_min],
-                f"{c.name}_f_max": [c.f_max],
-                f"{c.name}_cop_x": list(c.cop_x),
-                f"{c.name}_cop_y": list(c.cop_y),
-            }
         why = _contract.relation_problem(st, p, self.mass)
         if why is None:
             return
@@ -327,6 +319,23 @@ class QPParams:
             "with strictly increasing weights, each above every contact's Q",
         }
         raise QPError(f"QP parameters refused ({rel}): {message}; {fixes[rel]}")
+
+    def params_values(self) -> dict[str, list[float]]:
+        """These values as the contract's params fields (``params_fields``): per contact
+        ``<c>_Q``, ``<c>_f_min``, ``<c>_f_max``, ``<c>_mu`` (and a sole's ``<c>_cop_x``,
+        ``<c>_cop_y``), then ``tau_max`` and ``relax_linear``. (``relax_w`` spans every hierarchy;
+        these parameters hold one hierarchy's weights.)"""
+        out: dict[str, list[float]] = {}
+        for c in self.contacts:
+            out |= {
+                f"{c.name}_Q": c.Q.tolist(),
+                f"{c.name}_f_min": [c.f_min],
+                f"{c.name}_f_max": [c.f_max],
+                f"{c.name}_mu": [c.mu],
+            }
+            if c.type == "surface6d":
+                out |= {f"{c.name}_cop_x": list(c.cop_x), f"{c.name}_cop_y": list(c.cop_y)}
+        return out | {"tau_max": self.tau_max.tolist(), "relax_linear": [self.relax_linear]}
 
     # ---- sizes
     @property

@@ -1,8 +1,17 @@
 """The generic QP reproduces, for Talos's structure, what the two-sole QP answered before the
-structure became data (``fixtures/qp_two_soles.npz``, recorded by ``record_qp_fixture.py``).
+structure became data (``fixtures/qp_two_soles.npz``, recorded by ``record_qp_fixture.py``: 300
+seeded problems, each solved by a fresh QP and all in sequence by one, on every backend, and by
+the recovery QP).
 
-Tolerances, per quantity, relative to their natural scales (m g for F_bal, τ_max,j for τ, 1 for s):
-see :data:`TOL`.
+Tolerance, per quantity relative to its natural scale (``F_bal`` / m g, ``s``, ``τ`` / τ_max,j):
+1e-12 for every backend and the recovery QP (:data:`TOL`). Measured: every ``F_bal``, ``s``,
+``τ`` and status bitwise equal. The generic rows differ from the two-sole ones only by the f_max
+row appended to each contact's linear rows: DAQP never activates it (10 kN) and gives the same
+iterates; Clarabel and the Clarabel recovery leave it out until an answer breaks it, so they see
+the old problem row for row. ``Xi_bal`` is passed as the recorder's reference controller gave it,
+``J_balᵀ`` in Fortran order: from a C-ordered copy, the fallback torque
+``g[6:] − Xi_bal[6:] F_bal^d`` of a first infeasible step goes through another BLAS kernel and
+differs by an ulp (≤ 1e-13 Nm).
 """
 
 from __future__ import annotations
@@ -44,7 +53,7 @@ def problems(rec):
     for k in range(rec["Xi_bal"].shape[0]):
         F_d = rec["F_bal_d"][k]
         yield WrenchProblem(
-            rec["Xi_bal"][k],
+            np.asfortranarray(rec["Xi_bal"][k]),  # J_balᵀ, as recorded (see the module doc)
             rec["W"][k],
             rec["g"][k],
             rec["R_ws"][k],

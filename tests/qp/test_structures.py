@@ -403,3 +403,16 @@ def test_from_structure_takes_the_hierarchy_weights_in_relax_order():
     assert p.tasks == ("interaction", "com", "posture")
     np.testing.assert_array_equal(p.task_weights, [1e6, 1e8, 1e4])
     assert p.n_force == 12 and p.n_tasks == 3
+
+
+def test_params_values_are_the_contract_fields():
+    """The per-contact values carry the contract's params field names (``params_fields``)."""
+    from hierbal_cli.base.contract import params_fields
+
+    st = Structure((*SOLES, point("hand_r", "gripper_right_base_link")), TASKS, hierarchies())
+    p = QPParams.from_structure(st, "hro", np.full(12, 100.0), 90.0)
+    values = p.params_values()
+    fields = {f.name: f.size for f in params_fields(st, 12)}
+    for name, v in values.items():
+        assert fields[name] == len(v), name
+    assert values["hand_r_f_max"] == [250.0] and "hand_r_cop_x" not in values
