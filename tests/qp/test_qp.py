@@ -680,3 +680,21 @@ def test_optional_yaw_moment_bound(robot, states):
         assert res.ok, backend
         w = sole_wrenches(res.F_bal, states[3].R_c)
         assert np.all(np.abs(w[:, 5]) <= 0.002 * w[:, 2] + 1e-6 * p.weight * 0.1), backend
+
+
+def test_new_weights_move_the_passive_row_box(params, states):
+    """The passive-row test checks the box 0 ≤ δ ≤ 1 in the scaled variables δ̂ = δ / S_δ, which
+    the weights set: after set_relax_weights it is the new weights' box."""
+    qp = WrenchDistributionQP(params, "clarabel")
+    assert qp.solve(states[0]).ok
+    weights = {"posture": 1e3, "interaction": 1e5, "com": 1e7}
+    qp.set_relax_weights(weights)
+    w = np.array([weights[t] for t in TASKS])
+    corners = np.array(list(itertools.product((0.0, 1.0), repeat=3))).T
+    np.testing.assert_allclose(
+        qp._impl.box_corners, corners * np.sqrt(2.0 * w)[:, None], rtol=1e-15
+    )
+    res = qp.solve(states[1])
+    ref = WrenchDistributionQP(params.with_relax_weights(weights), "clarabel").solve(states[1])
+    assert res.ok and ref.ok
+    np.testing.assert_allclose(res.F_bal, ref.F_bal, rtol=0, atol=1e-5 * params.weight)

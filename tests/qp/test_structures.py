@@ -416,3 +416,43 @@ def test_params_values_are_the_contract_fields():
     for name, v in values.items():
         assert fields[name] == len(v), name
     assert values["hand_r_f_max"] == [250.0] and "hand_r_cop_x" not in values
+
+
+@pytest.mark.parametrize(("backend", "friction"), CONFIGS)
+def test_new_weights_give_the_answer_of_a_qp_built_with_them(backend, friction):
+    """set_relax_weights restages the cost (the scaling of δ and everything derived from it,
+    Clarabel's passive-row box included): the next answer is the one of a QP built with them."""
+    body = four_contacts(seed=2)
+    params = body.params("all")
+    W = shared_columns(body, (0.0, 900.0, 0.0, 0.0, 0.0, 0.0), np.full(5, 0.2))
+    W[6:] = 0.5 * np.random.default_rng(8).normal(size=(body.n, 5))
+    prob = body.problem(com=(0.05, 0.0, 0.9), W=W)
+    order = ("com", "reach", "interaction", "gaze", "posture")  # reversed
+    weights = dict(zip(order, WEIGHTS))
+    qp = WrenchDistributionQP(params, backend, friction)
+    assert qp.solve(prob).ok
+    qp.set_relax_weights(weights)
+    a = qp.solve(prob)
+    b = WrenchDistributionQP(params.with_relax_weights(weights), backend, friction).solve(prob)
+    check(a, prob, qp.params, friction, label=f"{backend}/{friction}")
+    assert np.abs(a.F_bal - b.F_bal).max() <= 1e-5 * params.weight
+    assert np.abs(a.s - b.s).max() <= 1e-5
+    assert a.s[params.tasks.index("com")] == pytest.approx(0.0, abs=1e-6), a.s
+
+
+def test_a_backend_solves_a_staged_problem_alone():
+    """The backends see only the staged problem (qpsolvers style): built, assembled and solved
+    without a WrenchDistributionQP, they give its answer."""
+    from hierbal_cli.qp.backends import make_backend
+    from hierbal_cli.qp.staging import StagedProblem
+
+    body = hand_on_table((0.0, 0.0, 1.0))
+    params = body.params()
+    prob = body.problem(com=(0.16, 0.0, 0.9))
+    for backend, friction in CONFIGS:
+        st = StagedProblem(params, friction)
+        st.assemble(prob)
+        x = make_backend(backend, st, {}).solve().x
+        F = (x + st.x_ref)[st.n_tasks :] * st.S_y
+        ref = WrenchDistributionQP(params, backend, friction).solve(prob)
+        np.testing.assert_array_equal(F, ref.F_bal, err_msg=f"{backend}/{friction}")

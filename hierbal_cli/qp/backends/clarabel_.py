@@ -180,6 +180,8 @@ class ClarabelBackend:
         self.q[: st.n_tasks] = c * st.q_lin_hat
         for rows in self.sets.values():
             rows.cost_dirty = rows.solver is not None
+        if getattr(self, "reducible", False):  # the weights moved the box of δ̂
+            self._box_corners()
 
     def reset(self):
         pass  # interior point: nothing carried over between steps
@@ -204,10 +206,11 @@ class ClarabelBackend:
         if passive.size and np.array_equal(passive, np.arange(passive[0], passive[-1] + 1)):
             self.p_rows = slice(6 + passive[0], 7 + passive[-1])  # contiguous (Talos: torso, arms)
         self.p_tmax = st.params.tau_max[passive][:, None]
-        # the corners of the box 0 ≤ δ̂ ≤ 1/S_δ, as columns (n_tasks, 2^n_tasks)
+        # the corners of the box 0 ≤ δ ≤ 1, as columns (n_tasks, 2^n_tasks); in δ̂ they scale
+        # with the cost (_box_corners)
         if self.reducible:
-            corners = np.array(list(itertools.product((0.0, 1.0), repeat=st.n_tasks))).T
-            self.box_corners = corners * st.inv_S_d[:, None]
+            self.corners = np.array(list(itertools.product((0.0, 1.0), repeat=st.n_tasks))).T
+            self._box_corners()
         out = [
             (6 + j) * nx + col
             for j in range(n)
@@ -217,6 +220,10 @@ class ClarabelBackend:
         ]
         self.out_idx = np.array(out, dtype=np.intp)  # entries of D that must stay zero
         self.n_setups += 1
+
+    def _box_corners(self):
+        """The corners of the box in the scaled variables, ``0 ≤ δ̂ ≤ 1/S_δ`` (set with the cost)."""
+        self.box_corners = self.corners * self.st.inv_S_d[:, None]
 
     def _row_set(self, reduced: bool, f_max: bool) -> ClarabelRows:
         key = (reduced, f_max)
