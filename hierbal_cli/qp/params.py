@@ -5,6 +5,7 @@ limits, and the numerical constants of its certificate (from the contract,
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
@@ -384,6 +385,16 @@ class QPParams:
         return QPParams(
             self.contacts, self.tasks, weights, self.tau_max, self.mass, self.relax_linear
         )
+
+    def with_contact(self, name: str, **changes) -> QPParams:
+        """The same parameters with the contact ``name``'s fields changed (checked again)."""
+        names = [c.name for c in self.contacts]
+        if name not in names:
+            raise QPError(f"unknown contact {shown(name)}: use one of {', '.join(names)}")
+        contacts = tuple(
+            dataclasses.replace(c, **changes) if c.name == name else c for c in self.contacts
+        )
+        return dataclasses.replace(self, contacts=contacts)
 
     # ---- constructors
     @classmethod

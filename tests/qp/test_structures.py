@@ -260,9 +260,7 @@ def test_a_small_f_max_on_one_sole_moves_the_load_to_the_other(backend, friction
     free = WrenchDistributionQP(body.params(), backend, friction).solve(prob)
     mg = body.mass * 9.81
     assert free.ok and free.F_bal[2] > 0.55 * mg, free.F_bal[[2, 8]]
-    small = dataclasses.replace(st.contacts[0], f_max=0.45 * mg)
-    body2 = Body(Structure((small, st.contacts[1]), st.tasks, st.hierarchies), SOLE_AT)
-    params = body2.params()
+    params = body.params().with_contact("sole_l", f_max=0.45 * mg)
     qp = WrenchDistributionQP(params, backend, friction)
     res = qp.solve(prob)
     F, _ = check(res, prob, params, friction, label=f"{backend}/{friction}")
@@ -456,3 +454,14 @@ def test_a_backend_solves_a_staged_problem_alone():
         F = (x + st.x_ref)[st.n_tasks :] * st.S_y
         ref = WrenchDistributionQP(params, backend, friction).solve(prob)
         np.testing.assert_array_equal(F, ref.F_bal, err_msg=f"{backend}/{friction}")
+
+
+def test_with_contact_changes_one_contact_and_checks_it_again():
+    p = talos_params()
+    q = p.with_contact("sole_r", cop_x=(-0.05, 0.05), f_max=900.0)
+    assert q.contacts[0] == p.contacts[0]
+    assert q.contacts[1].cop_x == (-0.05, 0.05) and q.contacts[1].f_max == 900.0
+    with pytest.raises(QPError, match=r"\(cop_interval\).*sole_r_cop_x"):
+        p.with_contact("sole_r", cop_x=(0.05, -0.05))
+    with pytest.raises(QPError, match="unknown contact 'hand': use one of sole_l, sole_r"):
+        p.with_contact("hand", f_max=1.0)
