@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -68,14 +68,13 @@ def _ranged(value, kind: str, what: str) -> float:
     )
 
 
-def _ranged_vector(value, shape: tuple[int, ...], kind: str, what: str) -> np.ndarray:
-    """``value`` as a read-only float array of ``shape`` whose entries are in the range of ``kind``."""
-    a = array(value, shape, what, QPError).astype(float, copy=True)
+def _ranged_vector(value, size: int, kind: str, what: str) -> tuple[float, ...]:
+    """``value`` as ``size`` floats, each in the range of ``kind``."""
+    a = array(value, (size,), what, QPError)
     r = _PARAM_RANGES[kind]
-    if not all(r.contains(float(x)) for x in a.reshape(-1)):
+    if not all(r.contains(float(x)) for x in a):
         raise QPError(f"{what} must have every entry in {r.text}, got {shown(a.tolist())}")
-    a.setflags(write=False)
-    return a
+    return tuple(float(x) for x in a)
 
 
 @dataclass(frozen=True)
@@ -92,17 +91,19 @@ class QPContact:
       ``|m̃_z| ≤ mu_torsion · f̃_z``, a simple bound on the yaw moment;
     - ``R_surface`` (3, 3) (point3d): the constant world-from-surface rotation
       ``surface_frame(normal)``, the rotation the caller passes as the contact's ``R_c``.
+
+    Values are stored as tuples (a contact compares and hashes by value).
     """
 
     name: str
     type: str
-    Q: np.ndarray
+    Q: tuple[float, ...]
     f_min: float
     f_max: float
     mu: float
     cop_x: tuple[float, float] = (0.0, 0.0)
     cop_y: tuple[float, float] = (0.0, 0.0)
-    R_surface: np.ndarray = field(default_factory=lambda: np.eye(3))
+    R_surface: tuple[tuple[float, ...], ...] = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
     mu_torsion: float | None = None
 
     def __post_init__(self):
@@ -119,7 +120,7 @@ class QPContact:
             )
         dim = CONTACT_TYPES[self.type].dim
         object.__setattr__(
-            self, "Q", _ranged_vector(self.Q, (dim,), "Q", f"{what}: Q ({dim} weights)")
+            self, "Q", _ranged_vector(self.Q, dim, "Q", f"{what}: Q ({dim} weights)")
         )
         for name in ("f_min", "f_max", "mu"):
             object.__setattr__(
@@ -127,7 +128,7 @@ class QPContact:
             )
         if self.type == "surface6d":
             for name in ("cop_x", "cop_y"):
-                v = _ranged_vector(getattr(self, name), (2,), "cop", f"{what}: {name} (min, max)")
+                v = _ranged_vector(getattr(self, name), 2, "cop", f"{what}: {name} (min, max)")
                 object.__setattr__(self, name, (float(v[0]), float(v[1])))
             if self.mu_torsion is not None:
                 object.__setattr__(
@@ -158,8 +159,7 @@ class QPContact:
                     f"{what}: R_surface must be a rotation (world from surface): build it with "
                     "surface_frame(normal)"
                 )
-            R.setflags(write=False)
-            object.__setattr__(self, "R_surface", R)
+            object.__setattr__(self, "R_surface", tuple(tuple(float(x) for x in r) for r in R))
 
     @property
     def dim(self) -> int:
@@ -177,7 +177,7 @@ class QPContact:
         if c.type == "surface6d":
             kw |= dict(cop_x=tuple(c.cop_x), cop_y=tuple(c.cop_y))
         else:
-            kw["R_surface"] = np.array(surface_frame(c.normal))
+            kw["R_surface"] = surface_frame(c.normal)
         return cls(**(kw | overrides))
 
     def as_contact(self) -> Contact:
@@ -189,7 +189,7 @@ class QPContact:
             self.mu,
             self.f_min,
             self.f_max,
-            tuple(self.Q.tolist()),
+            self.Q,
             self.cop_x,
             self.cop_y,
         )
@@ -329,7 +329,7 @@ class QPParams:
         out: dict[str, list[float]] = {}
         for c in self.contacts:
             out |= {
-                f"{c.name}_Q": c.Q.tolist(),
+                f"{c.name}_Q": list(c.Q),
                 f"{c.name}_f_min": [c.f_min],
                 f"{c.name}_f_max": [c.f_max],
                 f"{c.name}_mu": [c.mu],

@@ -459,7 +459,7 @@ def test_a_backend_solves_a_staged_problem_alone():
 def test_with_contact_changes_one_contact_and_checks_it_again():
     p = talos_params()
     q = p.with_contact("sole_r", cop_x=(-0.05, 0.05), f_max=900.0)
-    assert q.contacts[0] == p.contacts[0]
+    assert q.contacts[0] == contacts_with()[0] and len({*p.contacts, *contacts_with()}) == 2
     assert q.contacts[1].cop_x == (-0.05, 0.05) and q.contacts[1].f_max == 900.0
     with pytest.raises(QPError, match=r"\(cop_interval\).*sole_r_cop_x"):
         p.with_contact("sole_r", cop_x=(0.05, -0.05))
