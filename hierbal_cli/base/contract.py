@@ -674,13 +674,16 @@ def manifest_structure(st: Structure, nv: int) -> dict:
     }
 
 
-def default_F_bal_d(st: Structure, mass: float) -> list[float]:
-    """The default desired contact forces of eq. (12): the weight ``m g`` shared equally by the
-    normal forces of the soles (the ``surface6d`` contacts), nothing on a point contact, no
-    moments; the C library's ``hb_references_at`` gives the same."""
-    soles = [c for c in st.contacts if c.type == "surface6d"]
-    out = [0.0] * st.n_force
-    for c, sl in zip(st.contacts, st.force_slices()):
+def default_F_bal_d(contacts, mass: float) -> list[float]:
+    """The default desired contact forces of eq. (12) for ``contacts`` (each with ``type`` and
+    ``dim``, in declaration order): the weight ``m g`` shared equally by the normal forces of the
+    soles (the ``surface6d`` contacts), nothing on a point contact, no moments; the C library's
+    ``hb_references_at`` gives the same."""
+    soles = [c for c in contacts if c.type == "surface6d"]
+    out: list[float] = []
+    for c in contacts:
+        f = [0.0] * c.dim
         if c.type == "surface6d":
-            out[sl.start + 2] = mass * CONSTANTS["gravity"] / len(soles)
+            f[2] = mass * CONSTANTS["gravity"] / len(soles)
+        out += f
     return out

@@ -79,7 +79,14 @@ from hierbal_cli.base.structure import surface_frame
 
 from ..arguments import NotNumbers, choice, float_array, instance, number, robot_model, shown
 from ..errors import ControllerError, LibraryError
-from ..qp import QPParams, RecoveryQP, WrenchDistributionQP, WrenchProblem, certificate_spec
+from ..qp import (
+    QPParams,
+    RecoveryQP,
+    StagedProblem,
+    WrenchDistributionQP,
+    WrenchProblem,
+    certificate_spec,
+)
 from ..runtime import GeneratedLibrary
 from ..runtime.checks import checked
 from ..runtime.contexts import CoreWorkspace
@@ -202,7 +209,7 @@ class Controller:
         )
         self._params = self.lib.params_default.copy()
         self._params_addr = self._params.ctypes.data
-        self.F_bal_d = np.array(default_F_bal_d(self.structure, robot.mass))
+        self.F_bal_d = np.array(default_F_bal_d(self.structure.contacts, robot.mass))
         if References(self.structure, self.n).layout() != self._ref_off:
             raise LibraryError(
                 "the library's reference layout differs from this hierbal: run `hierbal codegen`"
@@ -217,7 +224,7 @@ class Controller:
         self._core_ws: CoreWorkspace | None = None
         if backend == "embedded":
             self.friction = "pyramid"
-            self._spec = certificate_spec(self.qp_params, "pyramid")
+            self._spec = certificate_spec(StagedProblem(self.qp_params, "pyramid"))
             self._ctx = self.lib.step_context(self.hierarchy.name)
         else:
             self._setup_python_qp(backend, friction, qp_settings)

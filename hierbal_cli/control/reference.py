@@ -93,7 +93,7 @@ class ReferenceController:
         self.model = robot.model
         self.data = robot.model.createData()
         self.qp = WrenchDistributionQP(QPParams.from_robot(robot, hierarchy=self.h.name), backend=backend)
-        self.F_bal_d = np.array(default_F_bal_d(self.st, robot.mass))
+        self.F_bal_d = np.array(default_F_bal_d(self.st.contacts, robot.mass))
 
     def core(self, q, v, refs: References) -> dict:
         m, d, fid, st, h = self.model, self.data, self.robot.frame_ids, self.st, self.h

@@ -319,7 +319,7 @@ class QPParams:
             "relax_weights": "order QPParams.relax_weights as the relax order (first given up first) "
             "with strictly increasing weights, each above every contact's Q",
         }
-        raise QPError(f"QP parameters refused ({rel}: {detail}): {message}; {fixes[rel]}")
+        raise QPError(f"QP parameters refused ({rel}): {detail}: {message}; {fixes[rel]}")
 
     def params_values(self) -> dict[str, list[float]]:
         """These values as the contract's params fields (``params_fields``): per contact
@@ -437,10 +437,7 @@ class QPParams:
 
 
 def default_F_bal_d(params: QPParams) -> np.ndarray:
-    """Default desired distribution (n_force,) [N, Nm]: the weight ``m g`` shared equally by the
+    """Default desired distribution (n_force,) [N, Nm] of the contract
+    (:func:`hierbal_cli.base.contract.default_F_bal_d`): the weight ``m g`` shared equally by the
     world-z forces of the surface6d contacts, no moments; the point contacts get zero."""
-    F = np.zeros(params.n_force)
-    soles = [sl for c, sl in zip(params.contacts, params.force_slices()) if c.type == "surface6d"]
-    for sl in soles:
-        F[sl.start + 2] = params.weight / len(soles)
-    return F
+    return np.array(_contract.default_F_bal_d(params.contacts, params.mass))
