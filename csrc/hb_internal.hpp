@@ -32,6 +32,7 @@ extern "C" {
 
 #include "hb_model.h"
 
+#include <ctime>
 #include <type_traits>
 
 // The core relies on DAQP v0.5's internals (the casadi wheel's): its workspace, the hot start
@@ -50,46 +51,87 @@ static_assert(std::is_same<decltype(&setup_daqp), int (*)(DAQPProblem*, DAQPWork
 
 namespace HB_NS {
 
+// ---------------------------------------------------------------- sizes (hb_model.h)
+
 constexpr int NQ = HB_NQ;
 constexpr int NV = HB_NV;
-constexpr int NJ = HB_NV - 6;   // actuated joints
-constexpr int NA = 30;          // rows of J_aug = [J_bal; J_2; J_3]
-constexpr int NP = HB_NV - NA;  // posture level dimension after projection (Z_4 rows)
-static_assert(NP > 0, "the model needs more than 30 DoF for the four-level hierarchy");
-constexpr int NL = HB_SOLE_ROWS;  // QP rows per sole (pyramid)
-constexpr int NC = 2 * NL;        // QP contact rows
+constexpr int NJ = HB_NV - 6;              // actuated joints
+constexpr int NCT = HB_N_CONTACTS;         // contacts
+constexpr int NT = HB_N_TASKS;             // tasks (posture included): columns of W, entries of s
+constexpr int NH = HB_N_HIERARCHIES;       // hierarchies (= variants)
+constexpr int NFR = HB_N_FRAMES;           // operational frames: contacts', then tasks'
+constexpr int NF = HB_N_FORCE;             // force variables F_bal (rows of J_bal)
+constexpr int NCR = HB_N_CONTACT_ROWS;     // QP contact rows, every contact
+constexpr int NTR = HB_N_TASK_ROWS;        // rows of J_t (the non-posture tasks)
+constexpr int MAXA = HB_MAX_AUG;           // largest rows of J_aug over the hierarchies
+constexpr int MAXL = HB_MAX_LEVELS;        // largest number of levels below the contacts
+constexpr int MAXCR = HB_MAX_CONTACT_ROWS; // largest rows of one contact
+static_assert(MAXA < NV, "J_aug must have fewer rows than nv: the posture needs a null space");
+static_assert(NF >= 6 && MAXA >= NF, "the contacts must span the base wrench of eq. (11)");
+static_assert(HB_N_VARIANTS == NH, "one variant per hierarchy");
 
 using MatV = Eigen::Matrix<double, NV, NV>;
 using VecV = Eigen::Matrix<double, NV, 1>;
 using VecJ = Eigen::Matrix<double, NJ, 1>;
-using MatAV = Eigen::Matrix<double, NA, NV>;
-using MatVA = Eigen::Matrix<double, NV, NA>;
-using MatA = Eigen::Matrix<double, NA, NA>;
 using Mat3 = Eigen::Matrix3d;
 using Vec3 = Eigen::Vector3d;
 using Vec6 = Eigen::Matrix<double, 6, 1>;
-using Vec12 = Eigen::Matrix<double, 12, 1>;
-// Heap-free dynamic sizes (at most NA rows): no allocation in the control loop.
-using VecK = Eigen::Matrix<double, Eigen::Dynamic, 1, 0, NA, 1>;
-using MatKV = Eigen::Matrix<double, Eigen::Dynamic, NV, 0, NA, NV>;
+using VecF = Eigen::Matrix<double, NF, 1>;
+// Heap-free dynamic sizes, bounded at compile time: no allocation in the control loop.
+using VecK = Eigen::Matrix<double, Eigen::Dynamic, 1, 0, MAXA, 1>;                        // <= MAXA
+using MatKV = Eigen::Matrix<double, Eigen::Dynamic, NV, 0, MAXA, NV>;                     // J_aug
+using MatVK = Eigen::Matrix<double, NV, Eigen::Dynamic, 0, NV, MAXA>;                     // J_aug^T
+using MatK = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, MAXA, MAXA>;        // G
+using MatKJ = Eigen::Matrix<double, Eigen::Dynamic, NJ, 0, MAXA, NJ>;                     // eq. (21)
 
-// One row of the variant table (generated from hierbal_cli/base/contract.py): rows of level 2 and 3 in
-// J_aug, whether the lower levels are projected (false: HRO, Sec. II-F).
-struct VariantRow {
-  int interaction_first;  // 1: level 2 = interaction (12 rows), level 3 = CoM frame (6 rows)
-  int projected;
+// ---------------------------------------------------------------- the structure tables
+
+// One contact (HB_CONTACT_TABLE): its type (HB_CONTACT_*), force variables and their offset f0
+// in F_bal, its QP rows and their offset rc0 in the contact rows, its operational frame, the
+// params offsets of its fields (-1: none), the offset of its part of F_bal^d in ref, and the
+// world-from-surface rotation of a point contact (column-major; identity for a sole).
+struct ContactRow {
+  int type, dim, f0, n_rows, rc0, frame;
+  int par_Q, par_f_min, par_f_max, par_mu, par_cop_x, par_cop_y;
+  int ref_F;
+  double R_surface[9];
 };
-extern const VariantRow kVariants[HB_N_VARIANTS];
+// One task (HB_TASK_TABLE), in declaration order: its type (HB_TASK_*), its frames (frame0 the
+// first; com_frame: the hip), its rows in J_t (row0 -1 for the posture), the ref offsets of its
+// reference fields and the params offsets of its gains in the order of their kind (-1 padded),
+// the params offset of e_max (-1: none).
+struct TaskRow {
+  int type, n_frames, frame0, n_rows, row0;
+  int ref[4];
+  int par[4];
+  int par_e_max;
+};
+// One hierarchy (HB_HIERARCHY_TABLE): projected (0: HRO, Sec. II-F), the task the ladder
+// protects, its levels below the contacts (level_of_task: 0-based, -1 not in it; the posture
+// last), relax_order (first given up first), the rows of J_aug and the rows of the contacts and
+// the first level (the HRO posture of eq. 21 is projected w.r.t. them).
+struct HierarchyRow {
+  int projected, protect, n_levels;
+  int level_of_task[NT];
+  int n_relax;
+  int relax_order[NT];
+  int n_aug, n_hro;
+};
+extern const ContactRow kContacts[NCT];
+extern const TaskRow kTasks[NT];
+extern const HierarchyRow kHierarchies[NH];
 
-// Generated model terms (CasADi): M, g, p_frames, R_frames, x_com, J_bal, J_int, J_c.
+// ---------------------------------------------------------------- model terms, hierarchy
+
+// Generated model terms (CasADi): M, g, p_frames, R_frames, x_com, J_bal, J_t.
 struct Terms {
   MatV M;
   VecV g;
-  Eigen::Matrix<double, 3, 5> p;
-  Eigen::Matrix<double, 3, 15> R;
+  Eigen::Matrix<double, 3, NFR> p;
+  Eigen::Matrix<double, 3, 3 * NFR> R;
   Vec3 com;
-  Eigen::Matrix<double, 12, NV> J_bal, J_int;
-  Eigen::Matrix<double, 6, NV> J_c;
+  Eigen::Matrix<double, NF, NV> J_bal;  // a sole 6 rows (LOCAL_WORLD_ALIGNED), a point 3 linear
+  Eigen::Matrix<double, NTR, NV> J_t;   // the non-posture tasks' rows, stacked
 };
 
 // M = L^T L, Featherstone's factorisation for a kinematic tree: L is lower triangular with the
@@ -102,16 +144,19 @@ struct TreeFactor {
   void solve_L(double* x) const;   // x <- L^-1 x
 };
 
-// Factorisations of the hierarchy (hb_linalg.cpp).
+// Factorisations of one hierarchy (hb_linalg.cpp): J_aug = [J_bal; level 1; level 2; ...] (n_aug
+// rows; inside a level, its tasks in declaration order).
 struct Hierarchy {
   TreeFactor fM;
-  MatAV A;     // J_aug, rows by level
-  MatVA Bt;    // L^-T A^T, so that G = Bt^T Bt = A M^-1 A^T
-  MatVA P;     // M^-1 A^T (analysis functions only)
-  MatA G;      // A M^-1 A^T
-  MatA C;      // lower Cholesky factor of G
-  int m2 = 12, m3 = 6;  // sizes of levels 2 and 3
-  double cond_G = 0.0;  // reciprocal condition number estimate of G (1-norm)
+  MatKV A;   // J_aug, rows by level
+  MatVK Bt;  // L^-T A^T, so that G = Bt^T Bt = A M^-1 A^T
+  MatVK P;   // M^-1 A^T (analysis functions only)
+  MatK G;    // A M^-1 A^T (lower triangle)
+  MatK C;    // lower Cholesky factor of G
+  int n_aug = 0;
+  int level_row0[MAXL + 1] = {};  // first row of each level in J_aug (the posture's: n_aug)
+  int level_rows[MAXL + 1] = {};  // rows of each level (the posture's: nv - n_aug)
+  double cond_G = 0.0;            // reciprocal condition number estimate of G (1-norm)
 };
 
 // Workspace of the model terms and the hierarchy (one per context).
@@ -122,28 +167,40 @@ struct Core {
   casadi_int iw[HB_MODEL_TERMS_SZ_IW + 1];
 };
 
+// The stages of a step timed in t_us (TIMING_STAGES of the contract).
+enum Stage { kTerms = 0, kTasks = 1, kHier = 2, kQp = 3, kTotal = 4, kStages = 5 };
+
+inline double now_us() {
+  timespec t;
+  clock_gettime(CLOCK_MONOTONIC, &t);
+  return 1e6 * static_cast<double>(t.tv_sec) + 1e-3 * static_cast<double>(t.tv_nsec);
+}
+
 int eval_terms(Core& c, const double* q);
-// Factorise M and G for the level order of `variant`: 0, 1 (M not PD), 2 (singular).
-int factor(Core& c, int variant, double cond_min);
+// Factorise M and G for the level order of hierarchy `hi`: 0, 1 (M not PD), 2 (singular).
+int factor(Core& c, int hi, double cond_min);
 // y <- N_k y, eq. (3), N_k the projector of the first k rows of J_aug.
 void project(const Core& c, int k, VecV& y);
-// Explicit N_2..N_4, Z, Jbar, Lambda (analysis); any pointer may be null. Returns a core code.
-int hierarchy_explicit(Core& c, const double* q, int variant, double* N2, double* N3, double* N4,
-                       double* Z, double* Jbar, double* Lambda);
+// Explicit N_2..N_r (n_levels matrices nv x nv, stacked), Z, Jbar, Lambda (analysis); any
+// pointer may be null. Returns a core code.
+int hierarchy_explicit(Core& c, const double* q, int hi, double* N, double* Z, double* Jbar, double* Lambda);
 // The controller core (eqs. 7, 10, 21 and the consistent F_bal^d) on checked input; writes the
-// HB_CORE_* block `out` and returns a core code (0, 1 or 2).
-int run_core(Core& c, const double* q, const double* v, const double* ref, const double* params,
-             int variant, double* out);
+// HB_CORE_* block `out` and returns a core code (0, 1 or 2). `t_us` (may be null): the time of
+// the terms, the tasks and the hierarchy (kTerms, kTasks, kHier).
+int run_core(Core& c, const double* q, const double* v, const double* ref, const double* params, int hi,
+             double* out, double* t_us);
 
 // ---------------------------------------------------------------- the wrench-distribution QP
 
-// One DAQP problem and workspace with room for up to NXMAX variables.
-constexpr int NXMAX = 21;          // recovery: delta (3), y (12), e (6)
-constexpr int NROW = NV + NC;      // general rows: eq. (11) (6), torques (NJ), contact (NC)
-constexpr int NCON = 3 + NROW;     // + the simple bounds on delta
+// Variables: delta (one per task: 1 - s), y = F_bal - F_bal^d (NF); the recovery adds e (6).
+constexpr int NX = NT + NF;
+constexpr int NXMAX = NX + 6;
+constexpr int NROW = NV + NCR;     // general rows: eq. (11) (6), torques (NJ), contact rows (NCR)
+constexpr int NCON = NT + NROW;    // + the simple bounds on delta
 
+// One DAQP problem and workspace with room for up to NXMAX variables.
 struct Daqp {
-  int nx = 15;
+  int nx = NX;
   DAQPProblem prob{};
   DAQPWorkspace work{};
   DAQPSettings settings{};
@@ -162,19 +219,19 @@ struct Daqp {
   int solve(int& iterations);
 };
 
-// Constant data of the QP derived from the parameters (set by configure()).
+// Constant data of the QP derived from the parameters and the hierarchy (set by configure_qp).
 struct QpSetup {
-  double S[15];          // x = S x_hat, S = diag(P)^(-1/2), P = 2 diag(w, Q, Q)
-  double P_hat[15];      // Hessian in x_hat (1 up to round-off)
-  double S_signed[15];   // x_hat of (-s, F_bal) -> (s, F_bal)
-  double x_ref_d[3];     // -1 / S_delta
-  double inv_S_d[3];     // 1 / S_delta
-  double q_lin[3];       // linear cost in delta_hat
-  bool iso;              // Q isotropic per part: the column scaling folds into the sole rows
-  double Cfm[2][NL][3];  // sole rows (part f|m, row, axis), scaled when iso
-  double S_fm[2][3];     // column scaling per (part, axis)
-  double c_sole[NL];     // right-hand sides of one sole's rows
-  double scale_c[NL];    // certificate scales of the sole rows
+  double S[NX];          // x = S x_hat, S = diag(P)^(-1/2), P = 2 diag(w, Q_1, ..., Q_nc)
+  double P_hat[NX];      // Hessian in x_hat (1 up to round-off)
+  double S_signed[NX];   // x_hat of (-s, F_bal) -> (s, F_bal)
+  double x_ref_d[NT];    // -1 / S_delta
+  double inv_S_d[NT];    // 1 / S_delta
+  double q_lin[NT];      // linear cost in delta_hat
+  bool iso[NCT];         // Q isotropic per part of a contact: the column scaling folds into its rows
+  double Cfm[NCT][MAXCR][6];  // contact rows (row, part * 3 + axis), scaled when iso
+  double S_fm[NCT][2][3];     // column scaling per (contact, part, axis)
+  double c_row[NCR];     // right-hand sides of the contact rows
+  double scale_c[NCR];   // certificate scales of the contact rows
   double lim_E[NV];      // certificate limits of |u|
   double tau_max[NJ];
   double tmax_ext[NV];   // (0, tau_max)
@@ -183,7 +240,7 @@ struct QpSetup {
 
 // The answer of one QP instance (the last certified one is held on failure).
 struct QpAnswer {
-  double F[12], s[3], tau[NJ];
+  double F[NF], s[NT], tau[NJ];
 };
 
 // One wrench-distribution QP instance: its DAQP workspace, its limits, its last valid answer.
@@ -197,12 +254,12 @@ struct Wdqp {
 
 // Assembled data of one step's problem (shared by the main, released and recovery QPs).
 struct Problem {
-  double D[NROW][15];  // staging matrix in the scaled variables
-  double h[NROW];      // h_E = g - W 1 - Xi F_d (NV), h_c = C_R F_d (NC)
-  double x_ref[15];
+  double D[NROW][NX];  // staging matrix in the scaled variables
+  double h[NROW];      // h_E = g - W 1 - Xi F_d (NV), h_c = C_R F_d (NCR)
+  double x_ref[NX];
   const double* g;
-  const double* Xi;    // (NV x 12) column-major
-  const double* F_d;   // (12)
+  const double* Xi;    // (NV x NF) column-major
+  const double* F_d;   // (NF)
 };
 
 // Outcome of one solve.
@@ -210,19 +267,18 @@ struct QpOut {
   bool ok = false;
   int status = 0;      // index into HB_QP_STATUS_*
   int iterations = 0;
-  double F[12], s[3], tau[NJ];
-  double u[NV], rc[NC];
+  double F[NF], s[NT], tau[NJ];
+  double u[NV], rc[NCR];
   bool has_residuals = false;
   double max_violation = 0.0;
 };
 
-void configure_qp(QpSetup& k, const double* params, bool released);
+void configure_qp(QpSetup& k, const double* params, int hi, bool released);
 void assemble(const QpSetup& k, const double* core_out, Problem& p);
 void solve_qp(Wdqp& q, const Problem& p, QpOut& out);
 // Balance recovery: eq. (11) soft with a slack, contact model and torque limits kept.
 // Returns true if certified; F, s, tau and the miss of eq. (11) in `out` / `miss`.
-bool solve_recovery(Daqp& d, const QpSetup& k, const double* params, const Problem& p, QpOut& out,
-                    double& miss);
+bool solve_recovery(Daqp& d, const QpSetup& k, const Problem& p, QpOut& out, double& miss);
 
 }  // namespace HB_NS
 

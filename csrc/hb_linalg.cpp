@@ -1,8 +1,8 @@
 // Linear algebra of the hierarchy: eqs. (3)-(8), (22)-(24).
 //
-// One factorisation of M and one Cholesky of the augmented G = J_aug M^-1 J_aug^T (30 x 30). The
-// factor of a leading block of G is the leading block of the factor, so one factorisation serves
-// every level. M = L^T L is factorised along the kinematic tree (no fill-in: a Jacobian row stays
+// One factorisation of M and one Cholesky of the augmented G = J_aug M^-1 J_aug^T (n_aug x n_aug,
+// J_aug the contacts' rows then each level's, in the hierarchy's order). The factor of a leading
+// block of G is the leading block of the factor, so one factorisation serves every level. M = L^T L is factorised along the kinematic tree (no fill-in: a Jacobian row stays
 // supported on its frame's path to the root through L^-T). The control law applies the projectors
 // only to vectors (project); N_i, Z_i, Jbar and Lambda are formed explicitly only for the
 // analysis functions (hierarchy_explicit).
@@ -56,32 +56,39 @@ void TreeFactor::solve_L(double* x) const {
 
 int eval_terms(Core& c, const double* q) {
   const casadi_real* arg[1] = {q};
-  // CasADi writes column-major dense matrices; J_bal etc. are (rows x NV) column-major too.
-  casadi_real* res[8] = {c.t.M.data(), c.t.g.data(), c.t.p.data(), c.t.R.data(), c.t.com.data(),
-                         c.t.J_bal.data(), c.t.J_int.data(), c.t.J_c.data()};
+  // CasADi writes column-major dense matrices; J_bal and J_t are (rows x NV) column-major too.
+  casadi_real* res[7] = {c.t.M.data(), c.t.g.data(), c.t.p.data(), c.t.R.data(), c.t.com.data(),
+                         c.t.J_bal.data(), c.t.J_t.data()};
   return HB_SYM(model_terms)(arg, res, c.iw, c.w, 0);
 }
 
-int factor(Core& c, int variant, double cond_min) {
+int factor(Core& c, int hi, double cond_min) {
   const Terms& t = c.t;
   Hierarchy& h = c.h;
+  const HierarchyRow& hr = kHierarchies[hi];
   if (!h.fM.compute(t.M)) return HB_CODE_MASS_MATRIX;
-  h.A.template topRows<12>() = t.J_bal;
-  if (kVariants[variant].interaction_first) {
-    h.m2 = 12;
-    h.m3 = 6;
-    h.A.template middleRows<12>(12) = t.J_int;
-    h.A.template middleRows<6>(24) = t.J_c;
-  } else {
-    h.m2 = 6;
-    h.m3 = 12;
-    h.A.template middleRows<6>(12) = t.J_c;
-    h.A.template middleRows<12>(18) = t.J_int;
+  // J_aug: the contacts (level 1), then each level below them in order, its tasks in declaration
+  // order; the posture (the last level) has no rows: it is the null space of all of them.
+  h.n_aug = hr.n_aug;
+  h.A.resize(hr.n_aug, NV);
+  h.A.template topRows<NF>() = t.J_bal;
+  int row = NF;
+  for (int l = 0; l < hr.n_levels; ++l) {
+    h.level_row0[l] = row;
+    for (int i = 0; i < NT; ++i) {
+      const TaskRow& tk = kTasks[i];
+      if (hr.level_of_task[i] != l || tk.type == HB_TASK_POSTURE) continue;
+      h.A.middleRows(row, tk.n_rows) = t.J_t.middleRows(tk.row0, tk.n_rows);
+      row += tk.n_rows;
+    }
+    h.level_rows[l] = row - h.level_row0[l];
   }
+  h.level_rows[hr.n_levels - 1] = NV - row;  // the posture: Z_r has the null space's rows
   h.Bt = h.A.transpose();
-  for (int r = 0; r < NA; ++r) h.fM.solve_Lt(h.Bt.col(r).data());
+  for (int r = 0; r < hr.n_aug; ++r) h.fM.solve_Lt(h.Bt.col(r).data());
+  h.G.resize(hr.n_aug, hr.n_aug);
   h.G.template triangularView<Eigen::Lower>() = h.Bt.transpose() * h.Bt;
-  Eigen::LLT<MatA> llt_G(h.G);  // reads the lower triangle only
+  Eigen::LLT<MatK> llt_G(h.G);  // reads the lower triangle only
   if (llt_G.info() != Eigen::Success) {
     h.cond_G = 0.0;
     return HB_CODE_SINGULAR;
@@ -112,83 +119,84 @@ void project(const Core& c, int k, VecV& y) {
 
 namespace {
 
-// Explicit N_2, N_3, N_4 at once. With G = C C^T and V = C^-1 A, W = C^-1 A M^-1 (the first k
-// rows of each depend only on the first k rows of A, C being lower triangular):
-// N_k = I - A_k^T G_k^-1 A_k M^-1 = I - V_k^T W_k, so each level adds the outer products of its
-// own rows to the level above. Also computes P = M^-1 A^T (needed by Z and Jbar).
-void projectors(Hierarchy& h, MatV& N2, MatV& N3, MatV& N4, MatAV& W) {
+// Explicit N_2, ..., N_r at once (N_i of level i below the contacts: the projector w.r.t. the
+// rows above it). With G = C C^T and V = C^-1 A, W = C^-1 A M^-1 (the first k rows of each depend
+// only on the first k rows of A, C being lower triangular): N_k = I - A_k^T G_k^-1 A_k M^-1 =
+// I - V_k^T W_k, so each level adds the outer products of the rows of the level above it. Also
+// computes P = M^-1 A^T (needed by Z and Jbar).
+void projectors(Hierarchy& h, int n_levels, MatV* N, MatKV& W) {
   h.P = h.Bt;
-  for (int r = 0; r < NA; ++r) h.fM.solve_L(h.P.col(r).data());  // M^-1 A^T = L^-1 L^-T A^T
-  MatAV V = h.A;
+  for (int r = 0; r < h.n_aug; ++r) h.fM.solve_L(h.P.col(r).data());  // M^-1 A^T = L^-1 L^-T A^T
+  MatKV V = h.A;
   W = h.P.transpose();
   const auto Cl = h.C.triangularView<Eigen::Lower>();
   Cl.solveInPlace(V);
   Cl.solveInPlace(W);
-  const int k2 = 12;
-  N2.setIdentity();
-  N2.noalias() -= V.topRows(k2).transpose() * W.topRows(k2);
-  N3 = N2;
-  N3.noalias() -= V.middleRows(k2, h.m2).transpose() * W.middleRows(k2, h.m2);
-  N4 = N3;
-  N4.noalias() -= V.bottomRows(h.m3).transpose() * W.bottomRows(h.m3);
+  MatV Nk = MatV::Identity();
+  Nk.noalias() -= V.topRows(NF).transpose() * W.topRows(NF);
+  for (int l = 0; l < n_levels; ++l) {
+    if (l > 0) {
+      const int r0 = h.level_row0[l - 1], m = h.level_rows[l - 1];
+      Nk.noalias() -= V.middleRows(r0, m).transpose() * W.middleRows(r0, m);
+    }
+    N[l] = Nk;
+  }
 }
 
 }  // namespace
 
-int hierarchy_explicit(Core& c, const double* q, int variant, double* N2, double* N3, double* N4,
-                       double* Z, double* Jbar, double* Lambda) {
+int hierarchy_explicit(Core& c, const double* q, int hi, double* N, double* Z, double* Jbar, double* Lambda) {
   if (eval_terms(c, q)) return HB_CODE_BAD_INPUT;
-  const int st = factor(c, variant, 1e-14);
+  const int st = factor(c, hi, 1e-14);
   if (st) return st;
   Hierarchy& h = c.h;
-  MatV Nk2, Nk3, Nk4;
-  MatAV Wm;  // C^-1 A M^-1
-  projectors(h, Nk2, Nk3, Nk4, Wm);
-  if (N2) Eigen::Map<MatV>{N2} = Nk2;
-  if (N3) Eigen::Map<MatV>{N3} = Nk3;
-  if (N4) Eigen::Map<MatV>{N4} = Nk4;
+  const int nl = kHierarchies[hi].n_levels, na = h.n_aug, np = NV - na;
+  MatV Nk[MAXL];
+  MatKV Wm;  // C^-1 A M^-1
+  projectors(h, nl, Nk, Wm);
+  if (N)
+    for (int l = 0; l < nl; ++l) Eigen::Map<MatV>{N + l * NV * NV} = Nk[l];
   if (!Z && !Jbar && !Lambda) return HB_CODE_OK;
 
   // Null-space basis Y of J_aug (rows span null(J_aug)) from the fixed column partition chosen
   // at codegen: J_aug = [A_P A_F] (permuted), Y^T = [-A_P^-1 A_F; I].
-  static const int piv[NA] = HB_BASIS_PIVOTS;
-  static const int fre[NP] = HB_BASIS_FREE;
-  Eigen::Matrix<double, NA, NA> AP;
-  Eigen::Matrix<double, NA, NP> AF;
-  for (int i = 0; i < NA; ++i) AP.col(i) = h.A.col(piv[i]);
-  for (int i = 0; i < NP; ++i) AF.col(i) = h.A.col(fre[i]);
-  Eigen::PartialPivLU<Eigen::Matrix<double, NA, NA>> lu(AP);
+  static const int piv[NH][MAXA] = HB_BASIS_PIVOTS_TABLE;
+  static const int fre[NH][NV] = HB_BASIS_FREE_TABLE;
+  Eigen::MatrixXd AP(na, na), AF(na, np);
+  for (int i = 0; i < na; ++i) AP.col(i) = h.A.col(piv[hi][i]);
+  for (int i = 0; i < np; ++i) AF.col(i) = h.A.col(fre[hi][i]);
+  Eigen::PartialPivLU<Eigen::MatrixXd> lu(AP);
   if (!(lu.rcond() > 1e-12)) return HB_CODE_BASIS;
-  const Eigen::Matrix<double, NA, NP> S = lu.solve(AF);
-  Eigen::Matrix<double, NP, NV> Y = Eigen::Matrix<double, NP, NV>::Zero();
-  for (int i = 0; i < NP; ++i) {
-    Y(i, fre[i]) = 1.0;
-    for (int r = 0; r < NA; ++r) Y(i, piv[r]) = -S(r, i);
+  const Eigen::MatrixXd S = lu.solve(AF);
+  Eigen::MatrixXd Y = Eigen::MatrixXd::Zero(np, NV);
+  for (int i = 0; i < np; ++i) {
+    Y(i, fre[hi][i]) = 1.0;
+    for (int r = 0; r < na; ++r) Y(i, piv[hi][r]) = -S(r, i);
   }
 
   // Z_i, eq. (22): Z_1 = G_1^-1 J_1 M^-1; Z_i = J_i M^-1 N_i (1 < i < r); Z_r = Y_{r-1}.
   MatV Zm;
   {
-    MatKV X = Wm.topRows(12);  // C_1^-1 J_1 M^-1
-    h.C.topLeftCorner(12, 12).transpose().triangularView<Eigen::Upper>().solveInPlace(X);
-    Zm.topRows(12) = X;
+    MatKV X = Wm.topRows(NF);  // C_1^-1 J_1 M^-1
+    h.C.topLeftCorner(NF, NF).transpose().triangularView<Eigen::Upper>().solveInPlace(X);
+    Zm.topRows(NF) = X;
   }
-  Zm.middleRows(12, h.m2).noalias() = h.P.middleCols(12, h.m2).transpose() * Nk2;
-  Zm.middleRows(12 + h.m2, h.m3).noalias() = h.P.middleCols(12 + h.m2, h.m3).transpose() * Nk3;
-  Zm.bottomRows(NP) = Y;
+  for (int l = 0; l + 1 < nl; ++l)
+    Zm.middleRows(h.level_row0[l], h.level_rows[l]).noalias() =
+        h.P.middleCols(h.level_row0[l], h.level_rows[l]).transpose() * Nk[l];
+  Zm.bottomRows(np) = Y;
   if (Z) Eigen::Map<MatV>{Z} = Zm;
 
   // Jbar, eqs. (23)-(24): Jbar_1 = J_1; Jbar_i = (Z_i M Z_i^T)^-1 Z_i M.
   MatV Jb;
-  Jb.topRows(12) = c.t.J_bal;
-  const int starts[3] = {12, 12 + h.m2, NA};
-  const int sizes[3] = {h.m2, h.m3, NP};
-  for (int l = 0; l < 3; ++l) {
-    const Eigen::MatrixXd ZM = Zm.middleRows(starts[l], sizes[l]) * c.t.M;
-    const Eigen::MatrixXd ZMZ = ZM * Zm.middleRows(starts[l], sizes[l]).transpose();
+  Jb.topRows(NF) = c.t.J_bal;
+  for (int l = 0; l < nl; ++l) {
+    const int r0 = h.level_row0[l], m = h.level_rows[l];
+    const Eigen::MatrixXd ZM = Zm.middleRows(r0, m) * c.t.M;
+    const Eigen::MatrixXd ZMZ = ZM * Zm.middleRows(r0, m).transpose();
     Eigen::LLT<Eigen::MatrixXd> llt(ZMZ);
     if (llt.info() != Eigen::Success) return HB_CODE_SINGULAR;
-    Jb.middleRows(starts[l], sizes[l]) = llt.solve(ZM);
+    Jb.middleRows(r0, m) = llt.solve(ZM);
   }
   if (Jbar) Eigen::Map<MatV>{Jbar} = Jb;
   if (Lambda) {

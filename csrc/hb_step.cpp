@@ -21,14 +21,15 @@
 // context per thread.
 #include <cmath>
 #include <cstring>
-#include <ctime>
 #include <new>
 
 #include "hb_internal.hpp"
 
 namespace HB_NS {
 
-const VariantRow kVariants[HB_N_VARIANTS] = HB_VARIANT_TABLE;
+const ContactRow kContacts[NCT] = HB_CONTACT_TABLE;
+const TaskRow kTasks[NT] = HB_TASK_TABLE;
+const HierarchyRow kHierarchies[NH] = HB_HIERARCHY_TABLE;
 
 namespace {
 
@@ -46,6 +47,13 @@ const ParamRange kParamRanges[] = HB_PARAM_RANGES;
 constexpr int kParamFields = static_cast<int>(sizeof(kParamRanges) / sizeof(kParamRanges[0]));
 const double kParamsDefault[HB_PARAMS_SIZE] = HB_PARAMS_DEFAULT;
 const double kQ0[NQ] = HB_Q0;
+
+// The params offset of the posture's damping D_pose (the watchdog's safe output), -1 if none.
+int d_pose_offset() {
+  for (const TaskRow& t : kTasks)
+    if (t.type == HB_TASK_POSTURE) return t.par[1];
+  return -1;
+}
 
 // Marks a live context of this build (from its formulation hash): NULL and a context of another
 // model or build are refused. A freed, foreign or uninitialised pointer is undefined behaviour
@@ -67,12 +75,6 @@ struct Ctx {
   bool has_passive = false;
   QpOut r_main, r_rel, r_rec;
 };
-
-double now_us() {
-  timespec t;
-  clock_gettime(CLOCK_MONOTONIC, &t);
-  return 1e6 * static_cast<double>(t.tv_sec) + 1e-3 * static_cast<double>(t.tv_nsec);
-}
 
 bool all_finite(const double* x, int n) {
   for (int i = 0; i < n; ++i)
@@ -117,11 +119,19 @@ int check_input(const double* q, const double* v, const double* ref, double* qn)
   return 0;
 }
 
+// The field (HB_FIELD_*) of the params entry at `offset`, -1 if none.
+int field_at(int offset) {
+  for (int f = 0; f < kParamFields; ++f)
+    if (offset >= kParamRanges[f].offset && offset < kParamRanges[f].offset + kParamRanges[f].size) return f;
+  return -1;
+}
+
 // The checks of a params vector, in the order of the contract's PARAMS_REFUSALS: every entry
-// finite and in its field's range (the TOML schema's), field by field; then the CoP intervals
-// min < max (eq. 15), f_min at most m g / N_SOLES (eq. 13), the soft-constraint weights distinct
-// and each above every Q_sole entry (Sec. II-E). Returns 0 or a HB_PARAMS_BAD_* reason, the
-// HB_FIELD_* refused into `field` (-1 if none).
+// finite and in its field's range (the TOML schema's), field by field; then per sole its CoP
+// intervals min < max (eq. 15), per contact f_min < f_max, the contacts' f_min at most m g in sum
+// (eq. 13), and per hierarchy its soft-constraint weights strictly increasing along its
+// relax_order and each above every contact's Q entry (Sec. II-E). Returns 0 or a
+// HB_PARAMS_BAD_* reason, the HB_FIELD_* refused into `field` (-1 if none).
 int check_params(const double* p, int& field) {
   field = -1;
   for (int f = 0; f < kParamFields; ++f) {
@@ -133,39 +143,55 @@ int check_params(const double* p, int& field) {
       if (!((r.lo_open ? x > r.lo : x >= r.lo) && x <= r.hi)) return HB_PARAMS_BAD_RANGE;
     }
   }
-  field = HB_FIELD_PX;
-  if (!(p[HB_PARAMS_PX] < p[HB_PARAMS_PX + 1])) return HB_PARAMS_BAD_COP_INTERVAL;
-  field = HB_FIELD_PY;
-  if (!(p[HB_PARAMS_PY] < p[HB_PARAMS_PY + 1])) return HB_PARAMS_BAD_COP_INTERVAL;
-  field = HB_FIELD_F_MIN;
-  if (!(p[HB_PARAMS_F_MIN] <= HB_F_MIN_MAX)) return HB_PARAMS_BAD_F_MIN_WEIGHT;
-  field = HB_FIELD_RELAX_W;
-  const double* w = p + HB_PARAMS_RELAX_W;
+  for (const ContactRow& ct : kContacts) {
+    if (ct.par_cop_x < 0) continue;
+    field = field_at(ct.par_cop_x);
+    if (!(p[ct.par_cop_x] < p[ct.par_cop_x + 1])) return HB_PARAMS_BAD_COP_INTERVAL;
+    field = field_at(ct.par_cop_y);
+    if (!(p[ct.par_cop_y] < p[ct.par_cop_y + 1])) return HB_PARAMS_BAD_COP_INTERVAL;
+  }
+  for (const ContactRow& ct : kContacts) {
+    field = field_at(ct.par_f_min);
+    if (!(p[ct.par_f_min] < p[ct.par_f_max])) return HB_PARAMS_BAD_F_BOUNDS;
+  }
+  double f_min_sum = 0.0;
+  for (const ContactRow& ct : kContacts) f_min_sum += p[ct.par_f_min];
+  field = field_at(kContacts[0].par_f_min);
+  if (!(f_min_sum <= HB_MASS * HB_CONST_GRAVITY)) return HB_PARAMS_BAD_F_MIN_WEIGHT;
+  field = field_at(HB_PARAMS_RELAX_W);
   double q_max = 0.0;
-  for (int i = 0; i < 6; ++i) q_max = std::fmax(q_max, p[HB_PARAMS_Q_SOLE + i]);
-  for (int k = 0; k < 3; ++k) {
-    if (!(w[k] > q_max)) return HB_PARAMS_BAD_RELAX_WEIGHTS;
-    for (int l = k + 1; l < 3; ++l)
-      if (w[k] == w[l]) return HB_PARAMS_BAD_RELAX_WEIGHTS;
+  for (const ContactRow& ct : kContacts)
+    for (int i = 0; i < ct.dim; ++i) q_max = std::fmax(q_max, p[ct.par_Q + i]);
+  for (int h = 0; h < NH; ++h) {
+    const HierarchyRow& hr = kHierarchies[h];
+    const double* w = p + HB_PARAMS_RELAX_W + h * NT;
+    for (int k = 0; k < hr.n_relax; ++k) {
+      const double wk = w[hr.relax_order[k]];
+      if (!(wk > q_max)) return HB_PARAMS_BAD_RELAX_WEIGHTS;
+      if (k > 0 && !(w[hr.relax_order[k - 1]] < wk)) return HB_PARAMS_BAD_RELAX_WEIGHTS;
+    }
   }
   field = -1;
   return 0;
 }
 
+// The QP's constant data for the context's parameters and hierarchy.
 void configure(Ctx& c) {
-  configure_qp(c.main.k, c.params, false);
-  configure_qp(c.released.k, c.params, true);
+  configure_qp(c.main.k, c.params, c.variant, false);
+  configure_qp(c.released.k, c.params, c.variant, true);
 }
 
 void write_answer(const QpOut& r, double* out) {
   std::memcpy(out + HB_STEP_U, r.u, sizeof(double) * NV);
-  std::memcpy(out + HB_STEP_RC, r.rc, sizeof(double) * NC);
+  std::memcpy(out + HB_STEP_RC, r.rc, sizeof(double) * NCR);
 }
 
 int ladder(Ctx& c, const double* q, const double* v, const double* ref, double* out) {
   const double t0 = now_us();
   double* core = out + HB_STEP_CORE;
   double* tau = out + HB_STEP_TAU;
+  double* t_us = out + HB_STEP_T_US;
+  for (int k = 0; k < kStages; ++k) t_us[k] = 0.0;
   out[HB_STEP_RELEASED] = 0.0;
   out[HB_STEP_SATURATED] = 0.0;
   out[HB_STEP_RECOVERY_MISS] = 0.0;
@@ -175,29 +201,32 @@ int ladder(Ctx& c, const double* q, const double* v, const double* ref, double* 
   out[HB_STEP_BAD_INPUT] = bad;
   if (bad) {
     std::memcpy(tau, c.last_tau, sizeof(double) * NJ);
-    std::memset(out + HB_STEP_F_BAL, 0, sizeof(double) * 15);  // F_bal and s
-    std::memset(out + HB_STEP_U, 0, sizeof(double) * (NV + NC));
+    std::memset(out + HB_STEP_F_BAL, 0, sizeof(double) * NF);
+    std::memset(out + HB_STEP_S, 0, sizeof(double) * NT);
+    std::memset(out + HB_STEP_U, 0, sizeof(double) * NV);
+    std::memset(out + HB_STEP_RC, 0, sizeof(double) * NCR);
     std::memset(core, 0, sizeof(double) * HB_CORE_SIZE);
     out[HB_STEP_STATUS] = HB_STATUS_BAD_INPUT;
     out[HB_STEP_CORE_STATUS] = HB_CODE_BAD_INPUT;
-    const double t1 = now_us();
-    out[HB_STEP_T_US + 0] = t1 - t0;
-    out[HB_STEP_T_US + 1] = 0.0;
-    out[HB_STEP_T_US + 2] = t1 - t0;
+    t_us[kTotal] = now_us() - t0;
     return HB_STATUS_BAD_INPUT;
   }
-  const int st = run_core(c.core, c.q, v, ref, c.params, c.variant, core);
+  const HierarchyRow& hr = kHierarchies[c.variant];
+  const int st = run_core(c.core, c.q, v, ref, c.params, c.variant, core, t_us);
   out[HB_STEP_CORE_STATUS] = st;
   const double t1 = now_us();
   int status = (st != HB_CODE_OK) ? HB_STATUS_SINGULAR : HB_STATUS_OK;
 
+  // The ladder protects the hierarchy's `protect` task (the CoM): a lower scale of it than
+  // release_s_com tries the released torque limits.
+  const int pr = hr.protect;
   assemble(c.main.k, core, c.prob);
   solve_qp(c.main, c.prob, c.r_main);
   const QpOut* use = &c.r_main;
   bool released = false;
-  if ((!c.r_main.ok || c.r_main.s[1] < 1.0 - HB_CONST_RELEASE_S_COM) && c.has_passive) {
+  if ((!c.r_main.ok || c.r_main.s[pr] < 1.0 - HB_CONST_RELEASE_S_COM) && c.has_passive) {
     solve_qp(c.released, c.prob, c.r_rel);
-    if (c.r_rel.ok && (!c.r_main.ok || c.r_rel.s[1] > c.r_main.s[1] + HB_CONST_RELEASE_GAIN)) {
+    if (c.r_rel.ok && (!c.r_main.ok || c.r_rel.s[pr] > c.r_main.s[pr] + HB_CONST_RELEASE_GAIN)) {
       use = &c.r_rel;
       released = true;
     }
@@ -209,7 +238,7 @@ int ladder(Ctx& c, const double* q, const double* v, const double* ref, double* 
     std::memcpy(tau, use->tau, sizeof(double) * NJ);
   } else {
     double miss = 0.0;
-    if (solve_recovery(c.recovery, c.main.k, c.params, c.prob, c.r_rec, miss)) {
+    if (solve_recovery(c.recovery, c.main.k, c.prob, c.r_rec, miss)) {
       status = HB_STATUS_RECOVERED;
       std::memcpy(tau, c.r_rec.tau, sizeof(double) * NJ);
       out[HB_STEP_RECOVERY_MISS] = miss;
@@ -219,15 +248,16 @@ int ladder(Ctx& c, const double* q, const double* v, const double* ref, double* 
       std::memcpy(tau, c.last_tau, sizeof(double) * NJ);
     }
   }
-  std::memcpy(out + HB_STEP_F_BAL, answer->F, sizeof(double) * 12);
-  std::memcpy(out + HB_STEP_S, answer->s, sizeof(double) * 3);
+  std::memcpy(out + HB_STEP_F_BAL, answer->F, sizeof(double) * NF);
+  std::memcpy(out + HB_STEP_S, answer->s, sizeof(double) * NT);
   if (answer->has_residuals) {
     write_answer(*answer, out);
   } else {
-    std::memset(out + HB_STEP_U, 0, sizeof(double) * (NV + NC));
+    std::memset(out + HB_STEP_U, 0, sizeof(double) * NV);
+    std::memset(out + HB_STEP_RC, 0, sizeof(double) * NCR);
   }
   // Eq. (21): the HRO posture term is added after the optimisation.
-  if (!kVariants[c.variant].projected && st == HB_CODE_OK && status != HB_STATUS_QP_FALLBACK)
+  if (!hr.projected && st == HB_CODE_OK && status != HB_STATUS_QP_FALLBACK)
     for (int j = 0; j < NJ; ++j) tau[j] -= core[HB_CORE_U_NULL + j];
   // Actuator saturation (the HRO term and a released solve leave the limits to the actuators).
   bool saturated = false;
@@ -242,7 +272,7 @@ int ladder(Ctx& c, const double* q, const double* v, const double* ref, double* 
     if (released) {
       status = HB_STATUS_SATURATED;
     } else {
-      for (int k = 0; k < 3; ++k)
+      for (int k = 0; k < NT; ++k)
         if (answer->s[k] < 1.0 - HB_CONST_RELAXED_TOL) status = HB_STATUS_RELAXED;
     }
   }
@@ -255,9 +285,8 @@ int ladder(Ctx& c, const double* q, const double* v, const double* ref, double* 
   out[HB_STEP_RELEASED] = released ? 1.0 : 0.0;
   out[HB_STEP_SATURATED] = saturated ? 1.0 : 0.0;
   const double t2 = now_us();
-  out[HB_STEP_T_US + 0] = t1 - t0;
-  out[HB_STEP_T_US + 1] = t2 - t1;
-  out[HB_STEP_T_US + 2] = t2 - t0;
+  t_us[kQp] = t2 - t1;
+  t_us[kTotal] = t2 - t0;
   return status;
 }
 
@@ -275,10 +304,10 @@ int step(Ctx& c, const double* q, const double* v, const double* ref, double* ou
   if (!held || limit <= 0.0 || static_cast<double>(c.held) <= limit) return status;
   double* tau = out + HB_STEP_TAU;
   const bool v_ok = v && all_finite(v, NV) && within(v, NV, HB_CONST_MAX_VELOCITY);
-  const double* d_pose = c.params + HB_PARAMS_D_POSE;
+  const int d_off = d_pose_offset();
   const double* tau_max = c.params + HB_PARAMS_TAU_MAX;
   for (int j = 0; j < NJ; ++j) {
-    const double t = v_ok ? -d_pose[j] * v[6 + j] : 0.0;
+    const double t = (v_ok && d_off >= 0) ? -c.params[d_off + j] * v[6 + j] : 0.0;
     tau[j] = std::fmin(tau_max[j], std::fmax(-tau_max[j], t));
   }
   out[HB_STEP_STATUS] = HB_STATUS_WATCHDOG;
@@ -350,7 +379,7 @@ HB_EXPORT HB_CTX* HB_SYM(hb_alloc)(void) {
   static const int passive[hb::NJ] = HB_PASSIVE_JOINTS;
   for (int j = 0; j < hb::NJ; ++j) c->has_passive = c->has_passive || passive[j];
   hb::configure(*c);
-  if (c->main.d.setup(15) || c->released.d.setup(15) || c->recovery.setup(21)) {
+  if (c->main.d.setup(hb::NX) || c->released.d.setup(hb::NX) || c->recovery.setup(hb::NXMAX)) {
     HB_SYM(hb_free)(reinterpret_cast<HB_CTX*>(c));
     return nullptr;
   }
@@ -359,7 +388,9 @@ HB_EXPORT HB_CTX* HB_SYM(hb_alloc)(void) {
 
 HB_EXPORT int HB_SYM(hb_set_variant)(HB_CTX* p, int variant) {
   if (!ctx_of(p) || variant < 0 || variant >= HB_N_VARIANTS) return 1;
-  ctx_of(p)->variant = variant;
+  Ctx& c = *ctx_of(p);
+  c.variant = variant;
+  hb::configure(c);  // the soft-constraint weights are the hierarchy's
   return 0;
 }
 
@@ -420,16 +451,19 @@ HB_EXPORT int HB_SYM(hb_step)(HB_CTX* p, const double* q, const double* v, const
   return hb::step(*c, q, v, ref, out);
 }
 
-// References equal to the pose at q with zero velocities: hands and CoM frame where they are,
-// theta_d = q's joints, no feed-forward, F_bal^d the weight shared equally by the soles.
-// Returns 0, or a HB_BAD_* reason for q.
+// References equal to the pose at q with zero velocities: every task's frames where they are
+// (com_frame: the CoM and its frame's orientation), theta_d = q's joints, no feed-forward,
+// F_bal^d the weight shared equally by the soles' normal forces (by every contact's if there is
+// no sole). Returns 0, or a HB_BAD_* reason for q.
 HB_EXPORT int HB_SYM(hb_references_at)(HB_CTX* p, const double* q, double* ref) {
   if (!ctx_of(p) || !q || !ref) return HB_BAD_NULL_POINTER;
   Ctx& c = *ctx_of(p);
   std::memset(ref, 0, sizeof(double) * HB_REF_SIZE);
   static const double zero_v[hb::NV] = {0};
   double probe[HB_REF_SIZE] = {0};  // a valid reference buffer: only q is checked here
-  probe[HB_REF_HAND_QUAT + 3] = probe[HB_REF_HAND_QUAT + 7] = probe[HB_REF_HIP_QUAT + 3] = 1.0;
+  for (const hb::RefRange& r : hb::kRefRanges)
+    if (r.max_abs == 0.0)
+      for (int i = 0; i < r.size; i += 4) probe[r.offset + i + 3] = 1.0;
   const int bad = hb::check_input(q, zero_v, probe, c.q);
   if (bad) return bad;
   hb::eval_terms(c.core, c.q);
@@ -438,14 +472,27 @@ HB_EXPORT int HB_SYM(hb_references_at)(HB_CTX* p, const double* q, double* ref) 
     const Eigen::Quaterniond qq(R);
     xyzw[0] = qq.x(), xyzw[1] = qq.y(), xyzw[2] = qq.z(), xyzw[3] = qq.w();
   };
-  for (int s = 0; s < 2; ++s) {
-    for (int i = 0; i < 3; ++i) ref[HB_REF_HAND_POS + 3 * s + i] = t.p(i, 2 + s);
-    quat_of(t.R.middleCols<3>(3 * (2 + s)), ref + HB_REF_HAND_QUAT + 4 * s);
+  for (const hb::TaskRow& tk : hb::kTasks) {
+    if (tk.type == HB_TASK_POSTURE) {
+      for (int j = 0; j < hb::NJ; ++j) ref[tk.ref[0] + j] = c.q[7 + j];
+      continue;
+    }
+    // the pose's fields: pos (frame6d, com_frame, position3d: ref[0]), quat (orientation3d:
+    // ref[0]; frame6d, com_frame: ref[1])
+    const bool has_pos = tk.type != HB_TASK_ORIENTATION3D, has_quat = tk.type != HB_TASK_POSITION3D;
+    const int quat = (tk.type == HB_TASK_ORIENTATION3D) ? tk.ref[0] : tk.ref[1];
+    for (int f = 0; f < tk.n_frames; ++f) {
+      const int fi = tk.frame0 + f;
+      if (has_pos)
+        for (int i = 0; i < 3; ++i) ref[tk.ref[0] + 3 * f + i] = (tk.type == HB_TASK_COM_FRAME) ? t.com(i) : t.p(i, fi);
+      if (has_quat) quat_of(t.R.middleCols<3>(3 * fi), ref + quat + 4 * f);
+    }
   }
-  for (int i = 0; i < 3; ++i) ref[HB_REF_COM_POS + i] = t.com(i);
-  quat_of(t.R.middleCols<3>(12), ref + HB_REF_HIP_QUAT);
-  for (int j = 0; j < hb::NJ; ++j) ref[HB_REF_THETA_D + j] = c.q[7 + j];
-  ref[HB_REF_F_BAL_D + 2] = ref[HB_REF_F_BAL_D + 8] = 0.5 * HB_MASS * HB_CONST_GRAVITY;
+  int n_soles = 0;
+  for (const hb::ContactRow& ct : hb::kContacts) n_soles += ct.type == HB_CONTACT_SURFACE6D;
+  for (const hb::ContactRow& ct : hb::kContacts)
+    if (n_soles == 0 || ct.type == HB_CONTACT_SURFACE6D)
+      ref[ct.ref_F + 2] = HB_MASS * HB_CONST_GRAVITY / (n_soles ? n_soles : hb::NCT);
   return 0;
 }
 
@@ -472,21 +519,22 @@ HB_EXPORT int HB_SYM(hb_controller_core)(HB_CTX* p, const double* q, const doubl
   return hb::run_core(c.core, c.q, v, ref, params, variant, out);
 }
 
-// Explicit hierarchy quantities for a projected variant: N2, N3, N4 (nv x nv), Z (stacked Z_1..Z_4),
-// Jbar (stacked), Lambda. Any output pointer may be null. Returns a core code: bad input for a q the
-// step refuses (non-finite, out of range, a zero or non-unit base quaternion).
-HB_EXPORT int HB_SYM(hb_hierarchy)(HB_CTX* p, const double* q, int variant, double* N2, double* N3,
-                                   double* N4, double* Z, double* Jbar, double* Lambda) {
+// Explicit hierarchy quantities for a projected variant: N (the stack of N_2..N_r, one nv x nv
+// matrix per level below the contacts, in level order), Z (stacked Z_1..Z_r), Jbar (stacked),
+// Lambda. Any output pointer may be null. Returns a core code: bad input for a q the step refuses
+// (non-finite, out of range, a zero or non-unit base quaternion).
+HB_EXPORT int HB_SYM(hb_hierarchy)(HB_CTX* p, const double* q, int variant, double* N, double* Z, double* Jbar,
+                                   double* Lambda) {
   if (!ctx_of(p) || !q) return HB_CODE_NULL_POINTER;
   Ctx& c = *ctx_of(p);
-  if (variant < 0 || variant >= HB_N_VARIANTS || !hb::kVariants[variant].projected) return HB_CODE_BAD_INPUT;
+  if (variant < 0 || variant >= HB_N_VARIANTS || !hb::kHierarchies[variant].projected) return HB_CODE_BAD_INPUT;
   // The step's checks of q: finite, within range, a unit base quaternion (normalised, as there).
   if (!hb::all_finite(q, hb::NQ) || !hb::within(q, 3, HB_CONST_MAX_POSITION) ||
       !hb::within(q + 7, hb::NJ, HB_CONST_MAX_ANGLE))
     return HB_CODE_BAD_INPUT;
   std::memcpy(c.q, q, sizeof(double) * hb::NQ);
   if (hb::check_quat(q + 3, c.q + 3, 1, 1)) return HB_CODE_BAD_INPUT;
-  return hb::hierarchy_explicit(c.core, c.q, variant, N2, N3, N4, Z, Jbar, Lambda);
+  return hb::hierarchy_explicit(c.core, c.q, variant, N, Z, Jbar, Lambda);
 }
 
 }  // extern "C"
