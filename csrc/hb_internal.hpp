@@ -168,7 +168,7 @@ struct Core {
 };
 
 // The stages of a step timed in t_us (TIMING_STAGES of the contract).
-enum Stage { kTerms = 0, kTasks = 1, kHier = 2, kQp = 3, kTotal = 4, kStages = 5 };
+enum Stage { kStageTerms = 0, kStageTasks = 1, kStageHierarchy = 2, kStageQp = 3, kStageTotal = 4, kStages = 5 };
 
 inline double now_us() {
   timespec t;
@@ -181,36 +181,37 @@ int eval_terms(Core& c, const double* q);
 int factor(Core& c, int hi, double cond_min);
 // y <- N_k y, eq. (3), N_k the projector of the first k rows of J_aug.
 void project(const Core& c, int k, VecV& y);
-// Explicit N_2..N_r (n_levels matrices nv x nv, stacked), Z, Jbar, Lambda (analysis); any
-// pointer may be null. Returns a core code.
-int hierarchy_explicit(Core& c, const double* q, int hi, double* N, double* Z, double* Jbar, double* Lambda);
+// Explicit N_2..N_r (N[l]: level l below the contacts, nv x nv), Z, Jbar, Lambda (analysis); N,
+// any entry of it and any other pointer may be null. Returns a core code.
+int hierarchy_explicit(Core& c, const double* q, int hi, double* const* N, double* Z, double* Jbar,
+                       double* Lambda);
 // The controller core (eqs. 7, 10, 21 and the consistent F_bal^d) on checked input; writes the
 // HB_CORE_* block `out` and returns a core code (0, 1 or 2). `t_us` (may be null): the time of
-// the terms, the tasks and the hierarchy (kTerms, kTasks, kHier).
+// the terms, the tasks and the hierarchy (kStageTerms, kStageTasks, kStageHierarchy).
 int run_core(Core& c, const double* q, const double* v, const double* ref, const double* params, int hi,
              double* out, double* t_us);
 
 // ---------------------------------------------------------------- the wrench-distribution QP
 
 // Variables: delta (one per task: 1 - s), y = F_bal - F_bal^d (NF); the recovery adds e (6).
-constexpr int NX = NT + NF;
-constexpr int NXMAX = NX + 6;
+constexpr int NQP = NT + NF;
+constexpr int NQPMAX = NQP + 6;
 constexpr int NROW = NV + NCR;     // general rows: eq. (11) (6), torques (NJ), contact rows (NCR)
 constexpr int NCON = NT + NROW;    // + the simple bounds on delta
 
-// One DAQP problem and workspace with room for up to NXMAX variables.
+// One DAQP problem and workspace with room for up to NQPMAX variables.
 struct Daqp {
-  int nx = NX;
+  int nx = NQP;
   DAQPProblem prob{};
   DAQPWorkspace work{};
   DAQPSettings settings{};
   DAQPResult res{};
-  double H[NXMAX * NXMAX];
-  double f[NXMAX];
-  double A[NROW * NXMAX];  // row-major (DAQP's layout)
+  double H[NQPMAX * NQPMAX];
+  double f[NQPMAX];
+  double A[NROW * NQPMAX];  // row-major (DAQP's layout)
   double bu[NCON], bl[NCON];
   int sense[NCON];
-  double x[NXMAX];
+  double x[NQPMAX];
   bool ready = false;
   bool cold = true;
   int setup(int n_x);
@@ -221,9 +222,9 @@ struct Daqp {
 
 // Constant data of the QP derived from the parameters and the hierarchy (set by configure_qp).
 struct QpSetup {
-  double S[NX];          // x = S x_hat, S = diag(P)^(-1/2), P = 2 diag(w, Q_1, ..., Q_nc)
-  double P_hat[NX];      // Hessian in x_hat (1 up to round-off)
-  double S_signed[NX];   // x_hat of (-s, F_bal) -> (s, F_bal)
+  double S[NQP];          // x = S x_hat, S = diag(P)^(-1/2), P = 2 diag(w, Q_1, ..., Q_nc)
+  double P_hat[NQP];      // Hessian in x_hat (1 up to round-off)
+  double S_signed[NQP];   // x_hat of (-s, F_bal) -> (s, F_bal)
   double x_ref_d[NT];    // -1 / S_delta
   double inv_S_d[NT];    // 1 / S_delta
   double q_lin[NT];      // linear cost in delta_hat
@@ -254,9 +255,9 @@ struct Wdqp {
 
 // Assembled data of one step's problem (shared by the main, released and recovery QPs).
 struct Problem {
-  double D[NROW][NX];  // staging matrix in the scaled variables
+  double D[NROW][NQP];  // staging matrix in the scaled variables
   double h[NROW];      // h_E = g - W 1 - Xi F_d (NV), h_c = C_R F_d (NCR)
-  double x_ref[NX];
+  double x_ref[NQP];
   const double* g;
   const double* Xi;    // (NV x NF) column-major
   const double* F_d;   // (NF)

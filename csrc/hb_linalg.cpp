@@ -145,7 +145,8 @@ void projectors(Hierarchy& h, int n_levels, MatV* N, MatKV& W) {
 
 }  // namespace
 
-int hierarchy_explicit(Core& c, const double* q, int hi, double* N, double* Z, double* Jbar, double* Lambda) {
+int hierarchy_explicit(Core& c, const double* q, int hi, double* const* N, double* Z, double* Jbar,
+                       double* Lambda) {
   if (eval_terms(c, q)) return HB_CODE_BAD_INPUT;
   const int st = factor(c, hi, 1e-14);
   if (st) return st;
@@ -155,7 +156,8 @@ int hierarchy_explicit(Core& c, const double* q, int hi, double* N, double* Z, d
   MatKV Wm;  // C^-1 A M^-1
   projectors(h, nl, Nk, Wm);
   if (N)
-    for (int l = 0; l < nl; ++l) Eigen::Map<MatV>{N + l * NV * NV} = Nk[l];
+    for (int l = 0; l < nl; ++l)
+      if (N[l]) Eigen::Map<MatV>{N[l]} = Nk[l];
   if (!Z && !Jbar && !Lambda) return HB_CODE_OK;
 
   // Null-space basis Y of J_aug (rows span null(J_aug)) from the fixed column partition chosen

@@ -166,11 +166,11 @@ int Daqp::solve(int& iterations) {
 
 void configure_qp(QpSetup& k, const double* params, int hi, bool released) {
   const double* w = params + HB_PARAMS_RELAX_W + hi * NT;  // this hierarchy's weights, per task
-  double P_diag[NX];
+  double P_diag[NQP];
   for (int i = 0; i < NT; ++i) P_diag[i] = 2.0 * w[i];
   for (const ContactRow& ct : kContacts)
     for (int i = 0; i < ct.dim; ++i) P_diag[NT + ct.f0 + i] = 2.0 * params[ct.par_Q + i];
-  for (int i = 0; i < NX; ++i) {
+  for (int i = 0; i < NQP; ++i) {
     k.S[i] = 1.0 / std::sqrt(P_diag[i]);
     k.P_hat[i] = P_diag[i] * (k.S[i] * k.S[i]);
     k.S_signed[i] = (i < NT) ? -k.S[i] : k.S[i];
@@ -241,7 +241,7 @@ void assemble(const QpSetup& k, const double* core, Problem& p) {
     const double* Rn = (ct.type == HB_CONTACT_SURFACE6D) ? R + 9 * ct.frame : ct.R_surface;  // Rn[col * 3 + row]
     for (int r = 0; r < ct.n_rows; ++r) {
       double* row = p.D[NV + ct.rc0 + r];
-      for (int j = 0; j < NX; ++j) row[j] = 0.0;
+      for (int j = 0; j < NQP; ++j) row[j] = 0.0;
       for (int part = 0; part < ct.dim / 3; ++part) {
         for (int c = 0; c < 3; ++c) {
           // R_n^T(a, c) = R_n(c, a)
@@ -260,7 +260,7 @@ void assemble(const QpSetup& k, const double* core, Problem& p) {
   for (int j = 0; j < NF; ++j) p.x_ref[NT + j] = p.F_d[j] / k.S[NT + j];
   for (int r = 0; r < NROW; ++r) {
     double acc = 0.0;
-    for (int j = 0; j < NX; ++j) acc += p.D[r][j] * p.x_ref[j];
+    for (int j = 0; j < NQP; ++j) acc += p.D[r][j] * p.x_ref[j];
     p.h[r] = (r < NV) ? p.g[r] - acc : acc;
   }
 }
@@ -272,12 +272,12 @@ namespace {
 // Residuals of the answer z (x_hat of (-s, F_bal)): r = D z, u = g - r_E (eq. 10: u[:6] must
 // vanish (11), u[6:] = tau (17)), rc = r_c the contact rows. Returns the worst violation (<= 0
 // passes) over |u| - lim_E and rc - (c + tol scale_c), and the scaled worst (max_violation).
-double residuals(const QpSetup& k, const Problem& p, const double z[NX], double u[NV], double rc[NCR],
+double residuals(const QpSetup& k, const Problem& p, const double z[NQP], double u[NV], double rc[NCR],
                  double& max_violation) {
   double worst = -kInf, rel = -kInf;
   for (int r = 0; r < NROW; ++r) {
     double acc = 0.0;
-    for (int j = 0; j < NX; ++j) acc += p.D[r][j] * z[j];
+    for (int j = 0; j < NQP; ++j) acc += p.D[r][j] * z[j];
     if (r < NV) {
       u[r] = p.g[r] - acc;
       const double a = std::fabs(u[r]);
@@ -319,9 +319,9 @@ void solve_qp(Wdqp& q, const Problem& p, QpOut& out) {
   out.status = qp_status_of(flag);
   out.has_residuals = false;
   bool passed = false;
-  double z[NX], s[NT];
+  double z[NQP], s[NT];
   if (out.status == HB_QP_SOLVED) {
-    for (int j = 0; j < NX; ++j) z[j] = d.x[j] + p.x_ref[j];
+    for (int j = 0; j < NQP; ++j) z[j] = d.x[j] + p.x_ref[j];
     double s_viol = 0.0;
     for (int c = 0; c < NT; ++c) {
       s[c] = z[c] * k.S_signed[c];
@@ -376,13 +376,13 @@ void solve_qp(Wdqp& q, const Problem& p, QpOut& out) {
 // always feasible while gravity alone is within the torque limits. The same scaled variables as
 // the main QP plus e = S_e e_hat; cold-started (it runs only on the steps that need it).
 bool solve_recovery(Daqp& d, const QpSetup& k, const Problem& p, QpOut& out, double& miss) {
-  constexpr int nx = NXMAX;
+  constexpr int nx = NQPMAX;
   const double S_e = 1.0 / std::sqrt(2.0 * HB_CONST_RECOVERY_W_E);
   // The task weights times recovery_task_scale: delta_hat_rec = delta_hat / c in the main units.
   const double c_d = 1.0 / std::sqrt(HB_CONST_RECOVERY_TASK_SCALE);
   for (int r = 0; r < NROW; ++r) {
-    for (int j = 0; j < NX; ++j) d.A[r * nx + j] = p.D[r][j] * (j < NT ? c_d : 1.0);
-    for (int j = 0; j < 6; ++j) d.A[r * nx + NX + j] = (r == j) ? S_e : 0.0;
+    for (int j = 0; j < NQP; ++j) d.A[r * nx + j] = p.D[r][j] * (j < NT ? c_d : 1.0);
+    for (int j = 0; j < 6; ++j) d.A[r * nx + NQP + j] = (r == j) ? S_e : 0.0;
   }
   for (int i = 0; i < nx; ++i) d.f[i] = 0.0;
   for (int c = 0; c < NT; ++c) {
@@ -402,8 +402,8 @@ bool solve_recovery(Daqp& d, const QpSetup& k, const Problem& p, QpOut& out, dou
   const int st = qp_status_of(d.solve(iters));
   out.iterations = iters;
   if (st != HB_QP_SOLVED) return false;
-  double z[NX], s[NT];
-  for (int j = 0; j < NX; ++j) z[j] = d.x[j] * (j < NT ? c_d : 1.0) + p.x_ref[j];
+  double z[NQP], s[NT];
+  for (int j = 0; j < NQP; ++j) z[j] = d.x[j] * (j < NT ? c_d : 1.0) + p.x_ref[j];
   for (int c = 0; c < NT; ++c) {
     s[c] = std::fmin(1.0, std::fmax(0.0, z[c] * k.S_signed[c]));
     z[c] = s[c] / k.S_signed[c];

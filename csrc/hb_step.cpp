@@ -208,7 +208,7 @@ int ladder(Ctx& c, const double* q, const double* v, const double* ref, double* 
     std::memset(core, 0, sizeof(double) * HB_CORE_SIZE);
     out[HB_STEP_STATUS] = HB_STATUS_BAD_INPUT;
     out[HB_STEP_CORE_STATUS] = HB_CODE_BAD_INPUT;
-    t_us[kTotal] = now_us() - t0;
+    t_us[kStageTotal] = now_us() - t0;
     return HB_STATUS_BAD_INPUT;
   }
   const HierarchyRow& hr = kHierarchies[c.variant];
@@ -285,8 +285,8 @@ int ladder(Ctx& c, const double* q, const double* v, const double* ref, double* 
   out[HB_STEP_RELEASED] = released ? 1.0 : 0.0;
   out[HB_STEP_SATURATED] = saturated ? 1.0 : 0.0;
   const double t2 = now_us();
-  t_us[kQp] = t2 - t1;
-  t_us[kTotal] = t2 - t0;
+  t_us[kStageQp] = t2 - t1;
+  t_us[kStageTotal] = t2 - t0;
   return status;
 }
 
@@ -379,7 +379,7 @@ HB_EXPORT HB_CTX* HB_SYM(hb_alloc)(void) {
   static const int passive[hb::NJ] = HB_PASSIVE_JOINTS;
   for (int j = 0; j < hb::NJ; ++j) c->has_passive = c->has_passive || passive[j];
   hb::configure(*c);
-  if (c->main.d.setup(hb::NX) || c->released.d.setup(hb::NX) || c->recovery.setup(hb::NXMAX)) {
+  if (c->main.d.setup(hb::NQP) || c->released.d.setup(hb::NQP) || c->recovery.setup(hb::NQPMAX)) {
     HB_SYM(hb_free)(reinterpret_cast<HB_CTX*>(c));
     return nullptr;
   }
@@ -516,15 +516,15 @@ HB_EXPORT int HB_SYM(hb_controller_core)(HB_CTX* p, const double* q, const doubl
     std::memset(out, 0, sizeof(double) * HB_CORE_SIZE);
     return HB_CODE_BAD_INPUT;
   }
-  return hb::run_core(c.core, c.q, v, ref, params, variant, out);
+  return hb::run_core(c.core, c.q, v, ref, params, variant, out, nullptr);
 }
 
-// Explicit hierarchy quantities for a projected variant: N (the stack of N_2..N_r, one nv x nv
-// matrix per level below the contacts, in level order), Z (stacked Z_1..Z_r), Jbar (stacked),
-// Lambda. Any output pointer may be null. Returns a core code: bad input for a q the step refuses
+// Explicit hierarchy quantities for a projected variant: N (one pointer per level below the
+// contacts, N_2..N_r in level order, nv x nv each), Z (stacked Z_1..Z_r), Jbar (stacked),
+// Lambda. N, any entry of N and any other output pointer may be null. Returns a core code: bad input for a q the step refuses
 // (non-finite, out of range, a zero or non-unit base quaternion).
-HB_EXPORT int HB_SYM(hb_hierarchy)(HB_CTX* p, const double* q, int variant, double* N, double* Z, double* Jbar,
-                                   double* Lambda) {
+HB_EXPORT int HB_SYM(hb_hierarchy)(HB_CTX* p, const double* q, int variant, double* const* N, double* Z,
+                                   double* Jbar, double* Lambda) {
   if (!ctx_of(p) || !q) return HB_CODE_NULL_POINTER;
   Ctx& c = *ctx_of(p);
   if (variant < 0 || variant >= HB_N_VARIANTS || !hb::kHierarchies[variant].projected) return HB_CODE_BAD_INPUT;

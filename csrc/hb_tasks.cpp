@@ -158,6 +158,23 @@ bool hro_posture(const Hierarchy& h, int n_hro, const VecJ& tau_pose, double con
   return true;
 }
 
+// J_i^T F_i of one task (its n_rows rows of J_t from row0). A task of 3 or 6 rows (one frame)
+// is multiplied at its fixed size: Eigen evaluates a product of so small a depth coefficient-wise
+// and a larger one by GEMV, and the two round differently; the fixed sizes keep the answers of a
+// one-frame task those of a fixed-size core (to the last bit).
+template <int R>
+VecV jt_times_fixed(const Terms& t, int row0, const double* F) {
+  const Eigen::Matrix<double, R, NV> J = t.J_t.template middleRows<R>(row0);
+  const Eigen::Matrix<double, R, 1> Fi(F);
+  return J.transpose() * Fi;
+}
+
+VecV jt_times(const Terms& t, int row0, int n_rows, const double* F) {
+  if (n_rows == 3) return jt_times_fixed<3>(t, row0, F);
+  if (n_rows == 6) return jt_times_fixed<6>(t, row0, F);
+  return t.J_t.middleRows(row0, n_rows).transpose() * Eigen::Map<const Eigen::VectorXd>(F, n_rows);
+}
+
 }  // namespace
 
 int run_core(Core& c, const double* q, const double* v, const double* ref, const double* params, int hi,
@@ -170,7 +187,7 @@ int run_core(Core& c, const double* q, const double* v, const double* ref, const
   const Eigen::Map<const VecV> vv(v);
 
   // --- task velocities and wrenches, eq. (7), one kernel per task type
-  Eigen::Map<Eigen::Matrix<double, NTR, 1>> xd_t(o + HB_CORE_XDOT_T), F_t(o + HB_CORE_F_T), e_t(o + HB_CORE_E_T);
+  Eigen::Map<Eigen::Matrix<double, NTR, 1>> xd_t(o + HB_CORE_XDOT_T);
   Eigen::Map<VecJ> tau_pose(o + HB_CORE_TAU_POSE);
   double* V = o + HB_CORE_V;
   double* sat = o + HB_CORE_SAT;
@@ -223,7 +240,7 @@ int run_core(Core& c, const double* q, const double* v, const double* ref, const
         project(c, c.h.n_aug, w);
       }
     } else if (level >= 0) {
-      w = t.J_t.middleRows(tk.row0, tk.n_rows).transpose() * F_t.segment(tk.row0, tk.n_rows);
+      w = jt_times(t, tk.row0, tk.n_rows, o + HB_CORE_F_T + tk.row0);
       if (projected) project(c, c.h.level_row0[level], w);
     }
     W.col(i) = w;
@@ -238,9 +255,9 @@ int run_core(Core& c, const double* q, const double* v, const double* ref, const
   o[HB_CORE_COND + 1] = (st == 0) ? 1.0 : 0.0;
   desired_distribution(t, W, ref, params, o);
   if (t_us) {
-    t_us[kTerms] = t1 - t0;
-    t_us[kTasks] = t2 - t1;
-    t_us[kHier] = now_us() - t2;
+    t_us[kStageTerms] = t1 - t0;
+    t_us[kStageTasks] = t2 - t1;
+    t_us[kStageHierarchy] = now_us() - t2;
   }
   return st;
 }
