@@ -1,7 +1,8 @@
 /* The smallest C user of the generated library: includes only the generated headers, links only
  * the library. It balances the robot at its nominal stance with zero velocity for one second of
  * steps (no plant: the state does not move), checks that every step is certified and the torque
- * finite, and prints the torques of the first joints and the sole forces.
+ * finite, and prints the torques of the first joints
+ * and the contact forces (the contacts from the generated HB_CONTACT_TABLE).
  *
  *   cc hb_example.c -I generated/talos -L build/talos -lhierbal_talos -lm
  *
@@ -13,7 +14,16 @@
 
 #include "hb_model.h"
 
+/* One row of HB_CONTACT_TABLE (the generated initializer's fields, in its order). */
+typedef struct {
+  int type, dim, f0, n_rows, rc0, frame;
+  int par_Q, par_f_min, par_f_max, par_mu, par_cop_x, par_cop_y, ref_F;
+  double R_surface[9];
+} contact_row;
+
 int main(void) {
+  static const contact_row contacts[HB_N_CONTACTS] = HB_CONTACT_TABLE;
+  static const char* const contact_names[HB_N_CONTACTS] = HB_CONTACT_NAMES;
   double q[HB_NQ], v[HB_NV] = {0}, ref[HB_REF_SIZE], out[HB_STEP_SIZE];
   void* ctx = HB_SYM(hb_alloc)();
   if (!ctx) {
@@ -21,7 +31,7 @@ int main(void) {
     return 1;
   }
   HB_SYM(hb_q0)(q);
-  if (HB_SYM(hb_set_variant)(ctx, HB_VARIANT_INT_OVER_COM) || HB_SYM(hb_references_at)(ctx, q, ref)) {
+  if (HB_SYM(hb_set_variant)(ctx, 0) || HB_SYM(hb_references_at)(ctx, q, ref)) {  /* the first hierarchy */
     fprintf(stderr, "setup failed\n");
     return 1;
   }
@@ -34,10 +44,17 @@ int main(void) {
       bad += 1;
     }
   }
-  printf("model %s, hash %.12s..., 1000 steps, last step %.1f us\n", HB_MODEL_NAME, HB_SYM(hb_hash)(),
-         out[HB_STEP_T_US + 2]);
-  printf("sole forces f_z: left %.2f N, right %.2f N (weight %.2f N)\n", out[HB_STEP_F_BAL + 2],
-         out[HB_STEP_F_BAL + 8], HB_MASS * HB_CONST_GRAVITY);
+  printf("model %s (%s), hash %.12s..., 1000 steps, last step %.1f us\n", HB_MODEL_NAME, HB_SYM(hb_variant_name)(0),
+         HB_SYM(hb_hash)(), out[HB_STEP_T_US + 4] /* t_us: terms, tasks, hierarchy, qp, total */);
+  /* the normal forces (world z) of the contacts: F_bal stacks each contact's force first */
+  double fz = 0.0;
+  printf("contact forces f_z:");
+  for (int i = 0; i < HB_N_CONTACTS; ++i) {
+    const double f = out[HB_STEP_F_BAL + contacts[i].f0 + 2];
+    printf(" %s %.2f N", contact_names[i], f);
+    fz += f;
+  }
+  printf(" (sum %.2f N, weight %.2f N)\n", fz, HB_MASS * HB_CONST_GRAVITY);
   printf("first torques:");
   for (int j = 0; j < 6; ++j) printf(" %.3f", out[HB_STEP_TAU + j]);
   printf(" Nm\n");

@@ -51,9 +51,14 @@ int main() {
   }
   HB_CAT(HB_MODEL_ID, _hb_free)(c);
   expect(same, "the wrapper's torques are the C API's, bit for bit");
-  const double fz = out.F_bal()[2] + out.F_bal()[8];
-  const double fz_sum = out.F_bal().eigen()(2) + out.F_bal().eigen()(8);
-  expect(fz == fz_sum && fz > 0.0, "Span and its Eigen map read the same sole forces");
+  // F_bal: the contacts' forces stacked; the Span and its Eigen map agree
+  bool same_F = out.F_bal().size == static_cast<std::size_t>(out.F_bal().eigen().size());
+  double F_abs = 0.0;
+  for (std::size_t i = 0; i < out.F_bal().size; ++i) {
+    same_F = same_F && out.F_bal()[i] == out.F_bal().eigen()(static_cast<Eigen::Index>(i));
+    F_abs = std::fmax(F_abs, std::fabs(out.F_bal()[i]));
+  }
+  expect(same_F && F_abs > 0.0, "Span and its Eigen map read the same contact forces");
   double tau_sq = 0.0;
   for (double t : out.tau()) tau_sq += t * t;
   expect(std::fabs(out.tau().eigen().squaredNorm() - tau_sq) <= 1e-12 * tau_sq, "Eigen map of tau");
@@ -67,9 +72,9 @@ int main() {
 
   // parameters: a refused vector changes nothing
   m::Params p = ctrl.params();
-  p.mu() = -1.0;
-  expect(ctrl.set_params(p) == m::ParamsRefusal::range, "mu < 0 refused as out of range");
-  expect(ctrl.params().mu() == m::default_params().mu(), "a refused vector changes nothing");
+  p.relax_linear() = -1.0;
+  expect(ctrl.set_params(p) == m::ParamsRefusal::range, "relax_linear < 0 refused as out of range");
+  expect(ctrl.params().buffer == m::default_params().buffer, "a refused vector changes nothing");
   p = m::default_params();
   p.watchdog_steps() = 10;
   expect(ctrl.set_params(p) == m::ParamsRefusal::none && ctrl.params().watchdog_steps() == 10, "watchdog set");
@@ -78,7 +83,7 @@ int main() {
   m::Controller moved(std::move(ctrl));
   expect(ctrl.get() == nullptr && moved.get() != nullptr, "a moved-from controller holds nothing");
   expect(moved.step(q.data(), v.data(), ref, out) == m::Status::ok, "the moved controller steps");
-  std::printf("C++ wrapper of %s %s: 1000 steps as the C API, f_z %.2f N, %d failures\n", m::model_name,
-              m::version(), fz, failures);
+  std::printf("C++ wrapper of %s %s: 1000 steps as the C API, max |F_bal| %.2f, %d failures\n", m::model_name,
+              m::version(), F_abs, failures);
   return failures ? 1 : 0;
 }

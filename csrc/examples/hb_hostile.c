@@ -21,6 +21,36 @@ static int failures = 0;
 
 typedef int (*api_fn)(const casadi_real**, casadi_real**, casadi_int*, casadi_real*, int);
 
+/* Rows of the generated structure tables (the initializers' fields, in their order). */
+typedef struct {
+  int type, dim, f0, n_rows, rc0, frame;
+  int par_Q, par_f_min, par_f_max, par_mu, par_cop_x, par_cop_y, ref_F;
+  double R_surface[9];
+} contact_row;
+typedef struct {
+  int projected, protect, n_levels;
+  int level_of_task[HB_N_TASKS];
+  int n_relax;
+  int relax_order[HB_N_TASKS];
+  int n_aug, n_hro;
+} hierarchy_row;
+static const contact_row contacts[HB_N_CONTACTS] = HB_CONTACT_TABLE;
+static const hierarchy_row hierarchies[HB_N_HIERARCHIES] = HB_HIERARCHY_TABLE;
+typedef struct {
+  int offset, size;
+  double lo, hi;
+  int lo_open;
+} param_range;
+static const param_range ranges[] = HB_PARAM_RANGES;
+#define N_FIELDS ((int)(sizeof(ranges) / sizeof(ranges[0])))
+
+/* The field (HB_FIELD_*) holding the params entry at `offset`. */
+static int field_at(int offset) {
+  for (int f = 0; f < N_FIELDS; ++f)
+    if (offset >= ranges[f].offset && offset < ranges[f].offset + ranges[f].size) return f;
+  return -1;
+}
+
 static int all_finite(const double* x, int n) {
   for (int i = 0; i < n; ++i)
     if (!isfinite(x[i])) return 0;
@@ -63,8 +93,7 @@ int main(void) {
   EXPECT(HB_SYM(hb_references_at)(NULL, q, ref) == HB_BAD_NULL_POINTER, "hb_references_at(NULL)");
   EXPECT(HB_SYM(hb_controller_core)(NULL, q, v, ref, params, 0, core, &bad) == HB_CODE_BAD_INPUT &&
              bad == HB_BAD_NULL_POINTER, "hb_controller_core(NULL)");
-  EXPECT(HB_SYM(hb_hierarchy)(NULL, q, 0, NULL, NULL, NULL, NULL, NULL, NULL) == HB_CODE_NULL_POINTER,
-         "hb_hierarchy(NULL)");
+  EXPECT(HB_SYM(hb_hierarchy)(NULL, q, 0, NULL, NULL, NULL, NULL) == HB_CODE_NULL_POINTER, "hb_hierarchy(NULL)");
   EXPECT(HB_SYM(hb_check_params)(NULL, &bad) == HB_PARAMS_BAD_NULL_POINTER && bad == -1,
          "hb_check_params(NULL)");
   EXPECT(HB_SYM(hb_check_params)(NULL, NULL) == HB_PARAMS_BAD_NULL_POINTER, "hb_check_params(NULL, NULL)");
@@ -102,7 +131,7 @@ int main(void) {
     EXPECT(HB_SYM(hb_set_params)(foreign, params) == HB_PARAMS_BAD_NULL_POINTER, "hb_set_params(foreign ctx)");
     EXPECT(HB_SYM(hb_controller_core)(foreign, q, v, ref, params, 0, core, &bad) == HB_CODE_BAD_INPUT &&
                bad == HB_BAD_NULL_POINTER, "hb_controller_core(foreign ctx)");
-    EXPECT(HB_SYM(hb_hierarchy)(foreign, q, 0, NULL, NULL, NULL, NULL, NULL, NULL) == HB_CODE_NULL_POINTER,
+    EXPECT(HB_SYM(hb_hierarchy)(foreign, q, 0, NULL, NULL, NULL, NULL) == HB_CODE_NULL_POINTER,
            "hb_hierarchy(foreign ctx)");
     EXPECT(HB_SYM(hb_references_at)(foreign, q, ref) == HB_BAD_NULL_POINTER, "hb_references_at(foreign ctx)");
     HB_SYM(hb_reset)(foreign);
@@ -128,12 +157,7 @@ int main(void) {
 
   /* every field: NaN, +-Inf, just outside each end of its range (and at an open end) */
   {
-    static const struct {
-      int offset, size;
-      double lo, hi;
-      int lo_open;
-    } ranges[] = HB_PARAM_RANGES;
-    const int n_fields = (int)(sizeof(ranges) / sizeof(ranges[0]));
+    const int n_fields = N_FIELDS;
     double good[HB_PARAMS_SIZE], p[HB_PARAMS_SIZE];
     memcpy(good, params, sizeof(good));
     for (int f = 0; f < n_fields; ++f) {
@@ -166,26 +190,57 @@ int main(void) {
         }
       }
     }
-    /* the cross-checks */
-    memcpy(p, good, sizeof(p));
-    p[HB_PARAMS_PX] = good[HB_PARAMS_PX + 1];
-    p[HB_PARAMS_PX + 1] = good[HB_PARAMS_PX];
-    expect_params(ctx, p, HB_PARAMS_BAD_COP_INTERVAL, HB_FIELD_PX, good, "px min > max");
-    memcpy(p, good, sizeof(p));
-    p[HB_PARAMS_PY + 1] = p[HB_PARAMS_PY];
-    expect_params(ctx, p, HB_PARAMS_BAD_COP_INTERVAL, HB_FIELD_PY, good, "py min == max");
-    memcpy(p, good, sizeof(p));
-    p[HB_PARAMS_F_MIN] = HB_F_MIN_MAX * (1.0 + 1e-9);
-    expect_params(ctx, p, HB_PARAMS_BAD_F_MIN_WEIGHT, HB_FIELD_F_MIN, good, "f_min above m g / 2");
-    p[HB_PARAMS_F_MIN] = HB_F_MIN_MAX;
-    expect_params(ctx, p, 0, -1, good, "f_min = m g / 2");
-    EXPECT(HB_SYM(hb_set_params)(ctx, good) == 0, "the default parameters again");
-    memcpy(p, good, sizeof(p));
-    p[HB_PARAMS_RELAX_W + 1] = p[HB_PARAMS_RELAX_W];
-    expect_params(ctx, p, HB_PARAMS_BAD_RELAX_WEIGHTS, HB_FIELD_RELAX_W, good, "two equal relax weights");
-    memcpy(p, good, sizeof(p));
-    p[HB_PARAMS_RELAX_W + 2] = 0.5;  /* below Q_sole's 1 */
-    expect_params(ctx, p, HB_PARAMS_BAD_RELAX_WEIGHTS, HB_FIELD_RELAX_W, good, "a relax weight below Q_sole");
+    /* the cross-checks, through the contact and hierarchy tables: every sole's CoP intervals */
+    for (int c = 0; c < HB_N_CONTACTS; ++c) {
+      const contact_row* ct = &contacts[c];
+      if (ct->par_cop_x < 0) continue;
+      memcpy(p, good, sizeof(p));
+      p[ct->par_cop_x] = good[ct->par_cop_x + 1];
+      p[ct->par_cop_x + 1] = good[ct->par_cop_x];
+      expect_params(ctx, p, HB_PARAMS_BAD_COP_INTERVAL, field_at(ct->par_cop_x), good, "cop_x min > max");
+      memcpy(p, good, sizeof(p));
+      p[ct->par_cop_y + 1] = p[ct->par_cop_y];
+      expect_params(ctx, p, HB_PARAMS_BAD_COP_INTERVAL, field_at(ct->par_cop_y), good, "cop_y min == max");
+    }
+    /* f_min below f_max, per contact */
+    for (int c = 0; c < HB_N_CONTACTS; ++c) {
+      memcpy(p, good, sizeof(p));
+      p[contacts[c].par_f_min] = p[contacts[c].par_f_max];
+      expect_params(ctx, p, HB_PARAMS_BAD_F_BOUNDS, field_at(contacts[c].par_f_min), good, "f_min == f_max");
+    }
+    /* the f_min add up to at most m g: all of it on the first contact (its f_max above it) */
+    {
+      const double mg = HB_MASS * HB_CONST_GRAVITY;
+      memcpy(p, good, sizeof(p));
+      for (int c = 0; c < HB_N_CONTACTS; ++c) p[contacts[c].par_f_min] = 0.0;
+      p[contacts[0].par_f_max] = fmax(p[contacts[0].par_f_max], 2.0 * mg);
+      p[contacts[0].par_f_min] = mg;
+      expect_params(ctx, p, 0, -1, good, "f_min = m g in sum");
+      double kept[HB_PARAMS_SIZE];
+      memcpy(kept, p, sizeof(kept));  /* the context's parameters now */
+      p[contacts[0].par_f_min] = mg * (1.0 + 1e-9);
+      expect_params(ctx, p, HB_PARAMS_BAD_F_MIN_WEIGHT, field_at(contacts[0].par_f_min), kept, "f_min above m g in sum");
+      EXPECT(HB_SYM(hb_set_params)(ctx, good) == 0, "the default parameters again");
+    }
+    /* per hierarchy: the weights strictly increasing along relax_order, each above every Q */
+    double q_max = 0.0;
+    for (int c = 0; c < HB_N_CONTACTS; ++c)
+      for (int i = 0; i < contacts[c].dim; ++i) q_max = fmax(q_max, good[contacts[c].par_Q + i]);
+    for (int h = 0; h < HB_N_HIERARCHIES; ++h) {
+      const hierarchy_row* hr = &hierarchies[h];
+      double* w = p + HB_PARAMS_RELAX_W + h * HB_N_TASKS;
+      if (hr->n_relax >= 2) {
+        memcpy(p, good, sizeof(p));
+        w[hr->relax_order[1]] = w[hr->relax_order[0]];
+        expect_params(ctx, p, HB_PARAMS_BAD_RELAX_WEIGHTS, HB_FIELD_RELAX_W, good, "two equal relax weights");
+        memcpy(p, good, sizeof(p));
+        w[hr->relax_order[0]] = w[hr->relax_order[1]] * 2.0;
+        expect_params(ctx, p, HB_PARAMS_BAD_RELAX_WEIGHTS, HB_FIELD_RELAX_W, good, "relax weights decreasing");
+      }
+      memcpy(p, good, sizeof(p));
+      w[hr->relax_order[0]] = 0.5 * q_max; /* below the largest Q entry */
+      expect_params(ctx, p, HB_PARAMS_BAD_RELAX_WEIGHTS, HB_FIELD_RELAX_W, good, "a relax weight below Q");
+    }
     for (int i = 0; i < HB_CORE_SIZE; ++i) core[i] = NAN;
     EXPECT(HB_SYM(hb_controller_core)(ctx, q, v, ref, p, 0, core, &bad) == HB_CODE_BAD_INPUT && bad == HB_BAD_PARAMS &&
                all_finite(core, HB_CORE_SIZE), "hb_controller_core: inconsistent parameters are bad input");
@@ -213,28 +268,29 @@ int main(void) {
          "hb_controller_core(params NULL)");
   EXPECT(HB_SYM(hb_controller_core)(ctx, q, v, ref, params, 99, core, NULL) == HB_CODE_BAD_INPUT,
          "hb_controller_core(unknown variant)");
-  EXPECT(HB_SYM(hb_hierarchy)(ctx, NULL, 0, NULL, NULL, NULL, NULL, NULL, NULL) == HB_CODE_NULL_POINTER,
-         "hb_hierarchy(q NULL)");
+  EXPECT(HB_SYM(hb_hierarchy)(ctx, NULL, 0, NULL, NULL, NULL, NULL) == HB_CODE_NULL_POINTER, "hb_hierarchy(q NULL)");
   /* the analysis entry points refuse the q the step refuses; a unit quaternion within the
    * tolerance gives the answer of the normalised one */
   {
     static double N_ref[HB_NV * HB_NV], N_q[HB_NV * HB_NV];
-    EXPECT(HB_SYM(hb_hierarchy)(ctx, q, 0, N_ref, NULL, NULL, NULL, NULL, NULL) == HB_CODE_OK, "hb_hierarchy(q)");
+    double* N_ref_l[HB_MAX_LEVELS] = {N_ref};  /* N_2 only */
+    double* N_q_l[HB_MAX_LEVELS] = {N_q};
+    EXPECT(HB_SYM(hb_hierarchy)(ctx, q, 0, N_ref_l, NULL, NULL, NULL) == HB_CODE_OK, "hb_hierarchy(q)");
     memcpy(qh, q, sizeof(qh));
     for (int i = 3; i < 7; ++i) qh[i] *= 2.0;
-    EXPECT(HB_SYM(hb_hierarchy)(ctx, qh, 0, N_q, NULL, NULL, NULL, NULL, NULL) == HB_CODE_BAD_INPUT,
+    EXPECT(HB_SYM(hb_hierarchy)(ctx, qh, 0, N_q_l, NULL, NULL, NULL) == HB_CODE_BAD_INPUT,
            "hb_hierarchy(quaternion x2)");
     for (int i = 3; i < 7; ++i) qh[i] = 0.0;
-    EXPECT(HB_SYM(hb_hierarchy)(ctx, qh, 0, N_q, NULL, NULL, NULL, NULL, NULL) == HB_CODE_BAD_INPUT,
+    EXPECT(HB_SYM(hb_hierarchy)(ctx, qh, 0, N_q_l, NULL, NULL, NULL) == HB_CODE_BAD_INPUT,
            "hb_hierarchy(zero quaternion)");
     memcpy(qh, q, sizeof(qh));
     qh[7] = 1e300;
-    EXPECT(HB_SYM(hb_hierarchy)(ctx, qh, 0, N_q, NULL, NULL, NULL, NULL, NULL) == HB_CODE_BAD_INPUT,
+    EXPECT(HB_SYM(hb_hierarchy)(ctx, qh, 0, N_q_l, NULL, NULL, NULL) == HB_CODE_BAD_INPUT,
            "hb_hierarchy(joint angle 1e300)");
     memcpy(qh, q, sizeof(qh));
     for (int i = 3; i < 7; ++i) qh[i] *= 1.0 + 1e-9;
     double worst = 0.0;
-    EXPECT(HB_SYM(hb_hierarchy)(ctx, qh, 0, N_q, NULL, NULL, NULL, NULL, NULL) == HB_CODE_OK, "hb_hierarchy(q, norm 1+1e-9)");
+    EXPECT(HB_SYM(hb_hierarchy)(ctx, qh, 0, N_q_l, NULL, NULL, NULL) == HB_CODE_OK, "hb_hierarchy(q, norm 1+1e-9)");
     for (int i = 0; i < HB_NV * HB_NV; ++i) worst = fmax(worst, fabs(N_q[i] - N_ref[i]));
     EXPECT(worst <= 1e-12, "hb_hierarchy: a nearly unit quaternion is normalised");
     const double* arg[1] = {qh};
@@ -246,6 +302,7 @@ int main(void) {
 
   /* the name of every code of every enum: the contract's names, "unknown" for any other value */
   {
+    static const char* const variant_names[HB_N_VARIANTS] = HB_VARIANT_NAMES;
     typedef const char* (*name_fn)(int);
     const struct {
       name_fn fn;
@@ -253,11 +310,11 @@ int main(void) {
       const char* name;
     } named[] = {
         {HB_SYM(hb_status_name), HB_N_STATUSES, HB_STATUS_QP_FALLBACK, "qp_fallback"},
-        {HB_SYM(hb_variant_name), HB_N_VARIANTS, HB_VARIANT_HRO, "hro"},
+        {HB_SYM(hb_variant_name), HB_N_VARIANTS, 0, variant_names[0]},
         {HB_SYM(hb_bad_input_name), HB_BAD_PARAMS + 1, HB_BAD_REF_QUAT_NORM, "ref_quat_norm"},
         {HB_SYM(hb_core_code_name), HB_CODE_NO_MEMORY + 1, HB_CODE_SINGULAR, "singular"},
         {HB_SYM(hb_qp_status_name), HB_QP_NOT_RUN + 1, HB_QP_INFEASIBLE, "infeasible"},
-        {HB_SYM(hb_params_refusal_name), HB_PARAMS_BAD_RELAX_WEIGHTS + 1, HB_PARAMS_BAD_COP_INTERVAL, "cop_interval"},
+        {HB_SYM(hb_params_refusal_name), HB_PARAMS_BAD_RELAX_WEIGHTS + 1, HB_PARAMS_BAD_F_BOUNDS, "f_bounds"},
         {HB_SYM(hb_param_field_name), HB_FIELD_WATCHDOG_STEPS + 1, HB_FIELD_TAU_MAX, "tau_max"},
     };
     for (size_t e = 0; e < sizeof(named) / sizeof(named[0]); ++e) {

@@ -21,6 +21,14 @@ static uint64_t fnv1a(uint64_t h, const double* x, int n) {
   return h;
 }
 
+/* One row of a model's <M>_HB_TASK_TABLE (the generated initializer's fields, in its order). */
+typedef struct {
+  int type, n_frames, frame0, n_rows, row0;
+  int ref[4];
+  int par[4];
+  int par_e_max;
+} task_row;
+
 /* run_<m>(): the 300 steps of model m (prefix m, macro prefix M) and its line; 0 if all went well. */
 #define HB_DEFINE_RUN(m, M) HB_DEFINE_RUN_(m, M)
 #define HB_DEFINE_RUN_(m, M)                                                                            \
@@ -29,6 +37,7 @@ static uint64_t fnv1a(uint64_t h, const double* x, int n) {
     static double out[M##_HB_STEP_SIZE];                                                                \
     int counts[M##_HB_N_STATUSES] = {0}, bad = 0;                                                       \
     uint64_t h = 1469598103934665603ULL;                                                                \
+    static const task_row tasks[M##_HB_N_TASKS] = M##_HB_TASK_TABLE;                                    \
     m##_hb_ctx* ctx = m##_hb_alloc();                                                                   \
     if (!ctx) return 1;                                                                                 \
     m##_hb_q0(q0);                                                                                      \
@@ -38,15 +47,16 @@ static uint64_t fnv1a(uint64_t h, const double* x, int n) {
       memcpy(ref, ref0, sizeof(ref));                                                                   \
       for (int j = 0; j < M##_HB_NJ; ++j) q[7 + j] += 0.01 * sin(0.05 * k + j);                         \
       for (int i = 0; i < M##_HB_NV; ++i) v[i] = 0.05 * cos(0.03 * k + i);                              \
-      ref[M##_HB_REF_COM_POS] += 0.03 * sin(0.02 * k);                                                  \
-      ref[M##_HB_REF_HAND_POS + 2] += 0.05 * sin(0.04 * k);                                             \
+      for (int i = 0; i < M##_HB_N_TASKS; ++i) /* the first frame's height of every task with one */    \
+        if (tasks[i].type != M##_HB_TASK_POSTURE && tasks[i].type != M##_HB_TASK_ORIENTATION3D)          \
+          ref[tasks[i].ref[0] + 2] += 0.03 * sin(0.02 * (i + 1) * k);                                   \
       const int st = m##_hb_step(ctx, q, v, ref, out);                                                  \
       if (st < 0 || st >= M##_HB_N_STATUSES) return 1;                                                  \
       counts[st] += 1;                                                                                  \
       for (int j = 0; j < M##_HB_NJ; ++j) bad += !isfinite(out[M##_HB_STEP_TAU + j]);                   \
       h = fnv1a(h, out + M##_HB_STEP_TAU, M##_HB_NJ);                                                   \
-      h = fnv1a(h, out + M##_HB_STEP_F_BAL, 12);                                                        \
-      h = fnv1a(h, out + M##_HB_STEP_S, 3);                                                             \
+      h = fnv1a(h, out + M##_HB_STEP_F_BAL, M##_HB_N_FORCE);                                            \
+      h = fnv1a(h, out + M##_HB_STEP_S, M##_HB_N_TASKS);                                                \
     }                                                                                                   \
     bad += strcmp(m##_hb_hash(), M##_HB_HASH) != 0;                                                     \
     bad += strcmp(m##_hb_version(), M##_HB_VERSION) != 0;                                               \

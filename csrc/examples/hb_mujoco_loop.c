@@ -103,6 +103,23 @@ static void on_mujoco_warning(const char* msg) { fprintf(stderr, "MuJoCo warning
 
 static double norm3(const double* x) { return sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2]); }
 
+/* One row of HB_TASK_TABLE / HB_HIERARCHY_TABLE (the generated initializers' fields, in order). */
+typedef struct {
+  int type, n_frames, frame0, n_rows, row0;
+  int ref[4];
+  int par[4];
+  int par_e_max;
+} task_row;
+typedef struct {
+  int projected, protect, n_levels;
+  int level_of_task[HB_N_TASKS];
+  int n_relax;
+  int relax_order[HB_N_TASKS];
+  int n_aug, n_hro;
+} hierarchy_row;
+static const task_row tasks[HB_N_TASKS] = HB_TASK_TABLE;
+static const hierarchy_row hierarchies[HB_N_HIERARCHIES] = HB_HIERARCHY_TABLE;
+
 int main(int argc, char** argv) {
   if (argc < 3) {
     fprintf(stderr, "usage: hb_mujoco_loop MODEL.mjb SCENARIO.bin [TOL]\n");
@@ -133,6 +150,19 @@ int main(int argc, char** argv) {
   double q[HB_NQ], v[HB_NV];
   memcpy(ref, s.ref0, sizeof(ref));
   const double fz = -s.amplitude * s.gravity;  /* hand-load: the weight of the load at each hand */
+  /* The metrics' tasks, from the tables: the CoM is the task the hierarchy protects (its error's
+   * first 3 rows: the position); the hand is the last frame of the first frame6d task. */
+  if (s.variant < 0 || s.variant >= HB_N_HIERARCHIES) return 2;
+  const task_row* com = &tasks[hierarchies[s.variant].protect];
+  const task_row* hand = NULL;
+  for (int i = 0; i < HB_N_TASKS && !hand; ++i)
+    if (tasks[i].type == HB_TASK_FRAME6D) hand = &tasks[i];
+  if (!hand || com->type == HB_TASK_POSTURE || com->type == HB_TASK_ORIENTATION3D) {
+    fprintf(stderr, "the model has no frame6d task or its protected task has no position\n");
+    return 2;
+  }
+  const int e_com_row = com->row0, e_hand_row = hand->row0 + 6 * (hand->n_frames - 1);
+  const int com_z = com->ref[0] + 2;  /* com-step: the protected task's desired z */
   double hand_max = 0.0, com_max = 0.0, steady_sum = 0.0, t_ctrl = 0.0, t_plant = 0.0;
   long steady_n = 0, statuses[HB_N_STATUSES] = {0};
   const double t_end = (double)(s.steps - 1) * s.dt;
@@ -140,14 +170,14 @@ int main(int argc, char** argv) {
   for (int64_t k = 0; k < s.steps; ++k) {
     const double t = (double)k * s.dt;
     const int active = t >= s.t_start;
-    if (s.experiment == 0) ref[HB_REF_COM_POS + 2] = s.ref0[HB_REF_COM_POS + 2] + (active ? s.amplitude : 0.0);
+    if (s.experiment == 0) ref[com_z] = s.ref0[com_z] + (active ? s.amplitude : 0.0);
     state_of(&s, d, q, v);
     const double c0 = now_s();
     const int st = HB_SYM(hb_step)(ctx, q, v, ref, out);
     const double c1 = now_s();
     statuses[st] += 1;
     const double* core = out + HB_STEP_CORE;
-    const double e_hand = norm3(core + HB_CORE_E_INT + 6), e_com = norm3(core + HB_CORE_E_C);
+    const double e_hand = norm3(core + HB_CORE_E_T + e_hand_row), e_com = norm3(core + HB_CORE_E_T + e_com_row);
     if (active) {
       hand_max = fmax(hand_max, e_hand);
       com_max = fmax(com_max, e_com);

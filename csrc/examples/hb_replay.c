@@ -1,5 +1,6 @@
 /* C test: replay states recorded by the Python reference controller (tests/c/fixtures.py
- * replay) through <m>_hb_step and compare tau, F_bal, s and the status with the Python answers.
+ * replay) through <m>_hb_step and compare tau, F_bal (HB_N_FORCE), s (HB_N_TASKS) and the status
+ * with the Python answers.
  * One fresh context per segment (variant and parameters from the fixture). Differences are
  * relative: tau to tau_max of each joint, F_bal to the weight m g, s absolute; each segment
  * carries two tolerances: for steps without and with a soft constraint or the recovery active
@@ -34,7 +35,7 @@ int main(int argc, char** argv) {
   }
   const double mg = HB_MASS * HB_CONST_GRAVITY;
   double q[HB_NQ], v[HB_NV], ref[HB_REF_SIZE], params[HB_PARAMS_SIZE], out[HB_STEP_SIZE];
-  double tau[HB_NJ], F[12], s[3], st;
+  double tau[HB_NJ], F[HB_N_FORCE], s[HB_N_TASKS], st;
   long total = 0, failed = 0;
   for (int64_t seg = 0; seg < hdr[5]; ++seg) {
     char name[64];
@@ -54,7 +55,7 @@ int main(int argc, char** argv) {
     long mism = 0;
     for (int64_t k = 0; k < sh[1]; ++k) {
       if (!read_exact(f, q, HB_NQ, 8) || !read_exact(f, v, HB_NV, 8) || !read_exact(f, ref, HB_REF_SIZE, 8) ||
-          !read_exact(f, tau, HB_NJ, 8) || !read_exact(f, F, 12, 8) || !read_exact(f, s, 3, 8) ||
+          !read_exact(f, tau, HB_NJ, 8) || !read_exact(f, F, HB_N_FORCE, 8) || !read_exact(f, s, HB_N_TASKS, 8) ||
           !read_exact(f, &st, 1, 8)) {
         fprintf(stderr, "truncated fixture\n");
         return 2;
@@ -63,8 +64,8 @@ int main(int argc, char** argv) {
       double dt = 0, dF = 0, ds = 0;
       for (int j = 0; j < HB_NJ; ++j)
         dt = fmax(dt, fabs(out[HB_STEP_TAU + j] - tau[j]) / params[HB_PARAMS_TAU_MAX + j]);
-      for (int j = 0; j < 12; ++j) dF = fmax(dF, fabs(out[HB_STEP_F_BAL + j] - F[j]) / mg);
-      for (int j = 0; j < 3; ++j) ds = fmax(ds, fabs(out[HB_STEP_S + j] - s[j]));
+      for (int j = 0; j < HB_N_FORCE; ++j) dF = fmax(dF, fabs(out[HB_STEP_F_BAL + j] - F[j]) / mg);
+      for (int j = 0; j < HB_N_TASKS; ++j) ds = fmax(ds, fabs(out[HB_STEP_S + j] - s[j]));
       worst_tau = fmax(worst_tau, dt);
       worst_F = fmax(worst_F, dF);
       worst_s = fmax(worst_s, ds);

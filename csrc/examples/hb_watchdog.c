@@ -21,11 +21,21 @@ static int failures = 0;
 static double q[HB_NQ], q_nan[HB_NQ], v[HB_NV], v_nan[HB_NV], ref[HB_REF_SIZE], out[HB_STEP_SIZE];
 static double params[HB_PARAMS_SIZE];
 
+/* One row of HB_TASK_TABLE (the generated initializer's fields, in its order). */
+typedef struct {
+  int type, n_frames, frame0, n_rows, row0;
+  int ref[4];
+  int par[4];
+  int par_e_max;
+} task_row;
+static const task_row tasks[HB_N_TASKS] = HB_TASK_TABLE;
+static int d_pose = -1; /* params offset of the posture's D (its gains: K, D) */
+
 /* -D_pose theta_dot within tau_max, or zero when v is refused */
 static int is_damping(const double* tau, const double* vel, int v_ok) {
   for (int j = 0; j < HB_NJ; ++j) {
     const double tmax = params[HB_PARAMS_TAU_MAX + j];
-    double t = v_ok ? -params[HB_PARAMS_D_POSE + j] * vel[6 + j] : 0.0;
+    double t = v_ok ? -params[d_pose + j] * vel[6 + j] : 0.0;
     t = t > tmax ? tmax : (t < -tmax ? -tmax : t);
     if (tau[j] != t) return 0;
   }
@@ -35,6 +45,12 @@ static int is_damping(const double* tau, const double* vel, int v_ok) {
 static int equal(const double* a, const double* b) { return memcmp(a, b, sizeof(double) * HB_NJ) == 0; }
 
 int main(void) {
+  for (int i = 0; i < HB_N_TASKS; ++i)
+    if (tasks[i].type == HB_TASK_POSTURE) d_pose = tasks[i].par[1];
+  if (d_pose < 0) {
+    fprintf(stderr, "the model has no posture task\n");
+    return 1;
+  }
   void* ctx = HB_SYM(hb_alloc)();
   if (!ctx) return 1;
   HB_SYM(hb_q0)(q);
@@ -87,7 +103,7 @@ int main(void) {
 
   /* the damping saturates at tau_max */
   params[HB_PARAMS_WATCHDOG_STEPS] = 1;
-  for (int j = 0; j < HB_NJ; ++j) params[HB_PARAMS_D_POSE + j] = 1e6;
+  for (int j = 0; j < HB_NJ; ++j) params[d_pose + j] = 1e6;
   EXPECT(HB_SYM(hb_set_params)(ctx, params) == HB_PARAMS_BAD_NONE, "D_pose 1e6 accepted");
   double v_fast[HB_NV];
   for (int i = 0; i < HB_NV; ++i) v_fast[i] = (i % 2 ? 50.0 : -50.0);
