@@ -4,6 +4,7 @@ named buffer views with Eigen maps, the enums as ``enum class`` with their names
 from __future__ import annotations
 
 from hierbal_cli.base import contract
+from hierbal_cli.base.structure import c_name
 
 from .c_headers import _upper, enum_names
 
@@ -67,8 +68,9 @@ def cpp_header_text(robot) -> str:
     for enum, cls, cprefix, _ in CPP_ENUMS:
         out.append(f"enum class {cls} : int {{")
         for n in names[enum]:
-            const = f"{P}_{cprefix}{_upper(n)}"
-            out.append(f"  {n} = {const},")
+            ident = c_name(n)  # a hierarchy's name may have dashes: its C spelling
+            const = f"{P}_{cprefix}{_upper(ident)}"
+            out.append(f"  {ident} = {const},")
         out.append("};")
         out.append(
             f"inline const char* name({cls} c) noexcept {{ return {name}_hb_{enum}_name(static_cast<int>(c)); }}"

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from hierbal_cli.base.contract import ref_layout
+from hierbal_cli.base.contract import CONSTANTS, ref_layout, ref_ranges
 from hierbal_cli.base.structure import Structure
 
 from ..arguments import NotNumbers, float_array
@@ -143,6 +143,33 @@ class References:
         if not self.F_bal_d_default:
             kw["F_bal_d"] = np.array(self._views["F_bal_d"])
         return (_references_from_kwargs, (self.structure.as_dict(), self.n, kw))
+
+    def problem(self) -> str | None:
+        """Why the library would refuse these references (the step's own checks of ``ref``, in its
+        order: a NaN/Inf, a field beyond its range class, a zero or non-unit quaternion), as one
+        line naming the field, or None: a step with them is not ``bad_input`` for their sake."""
+        c = CONSTANTS
+        classes = ref_ranges(self.structure, self.n)
+        fields = [(k, v) for k, v in self._views.items() if k != "F_bal_d" or not self.F_bal_d_default]
+        for k, v in fields:
+            if not np.isfinite(v).all():
+                return f"reference {k} has NaN/Inf: give finite values"
+        for k, v in fields:
+            cls = classes[k]
+            if cls != "quat" and not (np.abs(v) <= c[cls]).all():
+                return f"reference {k} is out of range (|x| > {c[cls]:g}): give values within it"
+        for k, v in fields:
+            if classes[k] == "quat":
+                for quat in v.reshape(-1, 4):
+                    n = float(np.sqrt(quat @ quat)) if (np.abs(quat) <= 2.0).all() else np.inf
+                    if n <= c["quat_zero_norm"]:
+                        return f"reference {k} has a zero quaternion: give a unit (x, y, z, w)"
+                    if not abs(n - 1.0) <= c["quat_norm_tol"]:
+                        return (
+                            f"reference {k} has a quaternion of norm {n:.6g}: give a unit one "
+                            f"(within {c['quat_norm_tol']:g})"
+                        )
+        return None
 
     def layout(self) -> dict[str, tuple[int, int]]:
         """Offsets and sizes of the fields in :attr:`buffer`."""

@@ -263,9 +263,14 @@ class QPParams:
             tau_max = float_array(self.tau_max, copy=True).reshape(-1)
         except NotNumbers as why:
             raise QPError(f"QPParams.tau_max must be positive torques [Nm], got {why}") from None
+        # The params field's range, or a released joint's limit (the ladder's second solve).
         r = _PARAM_RANGES["tau_max"]
-        if tau_max.size == 0 or not all(r.contains(float(x)) for x in tau_max):
-            raise QPError(f"QPParams.tau_max must be a non-empty vector of torques in {r.text}")
+        released = _contract.CONSTANTS["released_tau"]
+        if tau_max.size == 0 or not all(r.contains(float(x)) or x == released for x in tau_max):
+            raise QPError(
+                f"QPParams.tau_max must be a non-empty vector of torques in {r.text} (or "
+                f"{released:g} Nm, a released limit)"
+            )
         number(self.mass, "QPParams.mass", QPError, 0.0, 1e5, " kg", open_lo=True)
         instance(
             self.relax_weights,

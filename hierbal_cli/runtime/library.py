@@ -336,7 +336,7 @@ class GeneratedLibrary:
         self._reset = sym("hb_reset", None, [vp])
         self._step = sym("hb_step", ctypes.c_int, [vp] * 5)
         self._hier = sym(
-            "hb_hierarchy", ctypes.c_int, [vp, _DP, ctypes.c_int, ctypes.POINTER(vp)] + [_DP] * 3
+            "hb_hierarchy", ctypes.c_int, [vp, _DP, ctypes.c_int, ctypes.POINTER(_DP)] + [_DP] * 3
         )
         self._core = sym(
             "hb_controller_core",
@@ -441,8 +441,7 @@ class GeneratedLibrary:
         ):
             raise ControllerError(f"which must be a list of {', '.join(names)}, got {shown(which)}")
         q = checked(q, self._q.shape, "q")
-        vp = ctypes.c_void_p
-        N = (vp * len(h.levels))(*(self._p_hier[k] if k in which else None for k in names[:-3]))
+        N = (_DP * len(h.levels))(*(self._p_hier[k] if k in which else None for k in names[:-3]))
         rest = [self._p_hier[k] if k in which else None for k in ("Z", "Jbar", "Lambda")]
         with self._lock:
             self._q[:] = q
