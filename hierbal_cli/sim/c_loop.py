@@ -3,8 +3,9 @@
 :func:`write_scenario` writes what the C program needs for one run of com-step or hand-load: the
 plant's compiled MuJoCo model (MJB, bit for bit), the state mapping between Pinocchio and MuJoCo
 (:class:`~hierbal_cli.sim.mujoco_plant.JointMap`), the initial state, the references at the
-stance, the controller's parameters and variant, the experiment's timing and amplitude, and the
-bodies where the hand loads act — plus the metrics of the same run in Python (the embedded step on
+stance, the controller's parameters and variant (the hierarchy's ``index`` in the model's
+structure), the experiment's timing and amplitude, and the bodies where the hand loads act (the
+frames of the hand task, the first ``frame6d`` task) — plus the metrics of the same run in Python (the embedded step on
 :class:`~hierbal_cli.sim.mujoco_plant.MujocoPlant`) for the C program to compare with.
 :func:`run_c_loop` runs the program on such a scenario and returns its JSON.
 
@@ -24,7 +25,7 @@ import numpy as np
 from ..control import Controller, get_hierarchy
 from ..errors import SimulationError
 from .closed_loop import SimOptions, run_simulation
-from .experiments import get_experiment
+from .experiments import experiment_tasks, get_experiment
 
 MAGIC = 0x484D4A53  # "HMJS"
 #: experiments the C loop knows (the others change references the C program does not model)
@@ -40,6 +41,8 @@ def write_scenario(
     if experiment not in C_EXPERIMENTS:
         raise SimulationError(f"the C loop runs {', '.join(C_EXPERIMENTS)}, not {experiment!r}")
     exp = get_experiment(experiment)
+    hand = experiment_tasks(robot.structure, experiment)[1]
+    variant = get_hierarchy(robot.structure, hierarchy).index  # the library's variant
     duration = exp.duration if duration is None else float(duration)
     py = run_simulation(
         robot,
@@ -54,8 +57,10 @@ def write_scenario(
     refs = ctrl.references_at(robot.q0)
     ref0 = ctrl.pack_references(refs).copy()
     qpos0, qvel0 = plant.map.to_mujoco(robot.q0, np.zeros(robot.nv))
-    ext = (
-        [plant.external_target(f) for f in robot.config.hands] if experiment == "hand-load" else []
+    ext = (  # hand-load: the hand task's frames (the first frame6d task)
+        [plant.external_target(f) for f in hand.frames]
+        if experiment == "hand-load" and hand is not None
+        else []
     )
     amp = robot.config.experiments["com_step" if experiment == "com-step" else "hand_load"]
     scale = duration / exp.duration
@@ -69,7 +74,7 @@ def write_scenario(
                 robot.n,
                 ref0.size,
                 ctrl.params.size,
-                get_hierarchy(hierarchy).core_variant,
+                variant,
                 C_EXPERIMENTS[experiment],
                 int(round(duration / 1e-3)),
                 1,
@@ -84,11 +89,11 @@ def write_scenario(
         np.array([p for _, p in ext], dtype=float).reshape(-1).tofile(fh)
         for a in (qpos0, qvel0, ref0, ctrl.params):
             np.asarray(a, dtype=float).tofile(fh)
-        np.array(
+        np.array(  # NaN for a metric the model has no task for
             [
-                m["hand_pos_err_max"],
-                m["com_pos_err_max"],
-                m["com_pos_err_steady"],
+                m.get("hand_pos_err_max", np.nan),
+                m.get("com_pos_err_max", np.nan),
+                m.get("com_pos_err_steady", np.nan),
                 py.wall_time_s / py.sim_time_s,
             ],
             dtype=float,

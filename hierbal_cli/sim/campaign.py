@@ -1,12 +1,13 @@
-"""The paper's five experiments for the three controllers, on one or two plants (``hierbal
-experiments``): the runs, with each failure reported instead of stopping the others."""
+"""The paper's five experiments for the model's controllers (the hierarchies its TOML declares:
+the paper's three on the shipped models), on one or two plants (``hierbal experiments``): the
+runs, with each failure reported instead of stopping the others."""
 
 from __future__ import annotations
 
 import contextlib
 from dataclasses import dataclass, field, replace
 
-from ..control import HIERARCHIES
+from ..control import get_hierarchy
 from ..errors import HierbalError
 from .closed_loop import SimOptions, SimResult, run_simulation
 from .experiments import EXPERIMENTS, get_experiment
@@ -14,9 +15,11 @@ from .experiments import EXPERIMENTS, get_experiment
 
 @dataclass
 class Campaign:
-    """``results[plant][(experiment, hierarchy)]`` and the failed or fallen runs, in words."""
+    """``results[plant][(experiment, hierarchy)]`` and the failed or fallen runs, in words;
+    ``hierarchies`` the hierarchies run, in the model's order."""
 
     plants: list[str]
+    hierarchies: list[str] = field(default_factory=list)
     results: dict[str, dict[tuple[str, str], SimResult]] = field(default_factory=dict)
     failures: list[str] = field(default_factory=list)
 
@@ -24,7 +27,7 @@ class Campaign:
         """The runs of one experiment on one plant, in the hierarchies' order."""
         return [
             self.results[plant][(experiment, h)]
-            for h in HIERARCHIES
+            for h in self.hierarchies
             if (experiment, h) in self.results[plant]
         ]
 
@@ -39,22 +42,27 @@ def run_campaign(
     progress_for=None,
     on_experiment=None,
     live_for=None,
+    hierarchies: list[str] | None = None,
 ) -> Campaign:
-    """Run ``names`` × the three hierarchies on each plant. ``options`` gives the plant and
+    """Run ``names`` × the model's hierarchies (``hierarchies``: a selection of them, default
+    all that its TOML declares, in its order) on each plant. ``options`` gives the plant and
     backend options (its plant and duration are set per run); ``progress_for(label)`` returns a
     context manager yielding a ``progress(k, N)`` callback (or None); ``on_experiment(plant, name,
-    runs)`` is called when an experiment's three runs are done (plots, recordings);
+    runs)`` is called when an experiment's runs (one per hierarchy) are done (plots, recordings);
     ``live_for(experiment, hierarchy, options)`` returns a context manager yielding a live view
     of one run: the ``monitor`` of :func:`run_simulation`, whose ``finish(result)`` is called
     after a successful run (a recording streamed while the run runs)."""
     for n in names:
         get_experiment(n)
-    camp = Campaign(plants=list(plants))
+    st = robot.structure
+    hs = list(st.hierarchy_names) if hierarchies is None else list(hierarchies)
+    hs = [get_hierarchy(st, h).name for h in hs]  # any the model declares, refused otherwise
+    camp = Campaign(plants=list(plants), hierarchies=hs)
     for pl in plants:
         camp.results[pl] = {}
         for name in names:
             exp = EXPERIMENTS[name]
-            for h in HIERARCHIES:
+            for h in hs:
                 opts = replace(options, plant=pl, duration=exp.duration * duration_scale)
                 ctx = (
                     progress_for(f"{pl:6s} {name:13s} {h:13s}")

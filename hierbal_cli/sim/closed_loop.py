@@ -10,7 +10,7 @@ from __future__ import annotations
 import logging
 import math
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
@@ -20,7 +20,7 @@ from hierbal_cli.base.contract import STATUS_CODES  # the step's status codes (o
 from ..arguments import array, choice, instance, integer, number, robot_model, shown
 from ..control import CONTROLLER_BACKENDS, Controller, get_hierarchy
 from ..errors import HierbalError, SimulationError
-from .experiments import Profile, get_experiment
+from .experiments import Profile, com_task, experiment_tasks, get_experiment, hand_task
 from .plant_base import (
     MASS_SCALE_RANGE,
     MAX_COM_OFFSET,
@@ -127,14 +127,18 @@ class SimOptions:
 class SimResult:
     """Time series (row k = control step k at time t[k]) and metrics of one run.
 
-    Series: ``t`` (N,); ``q`` (N, nq), ``v`` (N, nv); ``tau`` (N, n); ``F_bal`` (N, 12) commanded;
-    ``F_sole`` (N, 2, 6) measured in the sole frames; ``cop_world`` (N, 2, 3); ``s`` (N, 3);
-    ``status`` (N,) codes of :data:`STATUS_CODES`; ``e_int`` (N, 12), ``e_c`` (N, 6) task errors;
-    ``hand_pos``/``hand_pos_d`` (N, 2, 3); ``com``/``com_d`` (N, 3); ``V`` (N, 3) potentials;
-    ``violated`` (N,) contact-model violations of the plant;
-    ``core_us``/``qp_us`` (N,) timings; ``push_force`` (N, 3) [N] the sum of the active pushes
-    (world axes) and ``push_point`` (N, 3) [m] the world point where the (largest) one acts, zero
-    rows when no push acts.
+    The series follow the model's structure (``k`` contacts, ``T`` tasks; see :class:`_Recorder`
+    for their definitions): ``t`` (N,); ``q`` (N, nq); ``tau`` (N, n); ``F_bal`` (N, n_force)
+    commanded (per contact, declaration order); ``F_sole`` (N, k, 6) measured in the contact
+    frames; ``cop_world`` (N, k, 3); ``s`` (N, T) and ``V`` (N, T) per task (declaration order);
+    ``status`` (N,) codes of :data:`STATUS_CODES`; the hand task's (the first ``frame6d`` task,
+    ``h`` frames) errors ``e_int`` (N, 6 h), ``hand_pos``/``hand_pos_d`` (N, h, 3) and
+    ``hand_quat_d`` (N, h, 4); the ``com_frame`` task's errors ``e_c`` (N, 6), ``com_d`` (N, 3),
+    ``hip_quat_d`` (N, 4); ``com`` (N, 3) the CoM; ``e_<task>`` the errors of every other
+    non-posture task (:func:`task_error_keys`); ``violated`` (N,) contact-model violations of the
+    plant; ``core_us``/``qp_us`` (N,) timings; ``push_force`` (N, 3) [N] the sum of the active
+    pushes (world axes) and ``push_point`` (N, 3) [m] the world point where the (largest) one
+    acts, zero rows when no push acts.
     """
 
     experiment: str
@@ -213,11 +217,44 @@ def make_plant(robot, opts: SimOptions) -> Plant:
     raise SimulationError(f"unknown plant {shown(opts.plant)}: use one of {', '.join(PLANTS)}")
 
 
+def task_error_keys(structure) -> dict[str, str]:
+    """The series key of each non-posture task's errors ``e_t`` rows: ``e_int`` for the hand task
+    (the first ``frame6d`` task, the paper's interaction), ``e_c`` for the ``com_frame`` task (the
+    paper's frame C), ``e_<task>`` for every other (``e_task_<task>`` if that is taken)."""
+    hand, com = hand_task(structure), com_task(structure)
+    out: dict[str, str] = {}
+    for t in structure.tasks:
+        if t.type == "posture":
+            continue
+        if hand is not None and t.name == hand.name:
+            out[t.name] = "e_int"
+        elif com is not None and t.name == com.name:
+            out[t.name] = "e_c"
+        else:
+            key = f"e_{t.name}"
+            out[t.name] = key if key not in _Recorder.KEYS else f"e_task_{t.name}"
+    return out
+
+
 class _Recorder:
     """The time series and counters of one run, filled step by step (row k = control step k);
     logs the changes of the controller's status and of the plant's contact state (``-v``).
 
-    The series are kept whole for the outputs written after the run: :meth:`bytes_per_step`
+    The series are shaped by the model's structure, and keep the paper's names for the paper's
+    tasks, which the recordings and figures read:
+
+    * per contact (declaration order): ``F_bal`` its force variables (6 for a sole, 3 for a
+      point), ``F_sole`` (6) and ``cop_world`` (3) the plant's measurement;
+    * per task (declaration order): ``s``, ``V``;
+    * the hand task (the first ``frame6d`` task: the paper's interaction, frames ``hand_l``,
+      ``hand_r`` on Talos): its errors ``e_int`` (6 per frame: position, rotation), its frames'
+      positions ``hand_pos`` and desired ``hand_pos_d``, ``hand_quat_d`` (one row per frame);
+    * the ``com_frame`` task (the paper's frame C): ``e_c`` (6), ``com_d`` its desired CoM,
+      ``hip_quat_d`` its desired orientation; ``com`` is the CoM of every model;
+    * every other non-posture task: its errors ``e_<task>`` (:func:`task_error_keys`).
+
+    A model without a hand or a ``com_frame`` task keeps those series with no columns. The
+    series are kept whole for the outputs written after the run: :meth:`bytes_per_step`
     (1250 bytes for Talos, 1.25 MB per simulated second at 1 kHz; the velocities, which no output
     uses, are not kept)."""
 
@@ -247,29 +284,47 @@ class _Recorder:
     )
 
     def __init__(self, robot, N: int):
-        nq, n = robot.nq, robot.n
+        nq, n, st = robot.nq, robot.n, robot.structure
+        hand, com = hand_task(st), com_task(st)
+        rows = st.task_row_slices()
+        h = 0 if hand is None else hand.n_frames
+        self._hand = None if hand is None else hand.name
+        self._com = None if com is None else com.name
+        self._e_hand = None if hand is None else rows[hand.name]
+        self._e_com = None if com is None else rows[com.name]
+        # the hand frames' columns of p_frames (a task's frames are consecutive there)
+        f0 = 0 if hand is None else st.frame_index(hand.keys[0])
+        self._hand_cols = slice(f0, f0 + h)
+        self._errors = {
+            key: rows[task]
+            for task, key in task_error_keys(st).items()
+            if key not in ("e_int", "e_c")
+        }
+        k = st.n_contacts
         shapes = {
             "q": (nq,),
             "tau": (n,),
-            "F_bal": (12,),
-            "F_sole": (2, 6),
-            "cop_world": (2, 3),
-            "s": (3,),
-            "e_int": (12,),
-            "e_c": (6,),
-            "hand_pos": (2, 3),
-            "hand_pos_d": (2, 3),
-            "hand_quat_d": (2, 4),
-            "hip_quat_d": (4,),
+            "F_bal": (st.n_force,),
+            "F_sole": (k, 6),
+            "cop_world": (k, 3),
+            "s": (st.n_tasks,),
+            "e_int": (6 * h,),
+            "e_c": (0 if com is None else 6,),
+            "hand_pos": (h, 3),
+            "hand_pos_d": (h, 3),
+            "hand_quat_d": (h, 4),
+            "hip_quat_d": (0 if com is None else 4,),
             "com": (3,),
-            "com_d": (3,),
-            "V": (3,),
+            "com_d": (0 if com is None else 3,),
+            "V": (st.n_tasks,),
             "push_force": (3,),
             "push_point": (3,),
+            **{key: (sl.stop - sl.start,) for key, sl in self._errors.items()},
         }
         dtypes = {"status": np.int8, "violated": bool}
         self.S = {
-            k: np.zeros((N, *shapes.get(k, ())), dtype=dtypes.get(k, float)) for k in self.KEYS
+            key: np.zeros((N, *shapes.get(key, ())), dtype=dtypes.get(key, float))
+            for key in (*self.KEYS, *self._errors)
         }
         self.counts = {
             "contact_violations": 0,
@@ -286,14 +341,18 @@ class _Recorder:
         S = self.S  # direct writes: this runs at 1 kHz
         S["t"][k], S["q"][k], S["tau"][k], S["F_bal"][k] = t, q, res.tau, res.F_bal
         S["F_sole"][k], S["cop_world"][k], S["s"][k] = ps.F_sole, ps.cop_world, res.s
-        S["status"][k], S["e_int"][k], S["e_c"][k] = STATUS_CODES[res.status], res.e_int, res.e_c
-        S["hand_pos"][k], S["hand_pos_d"][k] = res.p_frames[:, 2:4].T, refs.hand_pos
-        S["hand_quat_d"][k], S["hip_quat_d"][k], S["com"][k], S["com_d"][k] = (
-            refs.hand_quat,
-            refs.hip_quat,
-            res.x_com,
-            refs.com_pos,
-        )
+        S["status"][k], S["com"][k] = STATUS_CODES[res.status], res.x_com
+        e_t = res.e_t
+        if self._hand is not None:
+            S["e_int"][k], S["hand_pos"][k] = e_t[self._e_hand], res.p_frames[:, self._hand_cols].T
+            S["hand_pos_d"][k] = refs.frames(self._hand, "pos")
+            S["hand_quat_d"][k] = refs.frames(self._hand, "quat")
+        if self._com is not None:
+            S["e_c"][k] = e_t[self._e_com]
+            S["hip_quat_d"][k] = refs.frames(self._com, "quat")[0]
+            S["com_d"][k] = refs.frames(self._com, "pos")[0]
+        for key, sl in self._errors.items():
+            S[key][k] = e_t[sl]
         S["V"][k], S["violated"][k], S["core_us"][k], S["qp_us"][k] = (
             res.V,
             ps.violated,
@@ -331,22 +390,35 @@ class _Recorder:
         return {key: val[:k_end] for key, val in self.S.items()}
 
 
+#: The kinds of task each of :class:`SimOptions`' gain factors scales.
+GAIN_SCALE_TASKS = {
+    "gain_scale_hands": ("frame6d", "position3d", "orientation3d"),
+    "gain_scale_com": ("com_frame",),
+    "gain_scale_posture": ("posture",),
+}
+
+
 def scaled_gains(robot, opts: SimOptions) -> dict:
     """The controller's gain overrides of ``opts`` (keyword arguments of :class:`Controller`):
-    stiffness times the factor, damping times its square root (the damping ratio stays)."""
-    cfg = robot.config
+    ``{"gains": {task: {kind: values}}}`` with each task's stiffness (K, L) times its factor and
+    its damping (D, B) times the factor's square root (the damping ratio stays).
 
-    def cart(g, s):
+    ``gain_scale_hands`` scales every frame task (``frame6d``, ``position3d``,
+    ``orientation3d``: the paper's interaction), ``gain_scale_com`` the ``com_frame`` task and
+    ``gain_scale_posture`` the posture (:data:`GAIN_SCALE_TASKS`); a task whose factor is 1 keeps
+    the model TOML's gains (no override)."""
+    scale = {kind: getattr(opts, key) for key, kinds in GAIN_SCALE_TASKS.items() for kind in kinds}
+    gains: dict[str, dict[str, tuple[float, ...]]] = {}
+    for t in robot.structure.tasks:
+        s = float(scale[t.type])
+        if s == 1.0:
+            continue
         r = math.sqrt(s)
-        return replace(g, K=g.K * s, L=g.L * s, D=g.D * r, B=g.B * r)
-
-    sh, sc, sp = opts.gain_scale_hands, opts.gain_scale_com, opts.gain_scale_posture
-    return {
-        "hand_gains": cart(cfg.hand_gains, sh),
-        "com_gains": cart(cfg.com_gains, sc),
-        "K_pose": cfg.K_pose * sp,
-        "D_pose": cfg.D_pose * math.sqrt(sp),
-    }
+        gains[t.name] = {
+            kind: tuple(x * (s if kind in ("K", "L") else r) for x in values)
+            for kind, values in t.gains.items()
+        }
+    return {"gains": gains}
 
 
 @dataclass
@@ -391,7 +463,10 @@ def run_simulation(
     progress=None,
     monitor=None,
 ) -> SimResult:
-    """Run one experiment with one hierarchy. ``progress(k, N)`` is called every 100 steps, and
+    """Run one experiment with one hierarchy: ``hierarchy`` any the model declares
+    (``robot.structure.hierarchy_names``), ``experiment`` one of :data:`ALL_EXPERIMENTS
+    <hierbal_cli.sim.experiments.ALL_EXPERIMENTS>` that the model has the task for
+    (:func:`~hierbal_cli.sim.experiments.experiment_tasks`). ``progress(k, N)`` is called every 100 steps, and
     ``monitor(series, n)`` too, with the series being filled and ``n`` the rows filled so far (a
     live view of the run; once more at the end).
 
@@ -402,7 +477,9 @@ def run_simulation(
     for name, cb in (("progress", progress), ("monitor", monitor)):
         if cb is not None and not callable(cb):
             raise SimulationError(f"{name} must be a function (or None), got {type(cb).__name__}")
-    exp, hier = get_experiment(experiment), get_hierarchy(hierarchy)
+    exp = get_experiment(experiment)
+    hier = get_hierarchy(robot.structure, hierarchy)  # any the model declares
+    experiment_tasks(robot.structure, exp.name)  # the tasks it acts on: refused before the run
     run = _setup(robot, exp, hier, opts, lib)
     ctrl, plant, profile, pushes, N = run.ctrl, run.plant, run.profile, run.pushes, run.N
     refs = ctrl.references_at(robot.q0)
@@ -456,14 +533,21 @@ def run_simulation(
         description=profile.description(),
         joint_names=list(robot.joint_names),
     )
-    out.metrics = metrics(S, exp.t_start * profile.scale)
+    out.metrics = metrics(S, exp.t_start * profile.scale, robot.structure)
     if progress is not None:
         progress(N, N)
     return out
 
 
-def metrics(S: dict, t_start: float) -> dict[str, float]:
-    """Error metrics of a run, from the command start on. Right hand = the evaluated hand.
+def metrics(S: dict, t_start: float, structure=None) -> dict[str, float]:
+    """Error metrics of a run, from the command start on.
+
+    ``hand_pos_err`` / ``hand_rot_err``: the evaluated hand, the second frame of the hand task
+    (the right hand; its only frame if it has one), ``hand_l_pos_err`` its first frame;
+    ``com_pos_err`` / ``com_rot_err``: the ``com_frame`` task; ``<task>_pos_err`` /
+    ``<task>_rot_err``: every other non-posture task with a position (orientation) part, the
+    largest over its frames. A model without a hand or ``com_frame`` task has no such metrics.
+    ``structure`` (the model's) names the other tasks; without it, only the hand's and the CoM's.
 
     ``*_max`` the largest norm, ``*_rms`` its RMS, ``*_steady`` the mean over the last second
     (steady state).
@@ -472,13 +556,27 @@ def metrics(S: dict, t_start: float) -> dict[str, float]:
     sel = t >= t_start
     last = t >= (t[-1] - 1.0) if len(t) else sel
     nrm = lambda a: np.linalg.norm(a, axis=1)  # noqa: E731
-    series = {
-        "hand_pos_err": nrm(S["e_int"][:, 6:9]),
-        "hand_rot_err": nrm(S["e_int"][:, 9:12]),
-        "hand_l_pos_err": nrm(S["e_int"][:, 0:3]),
-        "com_pos_err": nrm(S["e_c"][:, 0:3]),
-        "com_rot_err": nrm(S["e_c"][:, 3:6]),
-    }
+    series = {}
+    e_int, e_c = S["e_int"], S["e_c"]
+    if e_int.shape[1]:
+        r = 6 * min(1, e_int.shape[1] // 6 - 1)  # the evaluated (right) hand's rows
+        series["hand_pos_err"] = nrm(e_int[:, r : r + 3])
+        series["hand_rot_err"] = nrm(e_int[:, r + 3 : r + 6])
+        series["hand_l_pos_err"] = nrm(e_int[:, 0:3])
+    if e_c.shape[1]:
+        series["com_pos_err"] = nrm(e_c[:, 0:3])
+        series["com_rot_err"] = nrm(e_c[:, 3:6])
+    if structure is not None:
+        for task, key in task_error_keys(structure).items():
+            if key in ("e_int", "e_c"):
+                continue
+            tt = structure.task(task)
+            e = S[key].reshape(len(t), max(1, tt.n_frames), -1)  # (N, frames, rows per frame)
+            parts = {"frame6d": ("pos", "rot"), "position3d": ("pos",), "orientation3d": ("rot",)}
+            for j, part in enumerate(parts.get(tt.type, ("pos", "rot"))):
+                series[f"{task}_{part}_err"] = np.linalg.norm(
+                    e[:, :, 3 * j : 3 * j + 3], axis=2
+                ).max(axis=1, initial=0.0)
     out = {}
     for key, val in series.items():
         v = val[sel] if sel.any() else val

@@ -4,6 +4,18 @@ Each experiment starts from the nominal stance in equilibrium (desired = current
 one command input; what it evaluates and the paper's finding are data here, so the report and the
 tests read them from one place. Amplitudes come from the model TOML's ``[experiments]`` (scaled to
 the robot; the paper's TORO values are the defaults).
+
+The experiments act on tasks by their type, so that they run on any model that has them
+(:func:`experiment_tasks`):
+
+* the CoM experiments (``com-step``, ``com-rotation``) on the model's ``com_frame`` task (the
+  paper's frame C): its ``<task>_pos`` and ``<task>_quat`` / ``<task>_twist`` references;
+* the hand experiments (``hand-step``, ``hand-sine``, ``hand-load``) on the frames of its first
+  ``frame6d`` task (the paper's interaction task): every frame moves (``hand-step``) or is loaded
+  (``hand-load``); ``hand-sine`` moves its first two frames in antiphase.
+
+A model without the task an experiment needs (or, for ``hand-sine``, with a one-frame hand task)
+refuses that experiment with one :class:`~hierbal_cli.errors.ExperimentError`.
 """
 
 from __future__ import annotations
@@ -13,9 +25,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hierbal_cli.base.structure import Structure, Task
+
 from ..arguments import shown
 from ..control.rotations import axis_angle_to_rot, quat_to_rot, rot_to_quat
 from ..errors import ExperimentError
+
+#: The paper's three controllers, which its findings (:attr:`Experiment.claims`) compare.
+PAPER_HIERARCHIES = ("int-over-com", "com-over-int", "hro")
 
 
 def ramp_hold_ramp(t: float, t0: float, T: float) -> float:
@@ -32,8 +49,9 @@ def ramp_hold_ramp(t: float, t0: float, T: float) -> float:
 
 @dataclass(frozen=True)
 class Claim:
-    """One checkable part of a finding: ``test(values)`` on a metric over the three hierarchies
-    (a dict hierarchy → value); ``rule`` says the test, threshold included, in words."""
+    """One checkable part of a finding: ``test(values)`` on a metric over the paper's three
+    hierarchies (:data:`PAPER_HIERARCHIES`; a dict hierarchy → value); ``rule`` says the test,
+    threshold included, in words."""
 
     text: str
     metric: str
@@ -42,7 +60,7 @@ class Claim:
 
 
 def _claims(name: str) -> tuple[Claim, ...]:
-    I, C, H = "int-over-com", "com-over-int", "hro"
+    I, C, H = PAPER_HIERARCHIES
     if name == "com-step":
         return (
             Claim(
@@ -134,10 +152,18 @@ class Experiment:
         return _claims(self.name)
 
     def check(self, metrics_by_hierarchy: dict[str, dict[str, float]]) -> list[tuple[Claim, bool]]:
-        """Each claim with whether it holds, from ``{hierarchy: metrics}``."""
+        """Each claim with whether it holds, from ``{hierarchy: metrics}``. The claims compare the
+        paper's three controllers (:data:`PAPER_HIERARCHIES`): without all three, or without the
+        claim's metric (a model without the task it measures), there is nothing to check and the
+        list is empty."""
+        m_by_h = metrics_by_hierarchy
+        if not all(h in m_by_h for h in PAPER_HIERARCHIES):
+            return []
         out = []
         for c in self.claims:
-            vals = {h: m[c.metric] for h, m in metrics_by_hierarchy.items()}
+            if not all(c.metric in m_by_h[h] for h in PAPER_HIERARCHIES):
+                continue
+            vals = {h: m_by_h[h][c.metric] for h in PAPER_HIERARCHIES}
             out.append((c, bool(c.test(vals))))
         return out
 
@@ -232,6 +258,55 @@ def get_experiment(name: str) -> Experiment:
     return ALL_EXPERIMENTS[name]
 
 
+#: What each experiment acts on: ``"com"`` the com_frame task, ``"hand"`` the first frame6d task
+#: (``"hands"``: its first two frames), ``None`` nothing.
+_NEEDS: dict[str, str | None] = {
+    "com-step": "com",
+    "com-rotation": "com",
+    "hand-step": "hand",
+    "hand-sine": "hands",
+    "hand-load": "hand",
+    "stand": None,
+}
+
+
+def com_task(structure: Structure) -> Task | None:
+    """The model's ``com_frame`` task (the paper's frame C), or None."""
+    return next((t for t in structure.tasks if t.type == "com_frame"), None)
+
+
+def hand_task(structure: Structure) -> Task | None:
+    """The model's first ``frame6d`` task (the paper's interaction task, the hands), or None."""
+    return next((t for t in structure.tasks if t.type == "frame6d"), None)
+
+
+def experiment_tasks(structure: Structure, name: str) -> tuple[Task | None, Task | None]:
+    """``(com task, hand task)`` of ``structure`` (:func:`com_task`, :func:`hand_task`), after
+    checking that the experiment ``name`` has the task it acts on (module docstring); refused
+    with one :class:`ExperimentError` naming the task type it needs."""
+    exp = get_experiment(name)
+    com, hand = com_task(structure), hand_task(structure)
+    need = _NEEDS[exp.name]
+    tasks = ", ".join(f"{t.name} ({t.type})" for t in structure.tasks)
+    if need == "com" and com is None:
+        raise ExperimentError(
+            f"experiment {exp.name} moves the CoM frame, and this model declares no com_frame task "
+            f"(its tasks: {tasks}): declare one in the model TOML or pick another experiment"
+        )
+    if need in ("hand", "hands") and hand is None:
+        raise ExperimentError(
+            f"experiment {exp.name} acts on the hands, the frames of the first frame6d task, and "
+            f"this model declares none (its tasks: {tasks}): declare one in the model TOML or pick "
+            f"another experiment"
+        )
+    if need == "hands" and hand is not None and hand.n_frames < 2:
+        raise ExperimentError(
+            f"experiment {exp.name} moves two hands in antiphase, and the frame6d task "
+            f"{hand.name!r} has one frame ({hand.frames[0]}): give it two frames or pick hand-step"
+        )
+    return com, hand
+
+
 class Profile:
     """Time-varying references and external wrenches of one experiment for one robot."""
 
@@ -243,18 +318,30 @@ class Profile:
         self.duration = experiment.duration if duration is None else float(duration)
         # A shortened run compresses the profile (ramps scale with the duration).
         self.scale = self.duration / experiment.duration
-        self.hand_frames = robot.config.hands
-        self._R_hip0 = quat_to_rot(self.refs0.hip_quat)
+        com, hand = experiment_tasks(robot.structure, experiment.name)
+        #: the com_frame task and the hand task (first frame6d) the profile acts on (or None)
+        self.com_task = None if com is None else com.name
+        self.hand_task = None if hand is None else hand.name
+        #: the frame names the hand loads act on (hand-load): the hand task's frames
+        self.hand_frames: tuple[str, ...] = () if hand is None else tuple(hand.frames)
+        self._R_hip0 = None if com is None else quat_to_rot(self.refs0.frames(com.name, "quat")[0])
 
     def description(self) -> str:
         return self.exp.description.format(**self.amp)
 
     def references(self, t: float, refs) -> None:
-        """Write the references at time ``t`` into ``refs`` (in place)."""
+        """Write the references at time ``t`` into ``refs`` (in place): the com_frame task's
+        ``_pos`` (com-step), ``_quat`` and the angular part of ``_twist`` (com-rotation); the hand
+        task's ``_pos`` of every frame (hand-step), of its first two frames in antiphase with the
+        vertical part of their ``_twist`` (hand-sine)."""
         e, r0, a = self.exp, self.refs0, self.amp
         ts = e.t_start * self.scale
         if e.name == "com-step":
-            refs.com_pos[:] = r0.com_pos + (np.array([0.0, 0.0, a["com_step"]]) if t >= ts else 0.0)
+            com = self.com_task
+            pos = refs.frames(com, "pos")[0]
+            pos[:] = r0.frames(com, "pos")[0] + (
+                np.array([0.0, 0.0, a["com_step"]]) if t >= ts else 0.0
+            )
         elif e.name == "com-rotation":
             T = 5.0 * self.scale
             f = 0.5
@@ -266,11 +353,12 @@ class Profile:
             )
             omega = A * w * np.cos(w * (t - ts)) + dA * np.sin(w * (t - ts))
             R = axis_angle_to_rot([0, 0, 1], ang) @ self._R_hip0
-            refs.hip_quat[:] = rot_to_quat(R)
-            refs.hip_omega[:] = np.array([0.0, 0.0, omega])
+            refs.frames(self.com_task, "quat")[0] = rot_to_quat(R)
+            refs.frames(self.com_task, "twist")[0, 3:] = np.array([0.0, 0.0, omega])
         elif e.name == "hand-step":
             dz = a["hand_step"] if t >= ts else 0.0
-            refs.hand_pos[:] = r0.hand_pos + np.array([0.0, 0.0, dz])
+            pos = refs.frames(self.hand_task, "pos")
+            pos[:] = r0.frames(self.hand_task, "pos") + np.array([0.0, 0.0, dz])
         elif e.name == "hand-sine":
             T = 5.0 * self.scale
             w = 2 * np.pi * 0.6
@@ -280,14 +368,17 @@ class Profile:
                 1.0 if ts < t < ts + T else (-1.0 if ts + 2 * T < t < ts + 3 * T else 0.0)
             )
             zd = A * w * np.cos(w * (t - ts)) + dA * np.sin(w * (t - ts))
-            refs.hand_pos[0] = r0.hand_pos[0] + np.array([0.0, 0.0, z])
-            refs.hand_pos[1] = r0.hand_pos[1] - np.array([0.0, 0.0, z])
-            refs.hand_twist[0, 2] = zd
-            refs.hand_twist[1, 2] = -zd
+            pos, pos0 = refs.frames(self.hand_task, "pos"), r0.frames(self.hand_task, "pos")
+            twist = refs.frames(self.hand_task, "twist")
+            pos[0] = pos0[0] + np.array([0.0, 0.0, z])
+            pos[1] = pos0[1] - np.array([0.0, 0.0, z])
+            twist[0, 2] = zd
+            twist[1, 2] = -zd
 
     def external(self, t: float) -> dict | None:
-        """External wrenches at frames (world axes), or None."""
+        """External wrenches at frames (world axes), or None: hand-load hangs its mass at every
+        frame of the hand task."""
         if self.exp.name == "hand-load" and t >= self.exp.t_start * self.scale:
             f = np.array([0.0, 0.0, -self.amp["hand_load"] * 9.81, 0.0, 0.0, 0.0])
-            return {self.hand_frames[0]: f, self.hand_frames[1]: f}
+            return dict.fromkeys(self.hand_frames, f)
         return None

@@ -8,10 +8,12 @@ The MuJoCo model is generated at run time from the model TOML's URDF (:func:`bui
   URDF inertias kept exactly); ``package://`` URIs resolved in ``robot.config.package_dirs``.
 * A free joint at the URDF root; the TOML's locked joints deleted, i.e. welded at their lock angle
   (the stance angle, zero unless given) exactly as ``pin.buildReducedModel`` does.
-* Collision: the URDF's meshes are dropped. Each sole frame gets a box of the TOML's sole rectangle
-  (``px × py``, :data:`SOLE_THICKNESS` thick) whose bottom face lies in the sole plane, i.e. the
-  box is above the sole frame and touches the floor at ``z = 0`` at the stance; a floor plane at
-  ``z = 0``. Only sole–floor pairs collide (contype/conaffinity).
+* Collision: the URDF's meshes are dropped. Each contact of the model's structure, a sole
+  (``surface6d``), gets a box of its rectangle (``cop_x × cop_y``, :data:`SOLE_THICKNESS` thick)
+  on its frame whose bottom face lies in the sole plane, i.e. the box is above the sole frame and
+  touches the floor at ``z = 0`` at the stance; a floor plane at ``z = 0``. Only sole–floor pairs
+  collide (contype/conaffinity). A point contact (``point3d``) declares no geometry to collide
+  with: the MuJoCo plant refuses it (:func:`mujoco_contacts`; the rigid plant holds it).
 * A ``motor`` per actuated joint (``ctrl = tau``, ``ctrlrange`` = the URDF effort limit, clamped),
   joint ``armature`` = the TOML's (0.1 kg m²), joint ``damping`` = ``viscous_friction`` and
   ``frictionloss`` = ``coulomb_friction`` (see *Friction* below); URDF joint limits kept
@@ -19,8 +21,9 @@ The MuJoCo model is generated at run time from the model TOML's URDF (:func:`bui
 
 Contact model (the defaults; see :class:`MujocoPlant`): condim 3 (sliding friction; a box on a
 plane gets up to 4 corner contacts, so a foot also resists torsion and rolling through them),
-elliptic cones (‖f_t‖ ≤ μ f_n exactly, like the TOML's cone), friction μ = the TOML's 0.4 unless
-``friction`` is given, ``solref = (max(0.005, 2h), 1)`` (5 ms time constant, critically damped)
+elliptic cones (‖f_t‖ ≤ μ f_n exactly, like the TOML's cone), friction μ = each contact's of the
+TOML (Talos: 0.4) unless ``friction`` is given (the floor's is the smallest, and MuJoCo takes the
+larger of a pair's), ``solref = (max(0.005, 2h), 1)`` (5 ms time constant, critically damped)
 and ``solimp = (0.99, 0.999, 0.001)``; ``impratio = 10`` stiffens the friction rows against
 slow creep; Newton solver to 1e-10; MuJoCo's ``Euler`` integrator at ``h = dt / substeps``, which
 is the rigid plant's scheme (semi-implicit Euler, joint damping linearly implicit); a sole
@@ -47,7 +50,8 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 
-from ..errors import ModelError
+from ..errors import ModelError, PlantError
+from .plant_base import plant_contacts
 
 log = logging.getLogger(__name__)
 
@@ -62,7 +66,14 @@ def _mujoco_warning(text: str) -> None:
 mujoco.set_mju_user_warning(_mujoco_warning)
 
 
-__all__ = ["CONTACT_MARGIN", "JointMap", "SENSOR_DIM", "SOLE_THICKNESS", "build_spec"]
+__all__ = [
+    "CONTACT_MARGIN",
+    "JointMap",
+    "SENSOR_DIM",
+    "SOLE_THICKNESS",
+    "build_spec",
+    "mujoco_contacts",
+]
 
 #: m, thickness of the sole collision boxes (only their bottom face matters).
 SOLE_THICKNESS = 0.01
@@ -92,6 +103,22 @@ def _rot_wxyz(qw: np.ndarray) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- model generation
+
+
+def mujoco_contacts(robot, contacts=None) -> tuple:
+    """The contacts of the MuJoCo model: the structure's (``contacts``: names, default all), each a
+    sole (``surface6d``) whose rectangle is its collision box. A point contact (``point3d``) has
+    no declared geometry to collide with: refused, naming it and the plant that holds it."""
+    out = plant_contacts(robot, contacts)
+    points = [c.name for c in out if c.type != "surface6d"]
+    if points:
+        raise PlantError(
+            f"the MuJoCo plant collides soles (surface6d contacts) with the floor, and the point "
+            f"contact{'s' if len(points) > 1 else ''} {', '.join(points)} of {robot.name!r} "
+            f"declare{'' if len(points) > 1 else 's'} no geometry to collide: use --plant rigid "
+            f"(its rigid contacts hold a point) or leave it out of the plant's contacts"
+        )
+    return out
 
 
 def _urdf_text(robot, keep_meshes: bool) -> str:
@@ -166,12 +193,15 @@ def build_spec(
     coulomb_friction: np.ndarray,
     joint_limits: bool = True,
     keep_meshes: bool = False,
+    contacts=None,
 ):
     """The ``MjSpec`` of ``robot`` standing on a floor (see the module docstring).
 
     Returns ``(spec, root_name, sole_geoms, sole_sites)`` — the name of the body carrying the free
-    joint and the names of the added sole boxes and sole sites (``robot.config.soles`` order).
-    ``viscous_friction``/``coulomb_friction`` are (n,) in Pinocchio's joint order.
+    joint and the names of the added sole boxes and sole sites (in the order of ``contacts``, the
+    soles of :func:`mujoco_contacts`, default all the structure's). ``friction``: one μ for every
+    contact, or one per contact. ``viscous_friction``/``coulomb_friction`` are (n,) in
+    Pinocchio's joint order.
 
     One function on purpose: one construction sequence of the MJCF (joints, bodies, geoms, sites,
         actuators, options), each part referring to the parts built before it.
@@ -224,13 +254,19 @@ def build_spec(
         act.ctrlrange = [-float(tau_max[k]), float(tau_max[k])]
 
     # Sole boxes and sites, placed with Pinocchio's frame placement in the parent joint's body.
-    c = cfg.contact
-    (x0, x1), (y0, y1) = c.px, c.py
-    half = np.array([(x1 - x0) / 2, (y1 - y0) / 2, SOLE_THICKNESS / 2])
-    centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2, SOLE_THICKNESS / 2])  # bottom face at z = 0
+    soles = mujoco_contacts(robot, contacts)
+    mus = (
+        [float(friction)] * len(soles) if np.ndim(friction) == 0 else [float(x) for x in friction]  # type: ignore[union-attr]
+    )
+    if len(mus) != len(soles):
+        raise PlantError(f"friction: give one μ or {len(soles)} (one per contact), got {len(mus)}")
     imp5 = (list(solimp) + [0.95, 0.001, 0.5, 2.0][len(solimp) - 1 :])[:5]  # MuJoCo's defaults
     geoms, sites = [], []
-    for fname in cfg.soles:
+    for c, mu in zip(soles, mus):
+        (x0, x1), (y0, y1) = c.cop_x, c.cop_y
+        half = np.array([(x1 - x0) / 2, (y1 - y0) / 2, SOLE_THICKNESS / 2])
+        centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2, SOLE_THICKNESS / 2])  # bottom at z = 0
+        fname = c.frame
         frame = model.frames[model.getFrameId(fname)]
         body = root if frame.parentJoint == 1 else spec.joint(model.names[frame.parentJoint]).parent
         jMf = frame.placement
@@ -245,7 +281,7 @@ def build_spec(
         )
         geom.contype, geom.conaffinity, geom.condim = 2, 1, 3
         geom.margin = CONTACT_MARGIN
-        geom.friction = [friction, 0.005, 0.0001]
+        geom.friction = [mu, 0.005, 0.0001]
         geom.solref, geom.solimp = list(solref), imp5
         geom.mass, geom.density = 0.0, 0.0
         geom.rgba = [0.8, 0.3, 0.2, 1.0]
@@ -255,7 +291,7 @@ def build_spec(
         name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05]
     )
     floor.contype, floor.conaffinity, floor.condim = 1, 2, 3
-    floor.friction = [friction, 0.005, 0.0001]
+    floor.friction = [min(mus), 0.005, 0.0001]  # a pair takes the larger: each sole's own
     floor.solref, floor.solimp = list(solref), imp5
 
     # Sensors, SENSOR_DIM numbers per sole (evaluated by MuJoCo at each step's start state):

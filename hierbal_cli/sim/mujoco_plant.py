@@ -1,4 +1,6 @@
-"""A second plant on MuJoCo: the same robot on unilateral, frictional (soft) sole contacts.
+"""A second plant on MuJoCo: the same robot on unilateral, frictional (soft) sole contacts (the
+soles of the model's structure; a point contact is refused, see
+:func:`~hierbal_cli.sim.mujoco_model.mujoco_contacts`).
 
 Where :class:`~hierbal_cli.sim.RigidContactPlant` welds the soles to the ground and only
 *reports* when the contact wrench leaves the contact model, :class:`MujocoPlant` lets the feet
@@ -44,11 +46,18 @@ import pinocchio as pin
 
 from ..arguments import NotNumbers, array, float_array, integer, number, robot_model, shown
 from ..errors import ModelError, PlantError
-from .mujoco_model import CONTACT_MARGIN, SENSOR_DIM, SOLE_THICKNESS, JointMap, build_spec
+from .mujoco_model import (
+    CONTACT_MARGIN,
+    SENSOR_DIM,
+    SOLE_THICKNESS,
+    JointMap,
+    build_spec,
+    mujoco_contacts,
+)
 from .plant_base import (
     PlantBase,
     base_state,
-    contact_model,
+    contact_errors,
     control_period,
     external_wrenches,
     frame_id,
@@ -57,7 +66,6 @@ from .plant_base import (
     joint_vector,
     mass_factors,
     offset_com,
-    placement_errors,
     scale_inertias,
     state_vector,
     substep_count,
@@ -80,7 +88,8 @@ FALL_REASONS = ("height", "tilt", "foot_airborne")
 
 
 class MujocoPlant(PlantBase):
-    """A hierbal robot on MuJoCo's soft, unilateral, frictional contacts at the two soles.
+    """A hierbal robot on MuJoCo's soft, unilateral, frictional contacts at its soles (the
+    ``surface6d`` contacts of its structure, in declaration order).
 
     Parameters
     ----------
@@ -101,9 +110,9 @@ class MujocoPlant(PlantBase):
         As for :class:`RigidContactPlant`: the whole-body CoM at the stance moved by this [m, world
         axes]; every MuJoCo body of the moved rigid body gets the same world shift.
     friction : float, optional
-        Floor/sole friction coefficient; default the TOML's μ, so that the plant slips exactly
-        when the controller's friction cone is violated (pass e.g. 0.8 for a realistic floor on
-        which μ = 0.4 is a safety margin).
+        Floor/sole friction coefficient for every sole; default each contact's μ of the TOML, so
+        that the plant slips exactly when the controller's friction cone is violated (pass e.g.
+        0.8 for a realistic floor on which μ = 0.4 is a safety margin).
     solref, solimp : contact softness (MuJoCo's); default ``(max(0.005, 2h), 1)`` and
         ``(0.99, 0.999, 0.001)``.
     impratio : float
@@ -114,6 +123,9 @@ class MujocoPlant(PlantBase):
         Keep the URDF joint limits (default True, as the rigid plant's stops).
     keep_meshes : bool
         Keep the collision meshes as visual-only geoms (for rendering; slower to load).
+    contacts : sequence of contact names, optional
+        The soles of the model's structure that collide (default all its contacts; a point
+        contact is refused).
 
     Attributes
     ----------
@@ -156,6 +168,7 @@ class MujocoPlant(PlantBase):
         noslip_iterations: int = 0,
         joint_limits: bool = True,
         keep_meshes: bool = False,
+        contacts=None,
     ):
         """Validate the options, build and compile the MuJoCo model, set its solver options and the mass
         mismatch, and map it to Pinocchio's. One construction sequence on purpose: each step uses the
@@ -168,8 +181,12 @@ class MujocoPlant(PlantBase):
         self.viscous_friction = joint_vector(viscous_friction, self._n, "viscous_friction")
         self.coulomb_friction = joint_vector(coulomb_friction, self._n, "coulomb_friction")
 
-        self.f_min, self.mu, self.px, self.py = contact_model(robot)
-        self.friction = self.mu if friction is None else ground_friction(friction)
+        #: the contacts (soles) of the plant, and each one's friction coefficient
+        self.contacts = mujoco_contacts(robot, contacts)
+        mu_ground = None if friction is None else ground_friction(friction)
+        self.contact_mu = tuple(c.mu if mu_ground is None else mu_ground for c in self.contacts)
+        self.mu = min(self.contact_mu)
+        self.friction = self.mu if mu_ground is None else mu_ground
         if solref is None:
             solref = (max(0.005, 2.0 * self.h), 1.0)
         ref = array(solref, (2,), "solref (timeconst, dampratio)", PlantError)
@@ -203,13 +220,14 @@ class MujocoPlant(PlantBase):
         spec, root, geoms, sites = build_spec(
             robot,
             timestep=self.h,
-            friction=self.friction,
+            friction=self.contact_mu,
             solref=self.solref,
             solimp=self.solimp,
             viscous_friction=self.viscous_friction,
             coulomb_friction=self.coulomb_friction,
             joint_limits=joint_limits,
             keep_meshes=keep_meshes,
+            contacts=[c.name for c in self.contacts],
         )
         try:
             self.mj_model = spec.compile()
@@ -239,9 +257,20 @@ class MujocoPlant(PlantBase):
         self._sole_sites = [m.site(s).id for s in sites]
         self.sole_site_ids = list(self._sole_sites)  # the sole frames as MuJoCo sites
         self.k = len(self._sole_sites)
-        self.contact_frames = tuple(robot.config.soles)
-        corners = np.array([[x, y] for x in self.px for y in self.py])
-        self._r_sole = float(np.linalg.norm(corners, axis=1).max())  # m, farthest corner
+        self.contact_frames = tuple(c.frame for c in self.contacts)
+        # per sole: f_min − tol [N], the rectangle widened by tol [m], the farthest corner [m]
+        tol = self.violation_tol
+        self._sole_models = [
+            (
+                c.f_min - tol,
+                c.cop_x[0] - tol,
+                c.cop_x[1] + tol,
+                c.cop_y[0] - tol,
+                c.cop_y[1] + tol,
+                float(np.linalg.norm([[x, y] for x in c.cop_x for y in c.cop_y], axis=1).max()),
+            )
+            for c in self.contacts
+        ]
 
         # The bodies of each Pinocchio joint: mass scaling and external wrenches.
         self._body_joint = self._pin_joint_of_bodies()
@@ -367,7 +396,7 @@ class MujocoPlant(PlantBase):
         else:
             d.qpos[:], _ = self.map.to_mujoco(state_vector(q, self.model.nq, "q"))
         mujoco.mj_kinematics(self.mj_model, d)
-        return placement_errors(self._oMc_ref, [self._site_pose(d, s) for s in self._sole_sites])
+        return contact_errors(self._oMc_ref, [self._site_pose(d, s) for s in self._sole_sites])
 
     def energy(self) -> tuple[float, float]:
         """``(T, V)`` [J]: ``T = ½ vᵀ M v`` (M incl. armature), ``V = −m g·c``; MuJoCo's values."""
@@ -494,11 +523,10 @@ class MujocoPlant(PlantBase):
         d = self.mj_data
         sd = d.sensordata.tolist()
         xp, xm = d.site_xpos.tolist(), d.site_xmat.tolist()
-        tol, f_lift, f_min = self.violation_tol, self.lift_force, self.f_min
-        v_slip = self.slip_velocity
-        (x0, x1), (y0, y1) = self.px, self.py
+        f_lift, v_slip = self.lift_force, self.slip_velocity
         out = []
-        for i, sid in enumerate(self._sole_sites):
+        for i, (sid, model) in enumerate(zip(self._sole_sites, self._sole_models)):
+            f_lo, x0, x1, y0, y1, r_sole = model
             b = SENSOR_DIM * i
             o, R = xp[sid], xm[sid]
             k = 4 * i
@@ -522,16 +550,16 @@ class MujocoPlant(PlantBase):
             fn = F_s[2]
             if fn <= f_lift:
                 flags[k] = True
-            elif math.hypot(sd[b + 10], sd[b + 11]) + abs(sd[b + 15]) * self._r_sole > v_slip:
+            elif math.hypot(sd[b + 10], sd[b + 11]) + abs(sd[b + 15]) * r_sole > v_slip:
                 flags[k + 1] = True  # a loaded sole sliding: ‖v_xy‖ + |ω_z| r
             if fn > 0.0:  # CoP of a wrench at the sole origin: p = (−m_y, m_x) / f_z
                 cop = (-F_s[4] / fn, F_s[3] / fn)
-                if not (x0 - tol <= cop[0] <= x1 + tol and y0 - tol <= cop[1] <= y1 + tol):
+                if not (x0 <= cop[0] <= x1 and y0 <= cop[1] <= y1):
                     flags[k + 2] = True
             else:
                 cop = None
                 flags[k + 2] = True
-            if fn < f_min - tol:
+            if fn < f_lo:
                 flags[k + 3] = True
             out.append((o, R, F_w, F_s, cop))
         return out

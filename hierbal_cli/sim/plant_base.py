@@ -7,7 +7,8 @@ that both validate their input with the same rules and the same error messages.
 
 Notation (as in the plants): ``n`` actuated joints, ``q ∈ R^nq = (p, quat_xyzw, θ)``,
 ``v ∈ R^nv = (v_B, ω_B, θ̇)`` with ``nv = n + 6``, ``tau ∈ R^n`` the joint torques, ``k``
-contacts (the soles) with reference placements ``oMc_ref_i`` fixed at ``reset``, and external
+contacts (the model's: soles, ``surface6d``, and points, ``point3d``) with reference
+placements ``oMc_ref_i`` fixed at ``reset``, and external
 wrenches ``w_ext = (f [N], m [Nm]) ∈ R^6`` in world axes at a frame origin.
 
 Plain functions, plus :class:`PlantBase`, the few state accessors that both plants define in the
@@ -32,7 +33,7 @@ __all__ = [
     "PlantBase",
     "base_state",
     "com_shift",
-    "contact_model",
+    "contact_errors",
     "external_wrenches",
     "frame_id",
     "joint_torques",
@@ -41,6 +42,7 @@ __all__ = [
     "mass_factors",
     "offset_com",
     "placement_errors",
+    "plant_contacts",
     "scale_inertias",
     "state_vector",
     "substep_count",
@@ -95,14 +97,47 @@ def ground_friction(value) -> float:
     return number(value, "friction", PlantError, 0.0, MAX_CONTACT_MU, open_lo=True)
 
 
-def contact_model(robot) -> tuple[float, float, tuple[float, float], tuple[float, float]]:
-    """``(f_min [N], μ, px, py)`` of the model TOML's contact model.
+def plant_contacts(robot, contacts=None) -> tuple:
+    """The contacts a plant holds (:class:`~hierbal_cli.base.structure.Contact` of the model's
+    structure, each with its own model: type, f_min, μ, the sole rectangle ``cop_x`` × ``cop_y``
+    of a ``surface6d`` contact, the ``normal`` of a ``point3d`` one).
 
-    ``px = (x_min, x_max)``, ``py = (y_min, y_max)`` [m]: the sole rectangle in the sole frame.
-    """
-    c = robot.config.contact
-    (x0, x1), (y0, y1) = c.px, c.py
-    return float(c.f_min), float(c.mu), (float(x0), float(x1)), (float(y0), float(y1))
+    ``contacts``: names of the structure's contacts (default all, in declaration order); refused
+    unless they are distinct declared names, at least one."""
+    declared = {c.name: c for c in robot.structure.contacts}
+    if contacts is None:
+        return tuple(declared.values())
+    names = ", ".join(declared)
+    if (
+        isinstance(contacts, str)
+        or not isinstance(contacts, (list, tuple))
+        or not all(isinstance(c, str) for c in contacts)
+    ):
+        raise PlantError(
+            f"contacts must be a list of contact names ({names}), got {shown(contacts)}"
+        )
+    if not contacts:
+        raise PlantError(f"contacts is empty: give at least one of {names} (default: all)")
+    if len(set(contacts)) != len(contacts):
+        raise PlantError(f"contacts must be distinct, got {shown(contacts)}")
+    for c in contacts:
+        if c not in declared:
+            raise PlantError(
+                f"contacts: {c!r} is not a contact of the model {robot.name!r}: use one of {names}"
+            )
+    return tuple(declared[c] for c in contacts)
+
+
+def contact_errors(refs, placements, points=()) -> np.ndarray:
+    """(k, 6) contact errors of pin.SE3 pairs: ``log6(oMc_ref_i⁻¹ · oMc_i)`` (linear [m], angular
+    [rad]) for a sole; for a point contact (indices ``points``), which holds a position only,
+    ``(R_refᵀ (p − p_ref), 0)``."""
+    out = placement_errors(refs, placements)
+    for i in points:
+        ref, X = refs[i], placements[i]
+        out[i, :3] = ref.rotation.T @ (X.translation - ref.translation)
+        out[i, 3:] = 0.0
+    return out
 
 
 #: The plants' mass factors (a run with mass_scale outside this is no model error but a typo), and

@@ -1,16 +1,21 @@
-"""The simulation plant: Pinocchio's constraint dynamics with rigid 6D contacts at the soles.
+"""The simulation plant: Pinocchio's constraint dynamics with rigid contacts, one per contact of
+the model's structure.
 
-The plant is independent of the generated controller code (Pinocchio's numerical algorithms). Each contact ``i`` is a
-rigid 6D constraint between a robot frame ``c_i`` (a sole) and its placement ``oMc_ref_i``, fixed
-at :meth:`RigidContactPlant.reset`. Every sub-step solves the KKT system of
-``pin.constraintDynamics`` (proximal iterations converged to round-off)::
+The plant is independent of the generated controller code (Pinocchio's numerical algorithms).
+Each contact ``i`` is a rigid constraint between its robot frame ``c_i`` and the placement
+``oMc_ref_i`` fixed at :meth:`RigidContactPlant.reset`: a sole (``surface6d``) a 6D constraint
+(6 rows, the wrench in the LOCAL sole frame), a point (``point3d``) a 3D one on the frame's origin
+(3 rows, the force in world axes, LOCAL_WORLD_ALIGNED; the frame turns freely about it). Every
+sub-step solves the KKT system of ``pin.constraintDynamics`` (proximal iterations converged to
+round-off)::
 
     M(q) ddq + h(q, v) = Sᵀ tau + tau_f + J_extᵀ w_ext + J_cᵀ F_c        (M incl. armature)
     J_c ddq + J̇_c v = −Kp e_c − Kd J_c v                                 (Baumgarte)
 
-with ``J_c ∈ R^{6k×nv}`` the contact Jacobians in the LOCAL (sole) frames, ``F_c ∈ R^{6k}`` the
-wrenches (force, moment) the ground applies to the soles at the sole origins, and
-``e_c = log6(oMc_ref⁻¹ · oMc)`` the sole placement error. It integrates with semi-implicit
+with ``J_c ∈ R^{m×nv}`` the stacked contact Jacobians (``m`` = Σ 6 per sole, 3 per point),
+``F_c ∈ R^m`` what the ground applies (per sole the wrench (force, moment) at the sole origin,
+per point the force), and ``e_c`` the contact errors (a sole's ``log6(oMc_ref⁻¹ · oMc)``, a
+point's position error). It integrates with semi-implicit
 (symplectic) Euler on the configuration manifold: ``v ← v + h ddq``, ``q ← integrate(q, h v)``.
 
 Joint friction ``tau_f(θ̇) = −b θ̇ − c tanh(θ̇ / v_s)`` is integrated linearly implicitly: with
@@ -29,8 +34,9 @@ like the friction (``h d⁺`` added to the armature, ``θ̇⁺`` the velocity at
 sub-step). See :meth:`RigidContactPlant._limit_gains` for ``k`` and ``d``.
 
 The rigid plant cannot fall or slip, so :meth:`RigidContactPlant.step` checks every sub-step's
-contact wrench against the unilateral contact model of the TOML (lift-off, ``f_z < f_min``,
-friction cone ``‖f_t‖ ≤ μ f_z``, CoP in the sole rectangle) and reports it.
+contact wrench against each contact's unilateral model of the TOML (lift-off, ``f_z < f_min``,
+friction cone ``‖f_t‖ ≤ μ f_z``, CoP in the sole rectangle; for a point contact the normal and
+tangential parts in the surface frame of its ``normal``, and no CoP) and reports it.
 """
 
 from __future__ import annotations
@@ -40,12 +46,14 @@ import math
 import numpy as np
 import pinocchio as pin
 
-from ..arguments import array, robot_model, shown
+from hierbal_cli.base.structure import surface_frame
+
+from ..arguments import array, robot_model
 from ..errors import PlantError
 from .plant_base import (
     PlantBase,
     base_state,
-    contact_model,
+    contact_errors,
     control_period,
     external_wrenches,
     frame_id,
@@ -54,7 +62,7 @@ from .plant_base import (
     joint_vector,
     mass_factors,
     offset_com,
-    placement_errors,
+    plant_contacts,
     scale_inertias,
     state_vector,
     substep_count,
@@ -70,7 +78,8 @@ LOCAL_WORLD_ALIGNED = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 
 class PlantStep:
-    """What one :meth:`RigidContactPlant.step` reports (k contacts; k = 2, left and right sole).
+    """What one :meth:`RigidContactPlant.step` reports (k contacts, the model's in declaration
+    order: on Talos k = 2, the left and the right sole).
 
     Wrenches, CoPs, ``ddq`` and ``drift`` belong to the last sub-step (the state at its start);
     ``violations`` are OR-ed over all sub-steps of the control period.
@@ -79,14 +88,17 @@ class PlantStep:
     Fields (all arrays are this step's own):
 
     - ``t`` [s] plant time after the step;
-    - ``F_sole`` (k, 6) ground-on-sole wrench (f [N], m [Nm]) at the sole origin, sole axes;
+    - ``F_sole`` (k, 6) ground-on-sole wrench (f [N], m [Nm]) at the sole origin, sole axes (a
+      point contact: its force in the surface frame of its normal, zero moment);
     - ``F_world`` (k, 6) the same wrench at the sole origin in world axes (LWA);
-    - ``cop_sole`` (k, 2) [m] CoP (x, y) in the sole frame, NaN where f_z <= 0;
-    - ``cop_world`` (k, 3) [m] CoP in world coordinates, NaN where f_z <= 0;
+    - ``cop_sole`` (k, 2) [m] CoP (x, y) in the sole frame, NaN where f_z <= 0 (a point: 0);
+    - ``cop_world`` (k, 3) [m] CoP in world coordinates, NaN where f_z <= 0 (a point: the
+      contact point);
     - ``violations``: :data:`VIOLATION_KEYS` -> (k,) bool per contact;
     - ``violated``: any lift_off, slip or cop_outside (below_f_min is a margin, not a violation);
     - ``ddq`` (nv,) acceleration of the last sub-step (base part: base frame);
-    - ``drift`` (k, 6) ``log6(oMc_ref⁻¹ oMc)``: (linear [m], angular [rad]);
+    - ``drift`` (k, 6) ``log6(oMc_ref⁻¹ oMc)``: (linear [m], angular [rad]) (a point contact:
+      its position error in the reference frame's axes, zero angular part);
     - ``tau_friction`` (n,) [Nm] joint friction ``tau_f(θ̇)`` of the last sub-step;
     - ``at_limit`` (n,) bool: the joint was beyond a position limit (its stop acted) at the start
       of any sub-step of the period;
@@ -151,12 +163,13 @@ class PlantStep:
     def _deferred(cls, t, F_sole, F_world, cop_world, violated, ddq, raw) -> PlantStep:
         """The rigid plant's constructor: the rarely read fields come from ``raw`` on demand.
 
-        ``raw = (cops, flags, H, oMc_ref, tau_f, n, lim)``: per contact ``(p_x, p_y)`` (NaN pair
+        ``raw = (cops, flags, H, oMc_ref, tau_f, n, lim, points)``: per contact ``(p_x, p_y)`` (NaN pair
         where f_z <= 0); the OR-ed flags, ``flags[j k + i]`` = check j of :data:`VIOLATION_KEYS`
         for contact i; ``H`` (k, 4, 4) the contact placements ``oMc`` of the last sub-step;
         the reference placements; the friction torque (None: zero); n; and the joint limits
         (None: no joint beyond one) ``(j, at, tau_l)``: the limited joints' indices in (n,)
-        (index array or slice), their OR-ed flags and last limit torque (None: zero).
+        (index array or slice), their OR-ed flags and last limit torque (None: zero); the indices
+        of the point contacts.
         """
         self = object.__new__(cls)
         self.t, self.F_sole, self.F_world, self.cop_world = t, F_sole, F_world, cop_world
@@ -202,10 +215,15 @@ class PlantStep:
         """(k, 6) ``log6(oMc_ref⁻¹ oMc)`` of the last sub-step: (linear [m], angular [rad])."""
         if self._drift is None:
             # Pinocchio's own placement error: −log6(oMc⁻¹ oMc_ref), the same floating-point ops.
-            H, refs = self._raw_data()[2:4]
-            self._drift = np.array(
+            raw = self._raw_data()
+            H, refs, points = raw[2], raw[3], raw[7]
+            drift = np.array(
                 [-pin.log6(pin.SE3(Hi).actInv(ref)).vector for Hi, ref in zip(H, refs)]
             ).reshape(len(refs), 6)
+            for i in points:  # a point holds its position only
+                drift[i, :3] = refs[i].rotation.T @ (H[i][:3, 3] - refs[i].translation)
+                drift[i, 3:] = 0.0
+            self._drift = drift
         return self._drift
 
     @drift.setter
@@ -282,7 +300,8 @@ class PlantStep:
 
 
 class RigidContactPlant(PlantBase):
-    """A hierbal robot standing on rigid 6D contacts, simulated with Pinocchio's numerics.
+    """A hierbal robot on rigid contacts (its structure's: 6D soles, 3D points), simulated with
+    Pinocchio's numerics.
 
     Parameters
     ----------
@@ -306,12 +325,14 @@ class RigidContactPlant(PlantBase):
         Model mismatch: the whole-body CoM at the stance moved by this [m, world axes], by moving
         the heaviest body rigidly (:func:`~hierbal_cli.sim.plant_base.offset_com`).
     friction : float, optional
-        The ground's friction coefficient of the slip check (default the TOML's μ).
+        The ground's friction coefficient of the slip check, for every contact (default each
+        contact's μ of the TOML).
     baumgarte : (Kp [1/s²], Kd [1/s])
         Drift stabilisation of the contacts. The default (2500, 100) is critically damped at
         50 rad/s: fast against drift, with ``h Kd = 0.1`` at 1 kHz.
-    contact_frames : sequence of frame names, optional
-        The contact frames; default the two soles of the model TOML (left, right).
+    contacts : sequence of contact names, optional
+        The contacts held, names of the model's structure; default all, in declaration order (on
+        Talos the two soles, left and right).
     joint_limits : bool
         URDF joint position limits of the actuated joints as hard stops (default True, as in the
         MuJoCo plant); False: the joints move freely through them.
@@ -335,7 +356,7 @@ class RigidContactPlant(PlantBase):
         com_offset=(0.0, 0.0, 0.0),
         friction=None,
         baumgarte=(2500.0, 100.0),
-        contact_frames=None,
+        contacts=None,
         joint_limits: bool = True,
     ):
         """Validate the options and build the plant's model, contact frames, limits and friction.
@@ -372,38 +393,27 @@ class RigidContactPlant(PlantBase):
             )
         self.baumgarte = (kp, kd)
 
-        if contact_frames is None:
-            contact_frames = robot.config.soles
-        if (
-            isinstance(contact_frames, str)
-            or not isinstance(contact_frames, (list, tuple))
-            or not all(isinstance(f, str) for f in contact_frames)
-        ):
-            raise PlantError(
-                f"contact_frames must be a list of frame names, got {shown(contact_frames)}"
-            )
-        self.contact_frames = tuple(contact_frames)
-        self.k = len(self.contact_frames)
-        if self.k == 0:
-            raise PlantError("contact_frames is empty: give at least one (default: soles)")
-        if len(set(self.contact_frames)) != self.k or "universe" in self.contact_frames:
-            raise PlantError(
-                f"contact_frames must name distinct frames of the robot, got {shown(contact_frames)}"
-            )
-        self._contact_fids = [self._frame_id(f, "contact_frames") for f in self.contact_frames]
+        #: the contacts held (:class:`~hierbal_cli.base.structure.Contact`), their frames
+        self.contacts = plant_contacts(robot, contacts)
+        self.contact_frames = tuple(c.frame for c in self.contacts)
+        self.k = len(self.contacts)
+        self._contact_fids = [self._frame_id(f, "contacts") for f in self.contact_frames]
+        #: indices of the point contacts (3D constraints) among them
+        self.point_contacts = tuple(i for i, c in enumerate(self.contacts) if c.type == "point3d")
         self._cms = pin.StdVec_RigidConstraintModel()
-        for fid in self._contact_fids:
+        for c, fid in zip(self.contacts, self._contact_fids):
             frame = self.model.frames[fid]
-            # joint 1: the sole on its parent joint; joint 2: the universe, at the fixed placement
-            # set by reset(). Forces come out in the LOCAL sole frame.
+            # joint 1: the contact frame on its parent joint; joint 2: the universe, at the fixed
+            # placement set by reset(). A sole's wrench comes out in the LOCAL sole frame, a
+            # point's force in world axes.
             cm = pin.RigidConstraintModel(
-                pin.ContactType.CONTACT_6D,
+                pin.ContactType.CONTACT_6D if c.type == "surface6d" else pin.ContactType.CONTACT_3D,
                 self.model,
                 frame.parentJoint,
                 frame.placement,
                 0,
                 pin.SE3.Identity(),
-                LOCAL,
+                LOCAL if c.type == "surface6d" else LOCAL_WORLD_ALIGNED,
             )
             cm.setBaumgarteCorrectorParameters(pin.BaumgarteCorrectorParameters(kp, kd))
             cm.name = frame.name
@@ -418,10 +428,12 @@ class RigidContactPlant(PlantBase):
         # factorisation, and keeps the forces bounded if J_c turns singular (stretched legs).
         self._prox = pin.ProximalSettings(1e-14, 1e-12, 1e-8, 10)
 
-        # N, -, and the sole rectangle [m] in the sole frame
-        self.f_min, self.mu, self.px, self.py = contact_model(robot)
-        if friction is not None:
-            self.mu = ground_friction(friction)
+        # Each contact's model: f_min [N], μ (the ground's if given), the sole rectangle [m] in
+        # the sole frame, a point's surface frame; ``mu`` the ground's (else the smallest μ).
+        mu_ground = None if friction is None else ground_friction(friction)
+        self.contact_mu = tuple(c.mu if mu_ground is None else mu_ground for c in self.contacts)
+        self.mu = min(self.contact_mu) if mu_ground is None else mu_ground
+        self._models = self._contact_checks()
 
         self._tau_full = np.zeros(self.model.nv)  # generalized force buffer (nv,)
         # (k, 3, 4) staging of _report: rows f̃, m̃ and the CoP (p_x, p_y, 0, 1), homogeneous, so
@@ -511,6 +523,19 @@ class RigidContactPlant(PlantBase):
     def _frame_id(self, name, where: str) -> int:
         return frame_id(self.model, name, where, self.robot.name)
 
+    def _contact_checks(self) -> list[tuple]:
+        """Per contact what :meth:`_check` needs, tolerances applied: ``(offset in F_c, point,
+        f_min − tol, μ, x_min − tol, x_max + tol, y_min − tol, y_max + tol, R_s)`` with ``R_s``
+        a point's surface frame (rows: world axes, :func:`surface_frame`), None for a sole."""
+        tol, out, off = self.violation_tol, [], 0
+        for c, mu in zip(self.contacts, self.contact_mu):
+            (x0, x1), (y0, y1) = c.cop_x, c.cop_y
+            point = c.type == "point3d"
+            R_s = surface_frame(c.normal) if point else None
+            out.append((off, point, c.f_min - tol, mu, x0 - tol, x1 + tol, y0 - tol, y1 + tol, R_s))
+            off += c.dim
+        return out
+
     # ----------------------------------------------------------------- state
 
     def reset(self, q, v=None) -> None:
@@ -546,11 +571,15 @@ class RigidContactPlant(PlantBase):
             pin.updateFramePlacement(self.model, self._aux, fid)
 
     def contact_jacobian(self, q=None, reference=LOCAL) -> np.ndarray:
-        """``J_c ∈ R^{6k×nv}`` of the contact frames at ``q`` (default: the plant state)."""
+        """``J_c ∈ R^{m×nv}`` of the contact frames at ``q`` (default: the plant state), in
+        ``reference`` axes: 6 rows per sole, a point contact's 3 linear rows."""
         q = self._q if q is None else state_vector(q, self.model.nq, "q")
         pin.computeJointJacobians(self.model, self._aux, q)
         return np.vstack(
-            [pin.getFrameJacobian(self.model, self._aux, f, reference) for f in self._contact_fids]
+            [
+                pin.getFrameJacobian(self.model, self._aux, f, reference)[: c.dim]
+                for f, c in zip(self._contact_fids, self.contacts)
+            ]
         )
 
     def drift(self, q=None) -> np.ndarray:
@@ -560,7 +589,9 @@ class RigidContactPlant(PlantBase):
         """
         q = self._q if q is None else state_vector(q, self.model.nq, "q")
         self._kinematics(q)
-        return placement_errors(self._oMc_ref, [self._aux.oMf[fid] for fid in self._contact_fids])
+        return contact_errors(
+            self._oMc_ref, [self._aux.oMf[fid] for fid in self._contact_fids], self.point_contacts
+        )
 
     def energy(self) -> tuple[float, float]:
         """``(T, V)`` [J] of the plant: ``T = ½ vᵀ M v`` (M incl. armature), ``V = −m g·c``."""
@@ -644,7 +675,7 @@ class RigidContactPlant(PlantBase):
                         f"state is unchanged"
                     ) from None
                 ddq = ddq.copy()
-                lam = data.lambda_c.tolist()  # (6k,) ground-on-sole wrenches, LOCAL
+                lam = data.lambda_c.tolist()  # (m,) per sole its wrench (LOCAL), per point f (LWA)
                 cops = self._check(lam, flags)
                 if tau_l is not None:  # the applied stop torque: −k e − d⁺ θ̇⁺ (implicit damper)
                     tau_l = tau_l - (h * d_l) * ddq[iv]
@@ -696,25 +727,31 @@ class RigidContactPlant(PlantBase):
         return tau_f, D
 
     def _check(self, lam: list, flags: list) -> list:
-        """OR the contact-model violations of ``lam`` (6k floats, LOCAL) into ``flags``.
+        """OR the contact-model violations of ``lam`` (the contact forces: a sole's wrench in
+        LOCAL, a point's force in world axes) into ``flags``.
 
-        ``flags[j k + i]``: contact i, check j in the order of VIOLATION_KEYS. An undefined CoP
-        (f_z <= 0) counts as outside the sole, and for f_z < 0 the friction cone is empty (slip).
-        Returns the CoPs ``(p_x, p_y)`` in the sole frames (NaN where f_z <= 0).
+        ``flags[j k + i]``: contact i, check j in the order of VIOLATION_KEYS. For a sole an
+        undefined CoP (f_z <= 0) counts as outside the sole, and for f_z < 0 the friction cone is
+        empty (slip); a point contact has no CoP (never ``cop_outside``) and is checked in the
+        surface frame of its normal. Returns the CoPs ``(p_x, p_y)`` in the sole frames (NaN
+        where f_z <= 0; a point's ``(0, 0)``, its own origin).
         """
-        tol, mu, k = self.violation_tol, self.mu, self.k
-        f_lo = self.f_min - tol
-        (x0, x1), (y0, y1) = self.px, self.py
-        x0, x1, y0, y1 = x0 - tol, x1 + tol, y0 - tol, y1 + tol
+        tol, k = self.violation_tol, self.k
         nan = math.nan
         cops = []
-        for i in range(k):
-            fx, fy, fz, mx, my = lam[6 * i : 6 * i + 5]
+        for i, (off, point, f_lo, mu, x0, x1, y0, y1, R_s) in enumerate(self._models):
+            if point:
+                wx, wy, wz = lam[off : off + 3]
+                fx, fy, fz = (R_s[0][j] * wx + R_s[1][j] * wy + R_s[2][j] * wz for j in range(3))
+            else:
+                fx, fy, fz, mx, my = lam[off : off + 5]
             if fz < -tol:
                 flags[i] = True
             if math.hypot(fx, fy) > mu * fz + tol:
                 flags[k + i] = True
-            if fz > 0.0:  # CoP of a wrench at the sole origin: p = (−m_y, m_x) / f_z
+            if point:
+                px = py = 0.0 if fz > 0.0 else nan
+            elif fz > 0.0:  # CoP of a wrench at the sole origin: p = (−m_y, m_x) / f_z
                 px, py = -my / fz, mx / fz
                 if not (x0 <= px <= x1 and y0 <= py <= y1):
                     flags[2 * k + i] = True
@@ -727,15 +764,25 @@ class RigidContactPlant(PlantBase):
         return cops
 
     def _report(self, lam: list, cops: list, flags: list, ddq: np.ndarray, tau_f, lim) -> PlantStep:
-        k = self.k
+        k, points = self.k, self.point_contacts
         H = np.array([cd.oMc1.homogeneous for cd in self._cd_list])  # (k, 4, 4) oMc, sub-step start
         Z = self._Z  # (k, 3, 4) rows f̃, m̃, (p_x, p_y, 0, 1) in the sole frame, homogeneous
-        F_sole = np.array(lam).reshape(k, 6)
+        if points:  # (k, 6): a point's force in its surface frame, zero moment
+            F_sole = np.zeros((k, 6))
+            for (off, point, *_, R_s), c, F in zip(self._models, self.contacts, F_sole):
+                F[: c.dim] = lam[off : off + c.dim]
+                if point:
+                    F[:3] = np.asarray(R_s).T @ F[:3]
+        else:
+            F_sole = np.array(lam).reshape(k, 6)
         self._Z_fm[...] = F_sole.reshape(k, 2, 3)
         for i, (px, py) in enumerate(cops):
             Z[i, 2, 0] = px
             Z[i, 2, 1] = py
         Y = np.matmul(Z, H[:, :3].transpose(0, 2, 1))  # (k, 3, 3): f, m in world axes, CoP in world
+        for i in points:  # the force in world axes as the constraint gives it, at the point
+            off = self._models[i][0]
+            Y[i, 0] = lam[off : off + 3]
         return PlantStep._deferred(
             self._t,
             F_sole,
@@ -743,7 +790,7 @@ class RigidContactPlant(PlantBase):
             Y[:, 2],
             True in flags[: 3 * k],
             ddq,
-            (cops, flags, H, self._oMc_ref, tau_f, self._n, lim),
+            (cops, flags, H, self._oMc_ref, tau_f, self._n, lim, points),
         )
 
     def constraint_residual(self) -> float:
@@ -752,8 +799,10 @@ class RigidContactPlant(PlantBase):
         A certificate of the last KKT solve, from the Jacobians Pinocchio computed for it.
         """
         res = 0.0
-        for fid, cd in zip(self._contact_fids, self._cd_list):
-            J = pin.getFrameJacobian(self.model, self.data, fid, LOCAL)
+        for fid, cd, c in zip(self._contact_fids, self._cd_list, self.contacts):
+            ref = LOCAL if c.type == "surface6d" else LOCAL_WORLD_ALIGNED
+            J = pin.getFrameJacobian(self.model, self.data, fid, ref)
             a_c = J @ self.data.ddq + cd.contact1_acceleration_drift.vector
-            res = max(res, float(np.abs(a_c - cd.contact_acceleration_error.vector).max()))
+            err = a_c - cd.contact_acceleration_error.vector
+            res = max(res, float(np.abs(err[: c.dim]).max()))
         return res
