@@ -93,7 +93,7 @@ def test_push_topples_and_is_reported(robot, lib, monkeypatch):
 
     def push(self, t):
         return (
-            {robot.config.hip: np.array([400.0, 0.0, 0.0, 0.0, 0.0, 0.0])}
+            {robot.structure.task("com").frames[0]: np.array([400.0, 0.0, 0.0, 0.0, 0.0, 0.0])}
             if 0.1 <= t < 0.5
             else None
         )

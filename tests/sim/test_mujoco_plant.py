@@ -249,7 +249,7 @@ def test_sole_wrenches_equal_the_sum_of_contact_forces(robot, plant):
         assert np.abs(res.F_sole[s] - np.concatenate([R.T @ F[s, :3], R.T @ F[s, 3:]])).max() < 1e-9
     weight = -robot.mass * robot.model.gravity.linear[2]
     assert abs(res.F_world[:, 2].sum() - weight) < 1e-3 * weight
-    (x0, x1), (y0, y1) = robot.config.contact.px, robot.config.contact.py
+    (x0, x1), (y0, y1) = robot.structure.contacts[0].cop_x, robot.structure.contacts[0].cop_y
     cop = res.cop_sole
     assert np.all((x0 < cop[:, 0]) & (cop[:, 0] < x1) & (y0 < cop[:, 1]) & (cop[:, 1] < y1))
     assert not res.violated

@@ -253,7 +253,8 @@ def expected_flags(F, c, tol=1e-6):
     fz = F[:, 2]
     ft = np.hypot(F[:, 0], F[:, 1])
     px, py = -F[:, 4] / fz, F[:, 3] / fz
-    inside = (fz > 0) & (px >= c.px[0]) & (px <= c.px[1]) & (py >= c.py[0]) & (py <= c.py[1])
+    (x0, x1), (y0, y1) = c.cop_x, c.cop_y
+    inside = (fz > 0) & (px >= x0) & (px <= x1) & (py >= y0) & (py <= y1)
     return {
         "lift_off": fz < -tol,
         "slip": ft > c.mu * fz + tol,
@@ -306,7 +307,7 @@ def test_violation_detection(robot, case, delta_left, flagged):
     s = plant.step(tau)
     assert np.abs(s.F_sole - F).max() < 1e-6, case
     want = {k: np.array(flagged.get(k, [0, 0]), bool) for k in VIOLATION_KEYS}
-    exp = expected_flags(F, robot.config.contact)
+    exp = expected_flags(F, robot.structure.contacts[0])  # both soles: the same model
     for k in VIOLATION_KEYS:
         assert np.array_equal(exp[k], want[k]), f"{case}: the designed wrench does not test {k}"
         assert np.array_equal(s.violations[k], want[k]), f"{case}: {k} flags {s.violations[k]}"
@@ -459,8 +460,11 @@ def test_bad_input_raises_and_leaves_state_unchanged(robot):
     with pytest.raises(PlantError, match="length"):
         plant.reset(robot.q0, np.zeros(3))
     assert np.array_equal(plant.q, q) and plant.t == t
-    with pytest.raises(PlantError, match="frame"):
-        RigidContactPlant(robot, contact_frames=["left_sole_link", "no_foot"])
+    with pytest.raises(PlantError, match="'no_foot' is not a contact of the model 'talos': use one of sole_l, sole_r"):
+        RigidContactPlant(robot, contacts=["sole_l", "no_foot"])
+    for bad in ("sole_l", [], ["sole_l", "sole_l"], [1]):
+        with pytest.raises(PlantError, match="contacts"):
+            RigidContactPlant(robot, contacts=bad)
     with pytest.raises(PlantError, match="unstable"):
         RigidContactPlant(robot, baumgarte=(1e7, 1e4))
 

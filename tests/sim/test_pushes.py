@@ -52,7 +52,7 @@ def test_unknown_frame_refused_with_hint(robot):
 
 
 def test_schedule_adds_pushes_to_the_loads(robot):
-    hand = robot.config.hands[1]
+    hand = robot.structure.task("interaction").frames[1]
     s = PushSchedule(
         robot, [Push(hand, (0, 0, -5), 0.1, 0.2), Push("base_link", (10, 0, 0), 0.0, 0.05)]
     )
@@ -118,14 +118,19 @@ def test_contact_mu_is_the_plants(robot):
 
 
 def test_gain_scale_keeps_the_damping_ratio(robot):
-    g = scaled_gains(robot, SimOptions(gain_scale_com=4.0, gain_scale_posture=0.25))
-    c = robot.config.com_gains
-    np.testing.assert_allclose(g["com_gains"].K, 4 * c.K)
-    np.testing.assert_allclose(g["com_gains"].D, 2 * c.D)
-    np.testing.assert_allclose(g["com_gains"].B, 2 * c.B)
-    np.testing.assert_allclose(g["hand_gains"].K, robot.config.hand_gains.K)
-    assert g["K_pose"] == pytest.approx(0.25 * robot.config.K_pose)
-    assert g["D_pose"] == pytest.approx(0.5 * robot.config.D_pose)
+    g = scaled_gains(robot, SimOptions(gain_scale_com=4.0, gain_scale_posture=0.25))["gains"]
+    c, pose = robot.structure.task("com").gains, robot.structure.task("posture").gains
+    np.testing.assert_allclose(g["com"]["K"], 4 * np.array(c["K"]))
+    np.testing.assert_allclose(g["com"]["L"], 4 * np.array(c["L"]))
+    np.testing.assert_allclose(g["com"]["D"], 2 * np.array(c["D"]))
+    np.testing.assert_allclose(g["com"]["B"], 2 * np.array(c["B"]))
+    assert "interaction" not in g  # a factor of 1: the TOML's gains, no override
+    assert g["posture"]["K"] == pytest.approx(0.25 * np.array(pose["K"]))
+    assert g["posture"]["D"] == pytest.approx(0.5 * np.array(pose["D"]))
+    assert scaled_gains(robot, SimOptions()) == {"gains": {}}
+    h = scaled_gains(robot, SimOptions(gain_scale_hands=9.0))["gains"]
+    assert set(h) == {"interaction"}
+    np.testing.assert_allclose(h["interaction"]["B"], 3 * np.array(robot.structure.task("interaction").gains["B"]))
     with pytest.raises(SimulationError, match="gain_scale_hands"):
         SimOptions(gain_scale_hands=0.0).check()
 
