@@ -260,9 +260,7 @@ def test_a_small_f_max_on_one_sole_moves_the_load_to_the_other(backend, friction
     free = WrenchDistributionQP(body.params(), backend, friction).solve(prob)
     mg = body.mass * 9.81
     assert free.ok and free.F_bal[2] > 0.55 * mg, free.F_bal[[2, 8]]
-    small = dataclasses.replace(st.contacts[0], f_max=0.45 * mg)
-    body2 = Body(Structure((small, st.contacts[1]), st.tasks, st.hierarchies), SOLE_AT)
-    params = body2.params()
+    params = body.params().with_contact("sole_l", f_max=0.45 * mg)
     qp = WrenchDistributionQP(params, backend, friction)
     res = qp.solve(prob)
     F, _ = check(res, prob, params, friction, label=f"{backend}/{friction}")
@@ -403,3 +401,67 @@ def test_from_structure_takes_the_hierarchy_weights_in_relax_order():
     assert p.tasks == ("interaction", "com", "posture")
     np.testing.assert_array_equal(p.task_weights, [1e6, 1e8, 1e4])
     assert p.n_force == 12 and p.n_tasks == 3
+
+
+def test_params_values_are_the_contract_fields():
+    """The per-contact values carry the contract's params field names (``params_fields``)."""
+    from hierbal_cli.base.contract import params_fields
+
+    st = Structure((*SOLES, point("hand_r", "gripper_right_base_link")), TASKS, hierarchies())
+    p = QPParams.from_structure(st, "hro", np.full(12, 100.0), 90.0)
+    values = p.params_values()
+    fields = {f.name: f.size for f in params_fields(st, 12)}
+    for name, v in values.items():
+        assert fields[name] == len(v), name
+    assert values["hand_r_f_max"] == [250.0] and "hand_r_cop_x" not in values
+
+
+@pytest.mark.parametrize(("backend", "friction"), CONFIGS)
+def test_new_weights_give_the_answer_of_a_qp_built_with_them(backend, friction):
+    """set_relax_weights restages the cost (the scaling of δ and everything derived from it,
+    Clarabel's passive-row box included): the next answer is the one of a QP built with them."""
+    body = four_contacts(seed=2)
+    params = body.params("all")
+    W = shared_columns(body, (0.0, 900.0, 0.0, 0.0, 0.0, 0.0), np.full(5, 0.2))
+    W[6:] = 0.5 * np.random.default_rng(8).normal(size=(body.n, 5))
+    prob = body.problem(com=(0.05, 0.0, 0.9), W=W)
+    order = ("com", "reach", "interaction", "gaze", "posture")  # reversed
+    weights = dict(zip(order, WEIGHTS))
+    qp = WrenchDistributionQP(params, backend, friction)
+    assert qp.solve(prob).ok
+    qp.set_relax_weights(weights)
+    a = qp.solve(prob)
+    b = WrenchDistributionQP(params.with_relax_weights(weights), backend, friction).solve(prob)
+    check(a, prob, qp.params, friction, label=f"{backend}/{friction}")
+    assert np.abs(a.F_bal - b.F_bal).max() <= 1e-5 * params.weight
+    assert np.abs(a.s - b.s).max() <= 1e-5
+    assert a.s[params.tasks.index("com")] == pytest.approx(0.0, abs=1e-6), a.s
+
+
+def test_a_backend_solves_a_staged_problem_alone():
+    """The backends see only the staged problem (qpsolvers style): built, assembled and solved
+    without a WrenchDistributionQP, they give its answer."""
+    from hierbal_cli.qp.backends import make_backend
+    from hierbal_cli.qp.staging import StagedProblem
+
+    body = hand_on_table((0.0, 0.0, 1.0))
+    params = body.params()
+    prob = body.problem(com=(0.16, 0.0, 0.9))
+    for backend, friction in CONFIGS:
+        st = StagedProblem(params, friction)
+        st.assemble(prob)
+        x = make_backend(backend, st, {}).solve().x
+        F = (x + st.x_ref)[st.n_tasks :] * st.S_y
+        ref = WrenchDistributionQP(params, backend, friction).solve(prob)
+        np.testing.assert_array_equal(F, ref.F_bal, err_msg=f"{backend}/{friction}")
+
+
+def test_with_contact_changes_one_contact_and_checks_it_again():
+    p = talos_params()
+    q = p.with_contact("sole_r", cop_x=(-0.05, 0.05), f_max=900.0)
+    assert q.contacts[0] == contacts_with()[0] and len({*p.contacts, *contacts_with()}) == 2
+    assert q.contacts[1].cop_x == (-0.05, 0.05) and q.contacts[1].f_max == 900.0
+    with pytest.raises(QPError, match=r"\(cop_interval\).*sole_r_cop_x"):
+        p.with_contact("sole_r", cop_x=(0.05, -0.05))
+    with pytest.raises(QPError, match="unknown contact 'hand': use one of sole_l, sole_r"):
+        p.with_contact("hand", f_max=1.0)
