@@ -49,11 +49,12 @@ class SimOptions:
     - ``pushes``: :class:`~hierbal_cli.sim.pushes.Push` forces, added to the experiment's loads;
     - ``mass_scale``, ``com_offset`` (3,) [m, world axes at the stance]: the plant's masses and
       whole-body CoM (see :func:`~hierbal_cli.sim.plant_base.offset_com`);
-    - ``contact_mu``: the ground's friction coefficient in the plant (None: the TOML's μ; MuJoCo's
-      contact friction, the rigid plant's slip check);
+    - ``contact_mu``: the ground's friction coefficient in the plant, for every contact (None: each
+      contact's μ of the TOML; MuJoCo's contact friction, the rigid plant's slip check);
     - ``gain_scale_hands``, ``gain_scale_com``, ``gain_scale_posture``: the controller's stiffness
       (K, L) times the factor and its damping (D, B) times its square root, so that the damping
-      ratio of each task stays;
+      ratio of each task stays; by task type (:data:`GAIN_SCALE_TASKS`): every frame task
+      (``frame6d``, ``position3d``, ``orientation3d``), the ``com_frame`` task, the posture;
     - ``violation_is_fall``: the rigid plant cannot fall; with this, the first step whose contact
       wrench leaves the contact model (lift-off, slip, CoP outside) counts as the fall and ends
       the run (on MuJoCo the plant's own fall detection decides, and this also ends the run).

@@ -44,6 +44,7 @@ from __future__ import annotations
 
 import logging
 import xml.etree.ElementTree as ET
+from collections.abc import Sequence
 from pathlib import Path
 
 import mujoco
@@ -186,7 +187,7 @@ def build_spec(
     robot,
     *,
     timestep: float,
-    friction: float,
+    friction: float | Sequence[float],
     solref: tuple[float, float],
     solimp: tuple[float, ...],
     viscous_friction: np.ndarray,
@@ -256,7 +257,9 @@ def build_spec(
     # Sole boxes and sites, placed with Pinocchio's frame placement in the parent joint's body.
     soles = mujoco_contacts(robot, contacts)
     mus = (
-        [float(friction)] * len(soles) if np.ndim(friction) == 0 else [float(x) for x in friction]  # type: ignore[union-attr]
+        [float(friction)] * len(soles)
+        if isinstance(friction, (int, float))
+        else [float(x) for x in friction]
     )
     if len(mus) != len(soles):
         raise PlantError(f"friction: give one μ or {len(soles)} (one per contact), got {len(mus)}")

@@ -460,7 +460,10 @@ def test_bad_input_raises_and_leaves_state_unchanged(robot):
     with pytest.raises(PlantError, match="length"):
         plant.reset(robot.q0, np.zeros(3))
     assert np.array_equal(plant.q, q) and plant.t == t
-    with pytest.raises(PlantError, match="'no_foot' is not a contact of the model 'talos': use one of sole_l, sole_r"):
+    with pytest.raises(
+        PlantError,
+        match="'no_foot' is not a contact of the model 'talos': use one of sole_l, sole_r",
+    ):
         RigidContactPlant(robot, contacts=["sole_l", "no_foot"])
     for bad in ("sole_l", [], ["sole_l", "sole_l"], [1]):
         with pytest.raises(PlantError, match="contacts"):

@@ -130,7 +130,9 @@ def test_gain_scale_keeps_the_damping_ratio(robot):
     assert scaled_gains(robot, SimOptions()) == {"gains": {}}
     h = scaled_gains(robot, SimOptions(gain_scale_hands=9.0))["gains"]
     assert set(h) == {"interaction"}
-    np.testing.assert_allclose(h["interaction"]["B"], 3 * np.array(robot.structure.task("interaction").gains["B"]))
+    np.testing.assert_allclose(
+        h["interaction"]["B"], 3 * np.array(robot.structure.task("interaction").gains["B"])
+    )
     with pytest.raises(SimulationError, match="gain_scale_hands"):
         SimOptions(gain_scale_hands=0.0).check()
 

@@ -119,7 +119,9 @@ def test_profiles_write_the_new_reference_fields(five):
     step = Profile(get_experiment("com-step"), five, refs0)
     refs = refs0.copy()
     step.references(1.0, refs)
-    assert refs.com_pos.tolist() == pytest.approx([0.0, 0.0, 0.9 + five.config.experiments["com_step"]])
+    assert refs.com_pos.tolist() == pytest.approx(
+        [0.0, 0.0, 0.9 + five.config.experiments["com_step"]]
+    )
     hand = Profile(get_experiment("hand-step"), five, refs0)
     refs = refs0.copy()
     hand.references(1.0, refs)
@@ -190,3 +192,61 @@ def _options(**kw):
     from hierbal_cli.sim import SimOptions
 
     return SimOptions(**kw)
+
+
+# --------------------------------------------------------------------------- closed loops
+
+
+def _library(model):
+    from hierbal_cli.model import workspace
+    from hierbal_cli.runtime import GeneratedLibrary
+    from hierbal_codegen import run_codegen
+
+    ws = workspace(model)
+    run_codegen(model, ws.generated, ws.build, ws.source_root)
+    return GeneratedLibrary(model, ws=ws)
+
+
+@pytest.mark.slow
+@pytest.mark.closed_loop
+def test_any_declared_hierarchy_runs_com_step(five, four, tmp_path):
+    """``com-step`` with hierarchies of the test models' own names (five levels; four contacts, two
+    of them points), on the rigid plant; and ``hierbal simulate -H NAME`` with such a name."""
+    import json
+
+    from click.testing import CliRunner
+
+    from hierbal_cli.cli.main import cli
+    from hierbal_cli.sim import SimOptions, run_simulation
+
+    for model in (five, four):
+        lib = _library(model)
+        for h in model.structure.hierarchy_names:
+            res = run_simulation(model, "com-step", h, SimOptions(duration=0.3), lib=lib)
+            S = res.series
+            assert res.hierarchy == h and len(S["t"]) == 300 and not res.fell
+            assert np.isfinite(S["tau"]).all() and res.counts["qp_failures"] == 0, h
+            assert S["F_bal"].shape[1] == model.structure.n_force
+            assert S["com_d"][-1, 2] - S["com_d"][0, 2] == pytest.approx(0.05)
+            assert res.metrics["com_pos_err_max"] > 0.0
+    out = tmp_path / "five.json"
+    r = CliRunner().invoke(
+        cli,
+        [
+            "-q",
+            "simulate",
+            "--model",
+            str(MODELS / "talos_five.toml"),
+            "-e",
+            "com-step",
+            "-H",
+            "five-levels",
+            "--duration",
+            "0.05",
+            "--json",
+            str(out),
+        ],
+        catch_exceptions=False,
+    )
+    assert r.exit_code == 0, r.output
+    assert json.loads(out.read_text())["hierarchy"] == "five-levels"
