@@ -192,7 +192,7 @@ class Plant(Protocol):
         """s, time since the last reset."""
 
     def reset(self, q, v=None) -> None:
-        """Start at ``q`` (and ``v``, default zero); the contacts are fixed where the soles are."""
+        """Start at ``q`` (and ``v``, default zero); the contacts are fixed where their frames are."""
 
     def step(self, tau, external=None) -> PlantStep:
         """Advance one control period with the joint torques ``tau`` and the external wrenches."""

@@ -2,7 +2,7 @@
 soles of the model's structure; a point contact is refused, see
 :func:`~hierbal_cli.sim.mujoco_model.mujoco_contacts`).
 
-Where :class:`~hierbal_cli.sim.RigidContactPlant` welds the soles to the ground and only
+Where :class:`~hierbal_cli.sim.RigidContactPlant` welds the contacts to the ground and only
 *reports* when the contact wrench leaves the contact model, :class:`MujocoPlant` lets the feet
 lift, tilt about an edge and slide, and the robot fall. Same interface: ``reset``,
 ``q``/``v``/``t`` in Pinocchio's coordinates, ``step(tau, external) -> PlantStep``, ``energy``;
