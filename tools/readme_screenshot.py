@@ -2,7 +2,7 @@
 
     python tools/readme_screenshot.py [--out docs/viewer-com-step.png] [--at 1.2]
 
-Runs com-step (Fig. 3) on Talos with the three controllers, records them side by side as
+Runs com-step (Fig. 3) on Talos with the model's controllers (its hierarchies), records them side by side as
 ``hierbal experiments --rrd`` does, opens the recording in a headless viewer and saves what it
 shows with the time cursor at ``--at`` seconds. Needs a Vulkan driver (Debian:
 ``mesa-vulkan-drivers``); no display.
@@ -14,7 +14,6 @@ import argparse
 import tempfile
 from pathlib import Path
 
-from hierbal_cli.control import HIERARCHIES
 from hierbal_cli.io.recording import write_rrd
 from hierbal_cli.io.screenshot import headless_viewer, screenshot
 from hierbal_cli.model import load_model, workspace
@@ -32,7 +31,10 @@ def main() -> None:
     args = ap.parse_args()
     robot = load_model("talos")
     lib = GeneratedLibrary(robot, ws=workspace(robot))
-    runs = [run_simulation(robot, args.experiment, h, SimOptions(), lib=lib) for h in HIERARCHIES]
+    runs = [
+        run_simulation(robot, args.experiment, h, SimOptions(), lib=lib)
+        for h in robot.structure.hierarchy_names
+    ]
     with tempfile.TemporaryDirectory() as tmp:
         rrd = Path(tmp) / f"{args.experiment}.rrd"
         write_rrd(rrd, robot, runs)

@@ -32,15 +32,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..arguments import choice, instance, integer, robot_model
-from ..control import HIERARCHIES
 from ..errors import AnalysisError
 from ..runtime import GeneratedLibrary
 from ..sim import PLANTS
-from .common import (
-    Check,
-    make_check,
-    samples,
-)
+from .common import Check, make_check, resolve_hierarchy, samples
 from .motion import decoupling_in_motion, local_stability, passivity
 from .structural import structural_checks
 
@@ -103,11 +98,12 @@ def analyze(
     provider=None,
     plant: str = "rigid",
 ) -> AnalysisReport:
-    """All checks. ``plant`` is used for the decoupling in motion; the energy balance and the
+    """All checks of ``hierarchy`` (the name of any of the model's hierarchies,
+    ``robot.structure.hierarchy_names``; refused with :class:`AnalysisError` naming them). ``plant`` is used for the decoupling in motion; the energy balance and the
     linearisation assume rigid contacts (``v_1 = 0``, eq. 18) and always use the rigid plant."""
     robot_model(robot, AnalysisError)
     instance(lib, GeneratedLibrary, "lib", AnalysisError, "load it with GeneratedLibrary(robot)")
-    hierarchy = choice(hierarchy, tuple(HIERARCHIES), "hierarchy", AnalysisError)
+    hierarchy = resolve_hierarchy(robot, hierarchy).name
     n_samples = integer(n_samples, "n_samples", AnalysisError, 0, MAX_SAMPLES)
     seed = integer(seed, "seed", AnalysisError, 0, 2**32 - 1)
     choice(plant, PLANTS, "plant", AnalysisError)

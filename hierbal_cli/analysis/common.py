@@ -1,6 +1,7 @@
 """What the checks of :mod:`hierbal_cli.analysis` share: the :class:`Check` record, the
-structural tolerance, the levels of each hierarchy, the sampled configurations and the block
-norms of matrices partitioned by level."""
+structural tolerance, the levels of a hierarchy as Jacobian blocks (read from the model's
+structure: the contacts, then each declared level, the posture last), the sampled configurations
+and the block norms of matrices partitioned by level."""
 
 from __future__ import annotations
 
@@ -9,16 +10,23 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from ..control import HIERARCHIES
+from hierbal_cli.base.structure import Hierarchy, Structure
+
+from ..control import get_hierarchy
+from ..errors import AnalysisError, ControllerError
 
 TOL_STRUCT = 1e-9
 
 
-def _level_names():
-    return {name: h.levels for name, h in HIERARCHIES.items()}
-
-
-LEVEL_NAMES = _level_names()
+def resolve_hierarchy(robot, hierarchy) -> Hierarchy:
+    """The model's hierarchy called ``hierarchy`` (or ``hierarchy`` itself if it is one of them);
+    refused with :class:`AnalysisError` naming the model's hierarchies."""
+    if isinstance(hierarchy, Hierarchy) and hierarchy in robot.structure.hierarchies:
+        return hierarchy
+    try:
+        return get_hierarchy(robot.structure, hierarchy)
+    except ControllerError as exc:
+        raise AnalysisError(f"{exc} (model {robot.name})") from None
 
 
 @dataclass
@@ -75,14 +83,52 @@ def samples(robot, n: int, seed: int, spread: float = 0.15) -> list[np.ndarray]:
     return out
 
 
-def level_blocks(provider, q, hierarchy):
-    """The task Jacobians of ``hierarchy``'s levels at ``q``, in level order."""
-    J_bal, J_int, J_c = (np.array(x) for x in provider.task_jacobians(q))
+# ---------------------------------------------------------------------------- levels
+
+
+def jacobians(provider, q) -> tuple[np.ndarray, np.ndarray]:
+    """``(J_bal, J_t)`` at ``q``: the contacts' rows (n_force, nv) and the stacked rows of the
+    non-posture tasks (n_task_rows, nv), LOCAL_WORLD_ALIGNED, in the structure's order."""
+    J_bal, J_t = provider.task_jacobians(q)
+    return np.array(J_bal), np.array(J_t)
+
+
+def task_rows(st: Structure, J_t: np.ndarray) -> dict[str, np.ndarray]:
+    """Each non-posture task's rows of ``J_t``."""
+    return {name: J_t[sl] for name, sl in st.task_row_slices().items()}
+
+
+def level_tasks(st: Structure, h: Hierarchy) -> list[list[str]]:
+    """The tasks of each level of ``h`` in task declaration order (the order of their rows in
+    ``J_aug``), the posture's level last."""
+    return [sorted(lvl, key=st.task_index) for lvl in h.levels]
+
+
+def level_blocks(st: Structure, h: Hierarchy, J_bal: np.ndarray, J_t: np.ndarray) -> list:
+    """The Jacobian of every level of ``h`` in level order: ``J_1 = J_bal`` (the contacts), the
+    rows of each declared level stacked (its tasks in declaration order), ``J_r = J_pose = [0 I]``
+    ((n, nv), joint space)."""
+    rows = task_rows(st, J_t)
     nv = J_bal.shape[1]
-    J_pose = np.hstack([np.zeros((nv - 6, 6)), np.eye(nv - 6)])
-    if hierarchy == "com-over-int":
-        return [J_bal, J_c, J_int, J_pose]
-    return [J_bal, J_int, J_c, J_pose]
+    out = [J_bal]
+    for lvl in level_tasks(st, h)[:-1]:
+        out.append(np.vstack([rows[t] for t in lvl]))
+    out.append(np.hstack([np.zeros((nv - 6, 6)), np.eye(nv - 6)]))
+    return out
+
+
+def level_sizes(Ls: list[np.ndarray]) -> list[int]:
+    """The dimensions of the levels in the coordinates of ``Jbar`` (eqs. 23-24): the rows of every
+    level above the posture, and ``nv`` minus all of them for the posture (``Z_r`` spans the null
+    space of ``J_aug``)."""
+    nv = Ls[0].shape[1]
+    above = [L.shape[0] for L in Ls[:-1]]
+    return above + [nv - sum(above)]
+
+
+def level_label(lvl) -> str:
+    """A level's name in tables and recordings: its tasks joined by ``+``."""
+    return "+".join(lvl)
 
 
 def block_offdiag(A, sizes_r, sizes_c=None, lower_only=False) -> float:

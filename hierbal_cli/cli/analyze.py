@@ -22,6 +22,7 @@ from .options import (
     hierarchy_option,
     int_range,
     json_option,
+    model_hierarchy,
     model_option,
     rerun_targets,
     seed_option,
@@ -79,7 +80,7 @@ def command(
     connect,
 ):
     """Check projectors, bases, block-diagonal Λ, the force mapping of eq. (8), the reduced dynamics
-    and the closed loop on MODEL. Prints a table; exits 1 if a check fails, 2 on bad input. With
+    and the closed loop on MODEL, for any hierarchy it declares (-H). Prints a table; exits 1 if a check fails, 2 on bad input. With
     --spawn or --connect the coupling matrix and energy curves go to a viewer too.
 
     The outputs are checked before the checks run and written after them, both or neither.
@@ -97,6 +98,7 @@ def command(
     rrd_t = plan.add(rrd, "--rrd", (".rrd",))
     targets = rerun_targets(None, spawn, connect)
     robot = load_model(model)
+    hierarchy = model_hierarchy(robot, hierarchy)
     ws = workspace(robot, build_dir)
     check_outputs(plan, robot, ws)
     lib = GeneratedLibrary(robot, ws=ws)
@@ -106,14 +108,15 @@ def command(
     )
     if not ctx.obj.get("quiet") and not (json_t is not None and json_t.stdout):
         print_report(rep, robot, hierarchy, n_samples, seed)
+    n_levels = len(robot.structure.hierarchy(hierarchy).levels)
     with plan.staged() as stage:
         if json_t:
             write_json(stage.path(json_t), rep.as_dict())
         if rrd_t or targets:
             record_analysis(
                 targets.with_rrd(stage.path(rrd_t) if rrd_t else None),
-                rep.coupling if rep.coupling is not None else np.zeros((3, 3)),
-                rep.coupling_levels or ["-", "-", "-"],
+                rep.coupling if rep.coupling is not None else np.zeros((n_levels, n_levels)),
+                rep.coupling_levels or ["-"] * n_levels,
                 rep.energy_curves,
                 robot.name,
                 hierarchy,

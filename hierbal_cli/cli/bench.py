@@ -16,8 +16,10 @@ from .options import (
     build_dir_option,
     check_outputs,
     dask_logging,
+    hierarchy_option,
     int_range,
     json_option,
+    model_hierarchy,
     model_option,
     seed_option,
 )
@@ -77,6 +79,7 @@ from .options import (
     show_default=True,
     help="Repeats of --sweep (medians), 1 to 100.",
 )
+@hierarchy_option
 @seed_option
 @json_option
 @click.pass_context
@@ -91,10 +94,12 @@ def command(
     sweep_tasks,
     sweep_duration: float,
     repeats: int,
+    hierarchy: str | None,
     seed: int,
     json_path: Path | None,
 ):
-    """Median and p95 µs per call of the generated model terms, projectors and controller step,
+    """Median and p95 µs per call of the generated model terms, projectors and controller step
+    (with -H, default the model's first hierarchy; the embedded step's stages by its own clock),
     beside the same quantities from Pinocchio + NumPy; with --sweep N, the sweep's tasks per
     second, speed-up from 1 to 2 Dask workers and overhead per task against a plain loop."""
     plan = OutputPlan()
@@ -103,15 +108,18 @@ def command(
         plan.check()
         return _sweep(ctx, plan, json_t, model, build_dir, sweep_tasks, sweep_duration, repeats)
     robot = load_model(model)
+    hierarchy = model_hierarchy(robot, hierarchy)
     ws = workspace(robot, build_dir)
     check_outputs(plan, robot, ws)
     lib = GeneratedLibrary(robot, ws=ws)
     rows = bench.bench_model(robot, lib, n_calls=n_calls, seed=seed)
     if with_controller:
-        rows += bench.bench_controller(robot, lib, ws, n_calls=max(n_calls, 2000))
+        rows += bench.bench_controller(
+            robot, lib, ws, n_calls=max(n_calls, 2000), hierarchy=hierarchy
+        )
     if with_sim:
-        rows += bench.bench_simulation(robot, lib)
-        rows += bench.bench_c_loop(robot, lib, ws)
+        rows += bench.bench_simulation(robot, lib, hierarchy=hierarchy)
+        rows += bench.bench_c_loop(robot, lib, ws, hierarchy=hierarchy)
     if with_build:
         rows += bench.bench_build(robot)
     if not ctx.obj.get("quiet") and not (json_t is not None and json_t.stdout):

@@ -1,4 +1,5 @@
-"""``hierbal experiments``: all five experiments × three controllers, plots and the findings report."""
+"""``hierbal experiments``: all five experiments × the model's controllers, plots and the findings
+report."""
 
 from __future__ import annotations
 
@@ -21,6 +22,8 @@ from .options import (
     build_dir_option,
     check_outputs,
     format_option,
+    hierarchies_option,
+    model_hierarchies,
     model_option,
     plant_options,
     progress_runner,
@@ -57,11 +60,12 @@ from .options import (
     type=click.Choice(list(EXPERIMENTS)),
     help="Run only these experiments (repeatable; default all five).",
 )
+@hierarchies_option
 @click.option(
     "--rrd/--no-rrd",
     default=False,
     show_default=True,
-    help="Also write one Rerun recording per experiment into --out, the three controllers side by side.",
+    help="Also write one Rerun recording per experiment into --out, the controllers side by side.",
 )
 @viewer_options
 @translucent_option
@@ -80,16 +84,17 @@ def command(
     mass_scale,
     duration_scale,
     only,
+    hierarchies,
     rrd,
     spawn,
     connect,
     translucent,
     fig_format,
 ):
-    """Run the paper's five experiments for the three controllers; write figures like Figs. 3–7 and
-    a report of each finding with the measured figures. With ``--plant mujoco`` the rigid plant's
+    """Run the paper's five experiments for the model's controllers (its hierarchies, or those of
+    -H); write figures like Figs. 3–7 and a report of each finding with the measured figures. With ``--plant mujoco`` the rigid plant's
     runs are made too and both reported side by side. With --spawn or --connect each run is
-    streamed to a viewer while it runs, then each experiment's three runs side by side. Exits 1 if
+    streamed to a viewer while it runs, then each experiment's runs side by side. Exits 1 if
     a run fails or the robot falls.
 
     Every file is checked before the first run and staged beside its place during the runs; they
@@ -102,6 +107,7 @@ def command(
     targets = dict(zip(files, plan.add_folder(out_dir, "--out", files)))
     live = rerun_targets(None, spawn, connect)
     robot = load_model(model)
+    hierarchies = model_hierarchies(robot, hierarchies)
     ws = workspace(robot, build_dir)
     check_outputs(plan, robot, ws)
     lib = GeneratedLibrary(robot, ws=ws)
@@ -147,6 +153,7 @@ def command(
             plants,
             opts,
             duration_scale,
+            hierarchies=hierarchies,
             progress_for=lambda label: progress_runner(label, quiet),
             on_experiment=on_experiment,
             live_for=live_for if live.live else None,

@@ -11,8 +11,11 @@ from typing import Any
 
 import click
 
+from hierbal_cli.base.structure import HIERARCHY_RE
+
 from ..arguments import INTEGER_TEXT, NUMBER_TEXT
-from ..control import CONTROLLER_BACKENDS, HIERARCHIES
+from ..control import CONTROLLER_BACKENDS
+from ..errors import ControllerError
 from ..io.files import OutputPlan
 from ..io.plots import FORMATS
 from ..io.rerun_sinks import DEFAULT_URL, RerunTargets
@@ -124,13 +127,62 @@ seed_option = click.option(
     show_default=True,
     help="Random seed (0 to 2^32 - 1).",
 )
+
+
+class HierarchyName(click.ParamType):
+    """The name of a hierarchy (letters, digits, ``-`` and ``_``); whether the model declares it is
+    checked once the model is loaded (:func:`model_hierarchy`)."""
+
+    name = "name"
+
+    def convert(self, value, param, ctx):
+        if not isinstance(value, str) or not HIERARCHY_RE.fullmatch(value):
+            self.fail(
+                f"{value!r} is not a hierarchy name: lower-case letters, digits, '-' and '_', "
+                "e.g. int-over-com",
+                param,
+                ctx,
+            )
+        return value
+
+
+def model_hierarchy(robot, name: str | None) -> str:
+    """The hierarchy ``name`` of the loaded model (None: its first), refused with one line naming
+    the model's hierarchies."""
+    names = robot.structure.hierarchy_names
+    if name is None:
+        return names[0]
+    for h in robot.structure.hierarchies:
+        if name in (h.name, h.c_name):
+            return h.name
+    raise ControllerError(
+        f"unknown hierarchy {name!r} (-H): model {robot.name} declares {', '.join(names)}"
+    )
+
+
+def model_hierarchies(robot, names) -> list[str]:
+    """The hierarchies ``names`` of the loaded model in the order given, each once (none given:
+    all of the model's, in declaration order)."""
+    if not names:
+        return list(robot.structure.hierarchy_names)
+    return list(dict.fromkeys(model_hierarchy(robot, n) for n in names))
+
+
 hierarchy_option = click.option(
     "--hierarchy",
     "-H",
-    type=click.Choice(list(HIERARCHIES)),
-    default="int-over-com",
-    show_default=True,
-    help="Controller variant.",
+    type=HierarchyName(),
+    default=None,
+    help="Controller variant: one of the model's hierarchies (the model TOML's [hierarchies.NAME]; "
+    "default its first, int-over-com for the shipped models).",
+)
+hierarchies_option = click.option(
+    "--hierarchy",
+    "-H",
+    "hierarchies",
+    type=HierarchyName(),
+    multiple=True,
+    help="Run only these of the model's hierarchies (repeatable; default all it declares).",
 )
 experiment_choice = click.Choice(list(ALL_EXPERIMENTS))
 

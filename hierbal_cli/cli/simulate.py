@@ -8,7 +8,7 @@ import click
 
 from ..io.files import OutputPlan, write_json
 from ..io.plots import FORMATS, plot_results
-from ..io.quantities import COUNTERS, QUANTITIES
+from ..io.quantities import COUNTERS, quantities
 from ..io.recording import LiveRun, load_visual, record_runs
 from ..io.rerun_sinks import RerunTargets, start_viewer
 from ..io.timeseries import write_timeseries
@@ -23,6 +23,7 @@ from .options import (
     experiment_choice,
     hierarchy_option,
     json_option,
+    model_hierarchy,
     model_option,
     plant_options,
     progress_runner,
@@ -127,6 +128,7 @@ def command(
     pushes = [parse_push(text) for text in push_specs]
     targets = rerun_targets(None, spawn, connect)
     robot = load_model(model)
+    hierarchy = model_hierarchy(robot, hierarchy)
     ws = workspace(robot, build_dir)
     check_outputs(plan, robot, ws)
     lib = GeneratedLibrary(robot, ws=ws)
@@ -166,13 +168,16 @@ def command(
             result = run_simulation(robot, experiment, hierarchy, opts, lib=lib, progress=progress)
     exp = get_experiment(experiment)
     if not quiet:
-        print_summary(result, exp)
+        print_summary(result, exp, robot)
     with plan.staged() as stage:  # all outputs or none
         if out["json"]:
             write_json(stage.path(out["json"]), result.summary())
         if out["timeseries"]:
             write_timeseries(
-                stage.path(out["timeseries"]), result, fmt=out["timeseries"].path.suffix.lower()
+                stage.path(out["timeseries"]),
+                result,
+                robot.structure,
+                fmt=out["timeseries"].path.suffix.lower(),
             )
         if out["plot"]:
             plot_results(
@@ -193,8 +198,9 @@ def command(
         stage.commit()
 
 
-def print_summary(result, exp) -> None:
-    """The run's errors in the figures' units (mm, deg) and every counter of ``--json``."""
+def print_summary(result, exp, robot) -> None:
+    """The run's errors of the model's tasks in the figures' units (mm, deg) and every counter of
+    ``--json``."""
     m = result.metrics
     click.echo(f"experiment  {result.experiment} ({exp.figure}): {result.description}")
     click.echo(
@@ -202,9 +208,11 @@ def print_summary(result, exp) -> None:
         f"backend {result.options['backend']}"
     )
     click.echo(f"{'quantity':34s} {'max':>10s} {'rms':>10s} {'steady':>10s}")
-    for key, q in QUANTITIES.items():
+    for key, q in quantities(robot.structure).items():
+        if key + "_max" not in m:
+            continue
         mark = " *" if exp.evaluated.startswith(key) else ""
-        label = ("right-" if key.startswith("hand") else "") + q.label
+        label = q.label + (f" ({q.columns[0]})" if key.startswith("hand") else "")
         click.echo(
             f"{label:34s} {m[key + '_max'] * q.scale:10.3f} {m[key + '_rms'] * q.scale:10.3f} "
             f"{m[key + '_steady'] * q.scale:10.3f}{mark}"

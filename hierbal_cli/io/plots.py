@@ -17,20 +17,36 @@ import numpy as np
 from ..errors import OutputError
 from ..sim import get_experiment
 from .files import atomic_write_bytes
-from .quantities import QUANTITIES, command_signal, evaluated_quantities, label_of
+from .quantities import (
+    command_signal,
+    evaluated_quantities,
+    hierarchy_index,
+    label_of,
+    quantities,
+)
 
 #: Figure formats (the first is the default).
 FORMATS = ("png", "svg", "pdf")
 #: Resolution of raster figures [dpi].
 DPI = 200
-#: Colours of the controllers (as in the recordings).
-COLORS = {"int-over-com": "tab:blue", "com-over-int": "tab:red", "hro": "tab:green"}
+#: Colours of the controllers by their position among the model's hierarchies (as in the
+#: recordings; the paper's Int-over-CoM, CoM-over-Int, HRO: blue, red, green).
+COLORS = ("tab:blue", "tab:red", "tab:green", "tab:orange", "tab:purple", "tab:brown", "tab:pink")
+
+
+def color_of(robot, hierarchy: str) -> str:
+    """The colour of a controller in the figures."""
+    return COLORS[hierarchy_index(robot, hierarchy) % len(COLORS)]
+
+
 _TITLE_WIDTH = 95  # characters per title line
 
 
-def plot_keys(experiment) -> tuple[str, ...]:
-    """The two error quantities an experiment's figure shows."""
-    return evaluated_quantities(experiment.name)
+def plot_keys(experiment, structure) -> tuple[str, ...]:
+    """The error quantities an experiment's figure shows (the two it evaluates that the model
+    has tasks for)."""
+    have = quantities(structure)
+    return tuple(k for k in evaluated_quantities(experiment.name) if k in have)
 
 
 def figure_format(path: Path, fmt: str | None = None) -> str:
@@ -49,7 +65,8 @@ def make_figure(robot, results: list, title: str):
     import matplotlib.pyplot as plt
 
     res0 = results[0]
-    keys = evaluated_quantities(res0.experiment)
+    Q = quantities(robot.structure)
+    keys = plot_keys(get_experiment(res0.experiment), robot.structure)
     cmd = command_signal(robot, res0)
     heights = ([0.55] if cmd is not None else []) + [1.0] * len(keys)
     fig, grid = plt.subplots(
@@ -65,26 +82,26 @@ def make_figure(robot, results: list, title: str):
     if cmd is not None:
         _command_panel(axes.pop(0), res0, cmd)
     for ax, key in zip(axes, keys):
-        q = QUANTITIES[key]
+        q = Q[key]
         for r in results:
             ax.plot(
                 r.series["t"],
                 q.values(r.series)[:, 0],
-                color=COLORS.get(r.hierarchy),
+                color=color_of(robot, r.hierarchy),
                 lw=1.3,
-                label=label_of(r.hierarchy),
+                label=label_of(robot, r.hierarchy),
             )
             if r.fell and r.time_of_fall is not None and len(r.series["t"]):
                 ax.plot(
                     [r.time_of_fall],
                     [q.values(r.series)[-1, 0]],
                     "x",
-                    color=COLORS.get(r.hierarchy),
+                    color=color_of(robot, r.hierarchy),
                     ms=8,
                     mew=2,
                 )
-        side = "right-" if key.startswith("hand") else ""
-        ax.set_ylabel(f"{side}{q.title}\n[{q.unit}]", fontsize=9)
+        frame = f" ({q.columns[0]})" if key.startswith("hand") else ""
+        ax.set_ylabel(f"{q.title}{frame}\n[{q.unit}]", fontsize=9)
         ax.set_ylim(bottom=0.0)
     all_axes = fig.axes
     for ax in all_axes:

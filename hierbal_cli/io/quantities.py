@@ -1,7 +1,8 @@
 """What the figures, the recordings and the report show of a run, in one place and in the units
-they show it in: the task errors in mm and deg, the command input of each experiment, the
-external loads (the experiment's hand loads and any pushes) and the paper's names of the
-controllers."""
+they show it in: the task errors in mm and deg (of the model's tasks: the hand task, its first
+``frame6d`` task, frame by frame; the ``com_frame`` task; every other non-posture task), the
+command input of each experiment, the external loads (the experiment's hand loads and any pushes)
+and the names of the controllers (the model's hierarchies' labels)."""
 
 from __future__ import annotations
 
@@ -10,16 +11,21 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..control import HIERARCHIES, References
+from hierbal_cli.base.structure import Structure, Task
+
+from ..control import References
 from ..sim import Profile, get_experiment
+from ..sim.closed_loop import task_error_keys
+from ..sim.experiments import com_task, hand_task
 
 RAD2DEG = 180.0 / math.pi
 
 
 @dataclass(frozen=True)
 class Quantity:
-    """A task error shown over time: the norms of ``series[source][:, cols]`` per column, times
-    ``scale`` (m → mm, rad → deg). ``columns`` names the lines (right hand first: the evaluated one)."""
+    """A task error shown over time: the norms of ``series[source][:, sl]`` for each slice of
+    ``slices``, times ``scale`` (m → mm, rad → deg). ``columns`` names the lines (for the hand
+    task its frames' keys, the evaluated one first)."""
 
     key: str
     title: str
@@ -41,29 +47,51 @@ class Quantity:
         )
 
 
-QUANTITIES: dict[str, Quantity] = {
-    q.key: q
-    for q in (
-        Quantity(
-            "hand_pos_err",
-            "hand position error",
-            "mm",
-            1e3,
-            "e_int",
-            (slice(6, 9), slice(0, 3)),
-            ("right", "left"),
-        ),
-        Quantity(
-            "hand_rot_err",
-            "hand orientation error",
-            "deg",
-            RAD2DEG,
-            "e_int",
-            (slice(9, 12), slice(3, 6)),
-            ("right", "left"),
-        ),
-        Quantity("com_pos_err", "CoM position error", "mm", 1e3, "e_c", (slice(0, 3),), ("CoM",)),
-        Quantity(
+def evaluated_frame(hand: Task) -> int:
+    """The frame of the hand task the paper evaluates (the right hand, its second frame on Talos;
+    the only one of a one-frame task), as the run's metrics take it."""
+    return min(1, hand.n_frames - 1)
+
+
+def error_rows(t: Task) -> list[tuple[slice | None, slice | None]]:
+    """Per frame of a non-posture task, its (position, rotation) rows of the task's errors
+    ``e_t`` (None where the kind has no such part): 6 per frame for ``frame6d`` and
+    ``com_frame``, 3 for ``position3d`` (position) and ``orientation3d`` (rotation)."""
+    out: list[tuple[slice | None, slice | None]] = []
+    for f in range(max(1, t.n_frames)):
+        if t.type in ("frame6d", "com_frame"):
+            out.append((slice(6 * f, 6 * f + 3), slice(6 * f + 3, 6 * f + 6)))
+        elif t.type == "position3d":
+            out.append((slice(3 * f, 3 * f + 3), None))
+        else:
+            out.append((None, slice(3 * f, 3 * f + 3)))
+    return out
+
+
+def quantities(structure: Structure) -> dict[str, Quantity]:
+    """The task errors of a model's runs, keyed as the run's metrics: ``hand_pos_err`` and
+    ``hand_rot_err`` (the hand task, a line per frame, the evaluated frame first), ``com_pos_err``
+    and ``com_rot_err`` (the ``com_frame`` task), ``<task>_pos_err`` / ``<task>_rot_err`` of every
+    other non-posture task (a line per frame)."""
+    hand, com = hand_task(structure), com_task(structure)
+    keys = task_error_keys(structure)
+    out: dict[str, Quantity] = {}
+    if hand is not None:
+        r = evaluated_frame(hand)
+        order = [r] + [f for f in range(hand.n_frames) if f != r]
+        rows = error_rows(hand)
+        cols = tuple(hand.keys[f] for f in order)
+        for part, (what, unit, scale) in enumerate(
+            (("position", "mm", 1e3), ("orientation", "deg", RAD2DEG))
+        ):
+            key = ("hand_pos_err", "hand_rot_err")[part]
+            sls = tuple(sl for sl in (rows[f][part] for f in order) if sl is not None)
+            out[key] = Quantity(key, f"hand {what} error", unit, scale, "e_int", sls, cols)
+    if com is not None:
+        out["com_pos_err"] = Quantity(
+            "com_pos_err", "CoM position error", "mm", 1e3, "e_c", (slice(0, 3),), ("CoM",)
+        )
+        out["com_rot_err"] = Quantity(
             "com_rot_err",
             "CoM-frame orientation error",
             "deg",
@@ -71,15 +99,39 @@ QUANTITIES: dict[str, Quantity] = {
             "e_c",
             (slice(3, 6),),
             ("CoM frame",),
-        ),
-    )
-}
+        )
+    for t in structure.tasks:
+        if t.type == "posture" or t in (hand, com):
+            continue
+        rows = error_rows(t)
+        cols = t.keys or (t.name,)
+        for part, (tag, what, unit, scale) in enumerate(
+            (("pos", "position", "mm", 1e3), ("rot", "orientation", "deg", RAD2DEG))
+        ):
+            sls = tuple(sl for sl in (r[part] for r in rows) if sl is not None)
+            if len(sls) == len(rows):
+                key = f"{t.name}_{tag}_err"
+                out[key] = Quantity(
+                    key, f"{t.name} {what} error", unit, scale, keys[t.name], sls, cols
+                )
+    return out
 
 
-def label_of(hierarchy: str) -> str:
-    """The paper's name of a controller ("Int. over CoM", "CoM over Int.", "HRO")."""
-    h = HIERARCHIES.get(hierarchy)
-    return h.label if h is not None else hierarchy
+def hierarchy_index(robot, hierarchy: str) -> int:
+    """The position of a hierarchy among the model's (its colour in figures and recordings)."""
+    for i, h in enumerate(robot.structure.hierarchies):
+        if hierarchy in (h.name, h.c_name):
+            return i
+    return len(robot.structure.hierarchies)
+
+
+def label_of(robot, hierarchy: str) -> str:
+    """The name of a controller in figures and reports: its hierarchy's ``label`` in the model
+    TOML ("Int. over CoM", "CoM over Int.", "HRO" for the paper's), else its name."""
+    for h in robot.structure.hierarchies:
+        if hierarchy in (h.name, h.c_name):
+            return h.label or h.name
+    return hierarchy
 
 
 def metric_display(key: str, value: float) -> tuple[float, str]:
@@ -120,23 +172,27 @@ class Command:
 
 
 def command_signal(robot, res, rows: np.ndarray | None = None) -> Command | None:
-    """The input the experiment changes (CoM height, CoM-frame yaw, right-hand height, hand load)
-    at the series rows ``rows`` (default all), relative to t = 0, from the run's own references
-    (or loads); None for an experiment without one."""
+    """The input the experiment changes (CoM height, CoM-frame yaw, the evaluated hand's height,
+    hand load) at the series rows ``rows`` (default all), relative to t = 0, from the run's own
+    references (or loads); None for an experiment without one."""
     S, name = res.series, res.experiment
     if len(S["t"]) == 0:
         return None
     rows = np.arange(len(S["t"])) if rows is None else np.asarray(rows, dtype=int)
+    hand = hand_task(robot.structure)
     if name == "com-step":
         return Command("CoM height ref.", "mm", (S["com_d"][rows, 2] - S["com_d"][0, 2]) * 1e3)
     if name == "com-rotation":
         q = np.concatenate([S["hip_quat_d"][:1], S["hip_quat_d"][rows]])
         return Command("CoM-frame yaw ref.", "deg", _yaw_from(q)[1:] * RAD2DEG)
+    if hand is None:
+        return None
+    r = evaluated_frame(hand)
     if name in ("hand-step", "hand-sine"):
-        dz = S["hand_pos_d"][rows, 1, 2] - S["hand_pos_d"][0, 1, 2]
-        return Command("right-hand height ref.", "mm", dz * 1e3)
-    loads = [ld for ld in external_loads(robot, res, rows) if ld.name == "load_hand_r"]
+        dz = S["hand_pos_d"][rows, r, 2] - S["hand_pos_d"][0, r, 2]
+        return Command(f"{hand.keys[r]} height ref.", "mm", dz * 1e3)
     if name == "hand-load":
+        loads = [ld for ld in external_loads(robot, res, rows) if ld.name == f"load_{hand.keys[r]}"]
         f = loads[0].force if loads else np.zeros((rows.size, 3))
         return Command("load per hand", "N", np.linalg.norm(f, axis=1))
     return None
@@ -174,13 +230,17 @@ def external_loads(robot, res, rows: np.ndarray | None = None) -> list[Load]:
     rows = np.arange(len(S["t"])) if rows is None else np.asarray(rows, dtype=int)
     if len(S["t"]) == 0 or rows.size == 0:
         return []
-    refs0 = References(
-        hand_pos=S["hand_pos_d"][0],
-        hand_quat=S["hand_quat_d"][0],
-        com_pos=S["com_d"][0],
-        hip_quat=S["hip_quat_d"][0],
-        theta_d=np.asarray(S["q"][0, 7:]),
-    )
+    st = robot.structure
+    hand, com = hand_task(st), com_task(st)
+    refs0 = References(st, robot.n)  # the run's initial references of the tasks it recorded
+    if hand is not None:
+        refs0.frames(hand.name, "pos")[:] = S["hand_pos_d"][0]
+        refs0.frames(hand.name, "quat")[:] = S["hand_quat_d"][0]
+    if com is not None:
+        refs0.frames(com.name, "pos")[0] = S["com_d"][0]
+        refs0.frames(com.name, "quat")[0] = S["hip_quat_d"][0]
+    posture = next(t for t in st.tasks if t.type == "posture")
+    refs0.frames(posture.name, "theta_d")[0] = np.asarray(S["q"][0, 7:])
     profile = Profile(get_experiment(res.experiment), robot, refs0, res.options.get("duration"))
     forces: dict[str, np.ndarray] = {}
     for i, t in enumerate(S["t"][rows]):
@@ -188,12 +248,14 @@ def external_loads(robot, res, rows: np.ndarray | None = None) -> list[Load]:
             forces.setdefault(frame, np.zeros((rows.size, 3)))[i] = np.asarray(wrench, dtype=float)[
                 :3
             ]
-    hands = list(robot.config.hands)
     out = []
     for frame, f in forces.items():
-        side = ("hand_l", "hand_r")[hands.index(frame)] if frame in hands else None
-        point = S["hand_pos"][rows, hands.index(frame)] if side and "hand_pos" in S else None
-        out.append(Load(f"load_{side or frame}", frame, f, point))
+        if hand is not None and frame in hand.frames:  # a hand load: at the hand frame's key
+            k = hand.frames.index(frame)
+            point = S["hand_pos"][rows, k] if "hand_pos" in S else None
+            out.append(Load(f"load_{hand.keys[k]}", frame, f, point))
+        else:
+            out.append(Load(f"load_{frame}", frame, f, None))
     if "push_force" in S and "push_point" in S:
         out.append(
             Load(

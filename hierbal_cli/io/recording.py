@@ -1,7 +1,7 @@
 """Rerun recordings of closed-loop runs and of the analysis, to files and to viewers.
 
 :func:`record_runs` records one or several :class:`~hierbal_cli.sim.SimResult` (typically the
-three controllers of one experiment, side by side) after they ran; :func:`write_rrd` is the same
+model's controllers on one experiment, side by side) after they ran; :func:`write_rrd` is the same
 to one file. :class:`LiveRun` streams one run while it runs: it is the ``monitor`` of
 :func:`~hierbal_cli.sim.run_simulation` and sends what the loop has produced twice a second of
 wall time, decimated, so that streaming costs the loop nothing measurable. Both make the same
@@ -32,7 +32,7 @@ import numpy as np
 from ..arguments import shown
 from ..errors import OutputError
 from ..sim import SERIES_KEYS, get_experiment
-from .quantities import label_of
+from .quantities import hierarchy_index, label_of
 from .rerun_layout import (
     analysis_application_id,
     analysis_blueprint,
@@ -82,13 +82,18 @@ __all__ = [
     "write_rrd",
 ]
 
-#: Colours of the controllers (matplotlib's tab10, as in the figures).
-HIERARCHY_COLORS = {
-    "int-over-com": (31, 119, 180),
-    "com-over-int": (214, 39, 40),
-    "hro": (44, 160, 44),
-}
-_FALLBACK_COLORS = ((255, 127, 14), (148, 103, 189), (140, 86, 75), (227, 119, 194), (23, 190, 207))
+#: Colours of the controllers by their position among the model's hierarchies (matplotlib's
+#: tab10, as in the figures: the paper's Int-over-CoM, CoM-over-Int, HRO blue, red, green).
+HIERARCHY_COLORS = (
+    (31, 119, 180),
+    (214, 39, 40),
+    (44, 160, 44),
+    (255, 127, 14),
+    (148, 103, 189),
+    (140, 86, 75),
+    (227, 119, 194),
+    (23, 190, 207),
+)
 #: The series a recording draws (all the run keeps but the potentials, the timings and the pushes,
 #: which it draws when they are there).
 _REQUIRED = tuple(
@@ -105,10 +110,11 @@ LIVE_DECIMATE_3D = 40
 LIVE_DECIMATE_PLOTS = 10
 
 
-def _tracks(results) -> list[Track]:
+def _tracks(robot, results) -> list[Track]:
     """One track per result: a unique entity-safe name (the hierarchy, plus the experiment if
-    repeated), the paper's label, a colour, a place along y."""
-    names, used, colors, k = [], set(), [], 0
+    repeated), the hierarchy's label, a colour (its hierarchy's, unless another track has it), a
+    place along y."""
+    names, used, colors = [], set(), []
     hier = [r.hierarchy for r in results]
     for r in results:
         base = r.hierarchy if hier.count(r.hierarchy) == 1 else f"{r.hierarchy}_{r.experiment}"
@@ -117,14 +123,13 @@ def _tracks(results) -> list[Track]:
             name, i = f"{base}_{i}", i + 1
         used.add(name)
         names.append(name)
-        if r.hierarchy in HIERARCHY_COLORS and HIERARCHY_COLORS[r.hierarchy] not in colors:
-            colors.append(HIERARCHY_COLORS[r.hierarchy])
-        else:
-            colors.append(_FALLBACK_COLORS[k % len(_FALLBACK_COLORS)])
-            k += 1
+        k = hierarchy_index(robot, r.hierarchy)
+        free = [c for c in HIERARCHY_COLORS if c not in colors] or list(HIERARCHY_COLORS)
+        own = HIERARCHY_COLORS[k % len(HIERARCHY_COLORS)]
+        colors.append(own if own not in colors else free[0])
     n = len(results)
     return [
-        Track(name, label_of(r.hierarchy), color, (i - 0.5 * (n - 1)) * ROBOT_SPACING, r)
+        Track(name, label_of(robot, r.hierarchy), color, (i - 0.5 * (n - 1)) * ROBOT_SPACING, r)
         for i, (r, name, color) in enumerate(zip(results, names, colors))
     ]
 
@@ -174,8 +179,8 @@ class _SimRecorder:
 
     def begin(self) -> None:
         self.assets = mesh_assets(self.visual)
-        self.rec.send_blueprint(simulation_blueprint(self.robot.name, self.tracks))
-        log_scene_static(self.rec, self.assets, self.tracks, self.opacity)
+        self.rec.send_blueprint(simulation_blueprint(self.robot, self.tracks))
+        log_scene_static(self.rec, self.assets, self.tracks, self.robot.structure, self.opacity)
         log_plots_static(self.rec, self.robot, self.tracks)
 
     def block(self, k0: int, k1: int, n_rows: list[int]) -> None:
@@ -218,7 +223,7 @@ def record_runs(
     targets.check()
     _check_results(robot, results)
     visual = _visual_of(robot, visual)
-    tracks = _tracks(results)
+    tracks = _tracks(robot, results)
     experiments = ", ".join(dict.fromkeys(r.experiment for r in results))
     app = application_id(robot.name, experiments, [tr.name for tr in tracks])
     with open_stream(targets, app, recording_name(robot.name, tracks)) as rec:
@@ -309,7 +314,7 @@ class LiveRun:
             list(self.robot.joint_names),
             description,
         )
-        tracks = _tracks([run])
+        tracks = _tracks(self.robot, [run])
         app = application_id(self.robot.name, experiment, [tracks[0].name])
         stream = open_stream(self.targets, app, recording_name(self.robot.name, tracks, live=True))
         self._stream = stream

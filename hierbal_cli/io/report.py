@@ -6,11 +6,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..control import HIERARCHIES
+from hierbal_cli.base.structure import GAIN_UNITS, POSTURE_GAIN_UNITS
+
 from ..sim import EXPERIMENTS
 from .quantities import format_metric, label_of
 
-HIERARCHY_ORDER = tuple(HIERARCHIES)
 #: Units of the amplitudes of a model TOML's ``[experiments]``.
 AMPLITUDE_UNITS = {
     "com_step": "m",
@@ -25,69 +25,97 @@ def _fmt(key: str, val: float) -> str:
     return format_metric(key, val)
 
 
-def findings(results: dict) -> list[dict]:
-    """``results[(experiment, hierarchy)] = SimResult`` → one row per experiment, with one verdict
-    per claim of the paper's finding."""
+def run_hierarchies(results: dict) -> list[str]:
+    """The hierarchies of ``results[(experiment, hierarchy)]``, in the order they were run (the
+    model's declaration order)."""
+    return list(dict.fromkeys(h for _, h in results))
+
+
+def findings(results: dict, labels: dict[str, str] | None = None) -> list[dict]:
+    """``results[(experiment, hierarchy)] = SimResult`` → one row per experiment run for every
+    hierarchy of the results, with one verdict per claim of the paper's finding. The paper's
+    claims compare its three controllers: for a set of hierarchies without them, the row lists
+    the measured values, ``claims_checked`` is False and ``reproduced`` None.
+    ``labels``: the tables' name of each hierarchy (default its name)."""
+    order = run_hierarchies(results)
     rows = []
     for name, exp in EXPERIMENTS.items():
-        if not all((name, h) in results for h in HIERARCHY_ORDER):
+        if not order or not all((name, h) in results for h in order):
             continue
-        metrics = {h: results[(name, h)].metrics for h in HIERARCHY_ORDER}
-        vals = {h: metrics[h][exp.evaluated] for h in HIERARCHY_ORDER}
-        also = {k: {h: metrics[h][k] for h in HIERARCHY_ORDER} for k in exp.evaluated_also}
-        failed = [h for h in HIERARCHY_ORDER if results[(name, h)].fell]
+        metrics = {h: results[(name, h)].metrics for h in order}
+        vals = {h: metrics[h][exp.evaluated] for h in order}
+        also = {k: {h: metrics[h][k] for h in order} for k in exp.evaluated_also}
+        failed = [h for h in order if results[(name, h)].fell]
+        checked = exp.check(metrics)  # empty without the hierarchies the claims compare
+        unchecked = bool(exp.claims) and not checked
         claims = [
             {
                 "claim": c.text,
                 "metric": c.metric,
                 "rule": c.rule,
                 "holds": ok,
-                "values": {h: metrics[h][c.metric] for h in HIERARCHY_ORDER},
+                "values": {h: metrics[h][c.metric] for h in order},
             }
-            for c, ok in exp.check(metrics)
+            for c, ok in checked
         ]
         rows.append(
             {
                 "experiment": name,
                 "figure": exp.figure,
                 "paper_setting": exp.paper_setting,
-                "description": results[(name, HIERARCHY_ORDER[0])].description,
+                "description": results[(name, order[0])].description,
                 "finding": exp.finding,
                 "evaluated": exp.evaluated,
+                "hierarchies": order,
+                "labels": {h: (labels or {}).get(h, h) for h in order},
                 "values": vals,
                 "also": also,
                 "claims": claims,
-                "reproduced": all(c["holds"] for c in claims) and not failed,
-                "counts": {h: results[(name, h)].counts for h in HIERARCHY_ORDER},
+                "claims_checked": not unchecked,
+                "reproduced": None if unchecked else all(c["holds"] for c in claims) and not failed,
+                "counts": {h: results[(name, h)].counts for h in order},
             }
         )
     return rows
 
 
 def markdown(rows: list[dict], header: str = "") -> str:
-    """The findings table of the experiments report, in Markdown."""
+    """The findings table of the experiments report, in Markdown: a column per hierarchy run."""
     lines = [header] if header else []
+    if not rows:
+        return "\n".join(lines) + "\n"
+    order, labels = rows[0]["hierarchies"], rows[0]["labels"]
     lines += [
         "| experiment | the paper's claim | metric | rule | "
-        + " | ".join(label_of(h) for h in HIERARCHY_ORDER)
+        + " | ".join(labels[h] for h in order)
         + " | holds |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| --- | --- | --- | --- | " + "--- | " * len(order) + "--- |",
     ]
     for r in rows:
+        exp = f"{r['experiment']} ({r['figure']}, {r['paper_setting']})"
+        if not r["claims_checked"]:
+            v = r["values"]
+            lines.append(
+                f"| {exp} | not checked: the claims compare the paper's three controllers | "
+                f"{r['evaluated']} |  | "
+                + " | ".join(_fmt(r["evaluated"], v[h]) for h in order)
+                + " | - |"
+            )
         for k, c in enumerate(r["claims"]):
             v = c["values"]
-            exp = f"{r['experiment']} ({r['figure']}, {r['paper_setting']})" if k == 0 else ""
             lines.append(
-                f"| {exp} | {c['claim']} | {c['metric']} | {c['rule']} | "
-                + " | ".join(_fmt(c["metric"], v[h]) for h in HIERARCHY_ORDER)
+                f"| {exp if k == 0 else ''} | {c['claim']} | {c['metric']} | {c['rule']} | "
+                + " | ".join(_fmt(c["metric"], v[h]) for h in order)
                 + f" | {'yes' if c['holds'] else 'NO'} |"
             )
-        shown = {c["metric"] for c in r["claims"]}
+        shown = {c["metric"] for c in r["claims"]} | (
+            set() if r["claims_checked"] else {r["evaluated"]}
+        )
         for k, vals in r["also"].items():
             if k not in shown:
                 lines.append(
                     f"|  | (also) | {k} |  | "
-                    + " | ".join(_fmt(k, vals[h]) for h in HIERARCHY_ORDER)
+                    + " | ".join(_fmt(k, vals[h]) for h in order)
                     + " |  |"
                 )
     return "\n".join(lines) + "\n"
@@ -111,11 +139,11 @@ def comparison(rows_by_plant: dict[str, list[dict]], plants: list[str]) -> str:
                 continue
             v = r["values"]
             held = sum(c["holds"] for c in r["claims"])
-            cells.append(
-                f"{held}/{len(r['claims'])} claims ("
-                + ", ".join(_fmt(r["evaluated"], v[h]) for h in HIERARCHY_ORDER)
-                + ")"
-            )
+            values = ", ".join(_fmt(r["evaluated"], v[h]) for h in r["hierarchies"])
+            if not r["claims_checked"]:
+                cells.append(f"not checked ({values})")
+            else:
+                cells.append(f"{held}/{len(r['claims'])} claims ({values})")
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -130,46 +158,54 @@ def _values(v, unit: str) -> str:
     return "(" + ", ".join(f"{x:g}" for x in a) + f") {unit}".rstrip()
 
 
-def _cartesian(g) -> str:
-    text = (
-        f"K = {_values(g.K, 'N/m')}, D = {_values(g.D, 'Ns/m')}, L = {_values(g.L, 'Nm/rad')}, "
-        f"B = {_values(g.B, 'Nms/rad')}"
+def _task_text(t) -> str:
+    """A task's gains (eq. 7) with their units, and its spring saturation."""
+    units = POSTURE_GAIN_UNITS if t.type == "posture" else GAIN_UNITS
+    text = ", ".join(f"{k} = {_values(t.gains[k], units[k])}" for k in t.kind.gains if k in t.gains)
+    if t.frames:
+        text = f"{', '.join(t.frames)}: " + text
+    return text + (f", saturation at {t.e_max:g} m" if t.kind.saturates and t.e_max else "")
+
+
+def _contact_text(c) -> str:
+    """A contact's model (eqs. 12-15) with its units."""
+    text = f"{c.frame}, {c.type}: f_min = {c.f_min:g} N, f_max = {c.f_max:g} N, μ = {c.mu:g}"
+    if c.type == "surface6d":
+        text += f", CoP x in [{c.cop_x[0]:g}, {c.cop_x[1]:g}] m, y in [{c.cop_y[0]:g}, {c.cop_y[1]:g}] m"
+    else:
+        text += f", normal ({', '.join(f'{x:g}' for x in c.normal)})"
+    return text + f", Q = {_values(c.Q, '')}"
+
+
+def _hierarchy_text(h) -> str:
+    """A hierarchy's levels below the contacts, projection and soft constraints (Sec. II-E)."""
+    levels = " > ".join("+".join(lvl) for lvl in h.levels)
+    return (
+        f"{h.label or h.name}: contacts > {levels}"
+        + ("" if h.projected else " (not projected, Sec. II-F)")
+        + "; given up in the order "
+        + ", ".join(h.relax_order)
+        + "; weights "
+        + ", ".join(f"{w:g}" for w in h.relax_weights)
+        + f"; the ladder protects {h.protect}"
     )
-    return text + (f", saturation at {g.e_max:g} m" if getattr(g, "e_max", 0.0) else "")
 
 
 def model_table(robot) -> str:
-    """The values of the model's TOML that decide the results, with their sections."""
-    cfg = robot.config
-    c = cfg.contact
+    """The values of the model's TOML that decide the results, with their sections: the
+    amplitudes, every task's gains, every contact's model, every hierarchy."""
+    cfg, st = robot.config, robot.structure
     amps = ", ".join(
         f"{k} = {v:g} {AMPLITUDE_UNITS.get(k, '')}".rstrip()
         + (" (scaled from the robot)" if k in cfg.experiments_scaled else "")
         for k, v in cfg.experiments.items()
     )
-    rows = [
-        ("[experiments] amplitudes", amps or "none"),
-        ("[gains.hands]", _cartesian(cfg.hand_gains)),
-        ("[gains.com] (CoM frame)", _cartesian(cfg.com_gains)),
-        (
-            "[gains.posture]",
-            f"K = {_values(cfg.K_pose, 'Nm/rad')}, D = {_values(cfg.D_pose, 'Nms/rad')}",
-        ),
-        ("[joints] armature", _values(cfg.armature, "kg m²")),
-        (
-            "[contact]",
-            f"f_min = {c.f_min:g} N, μ = {c.mu:g}, CoP x in [{c.px[0]:g}, {c.px[1]:g}] m, "
-            f"y in [{c.py[0]:g}, {c.py[1]:g}] m, Q = {_values(c.Q, '')}",
-        ),
-        (
-            "[qp] soft constraints",
-            "given up in the order "
-            + ", ".join(cfg.relax_order)
-            + "; weights "
-            + ", ".join(f"{w:g}" for w in cfg.relax_weights),
-        ),
-        ("[joints] locked", ", ".join(cfg.locked) or "none"),
-    ]
+    rows = [("[experiments] amplitudes", amps or "none")]
+    rows += [(f"[[tasks]] {t.name} ({t.type})", _task_text(t)) for t in st.tasks]
+    rows.append(("[joints] armature", _values(cfg.armature, "kg m²")))
+    rows += [(f"[[contacts]] {c.name}", _contact_text(c)) for c in st.contacts]
+    rows += [(f"[hierarchies.{h.name}]", _hierarchy_text(h)) for h in st.hierarchies]
+    rows.append(("[joints] locked", ", ".join(cfg.locked) or "none"))
     return (
         "| "
         + cfg.toml_path.name
@@ -178,9 +214,13 @@ def model_table(robot) -> str:
     )
 
 
-def report_header(robot, plants: list[str], backend: str, options: dict) -> str:
-    """What the runs were: model, plants, QP backend, plant options, and the model TOML's values
-    (amplitudes, gains, contact model, soft constraints) as a table."""
+def report_header(
+    robot, plants: list[str], backend: str, options: dict, hierarchies: list[str] | None = None
+) -> str:
+    """What the runs were: model, plants, QP backend, plant options, the controllers
+    (``hierarchies``, default all the model's), and the model TOML's values (amplitudes, gains,
+    contact model, hierarchies) as a table."""
+    hierarchies = hierarchies or list(robot.structure.hierarchy_names)
     cfg = robot.config
     desc = cfg.raw.get("model", {}).get("description", "") if isinstance(cfg.raw, dict) else ""
     return (
@@ -191,7 +231,7 @@ def report_header(robot, plants: list[str], backend: str, options: dict) -> str:
         f"{robot.mass:.1f} kg. Plant options: viscous friction {options['viscous_friction']} Nms/rad, "
         f"Coulomb friction {options['coulomb_friction']} Nm, mass scale {options['mass_scale']}; "
         f"duration scale {options['duration_scale']}. Controllers: "
-        + ", ".join(f"{label_of(h)} ({h})" for h in HIERARCHY_ORDER)
+        + ", ".join(f"{label_of(robot, h)} ({h})" for h in hierarchies)
         + ".\n\n"
         + model_table(robot)
     )
@@ -224,8 +264,10 @@ def report_text(
     experiment)]``: the file name of each figure beside the report, embedded (or linked) under
     its plant."""
     plants = campaign.plants
-    rows = {pl: findings(campaign.results[pl]) for pl in plants}
-    text = report_header(robot, plants, backend, options)
+    labels = {h.name: label_of(robot, h.name) for h in robot.structure.hierarchies}
+    rows = {pl: findings(campaign.results[pl], labels) for pl in plants}
+    run = [h for pl in plants for h in run_hierarchies(campaign.results[pl])]
+    text = report_header(robot, plants, backend, options, list(dict.fromkeys(run)) or None)
     by_plant = _figures_by_plant(plants, figures)
     for pl in plants:
         text += "\n" + markdown(rows[pl], f"## {pl} plant\n")
@@ -245,7 +287,8 @@ def report_json(
     summary."""
     plants = campaign.plants
     by_plant = _figures_by_plant(plants, figures)
-    rows = {pl: findings(campaign.results[pl]) for pl in plants}
+    labels = {h.name: label_of(robot, h.name) for h in robot.structure.hierarchies}
+    rows = {pl: findings(campaign.results[pl], labels) for pl in plants}
     return {
         "model": robot.name,
         "plants": plants,

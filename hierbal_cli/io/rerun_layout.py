@@ -14,7 +14,7 @@ from __future__ import annotations
 import re
 from typing import Literal
 
-from .quantities import QUANTITIES, evaluated_quantities, experiment_title
+from .quantities import evaluated_quantities, experiment_title, quantities
 from .rerun_scene import ROBOT_SPACING, TIMELINE
 
 
@@ -62,7 +62,7 @@ def _series_view(key: str, name: str, legend: Corner | None = None, y_range=None
     )
 
 
-def simulation_blueprint(robot_name: str, tracks):
+def simulation_blueprint(robot, tracks):
     """The 3D scene (and the balance seen from above) beside the experiment's command and its two
     evaluated errors; below them the QP (scale factors on a fixed [0, 1.05] axis and the status by
     name), the other errors, the sole forces, the torques of each run and the summary as tabs.
@@ -72,7 +72,7 @@ def simulation_blueprint(robot_name: str, tracks):
 
     return rrb.Blueprint(
         rrb.Horizontal(
-            _scene_column(robot_name, tracks), _plot_column(tracks), column_shares=[3, 2]
+            _scene_column(robot, tracks), _plot_column(robot, tracks), column_shares=[3, 2]
         ),
         rrb.TimePanel(timeline=TIMELINE, state="collapsed"),
         rrb.BlueprintPanel(state="collapsed"),
@@ -80,9 +80,9 @@ def simulation_blueprint(robot_name: str, tracks):
     )
 
 
-def _scene_column(robot_name: str, tracks):
+def _scene_column(robot, tracks):
     """The robots from the front right, and the floor overlays from above (robots left to right as
-    in the scene)."""
+    in the scene; every contact's CoP)."""
     import rerun.blueprint as rrb
 
     half = 0.5 * (len(tracks) - 1) * ROBOT_SPACING
@@ -93,7 +93,7 @@ def _scene_column(robot_name: str, tracks):
     )
     scene = rrb.Spatial3DView(
         origin="world",
-        name=f"{robot_name}: {experiment_title(tracks[0].res)}",
+        name=f"{robot.name}: {experiment_title(tracks[0].res)}",
         eye_controls=eye,
         line_grid=rrb.archetypes.LineGrid3D(visible=True, spacing=0.25),
     )
@@ -107,8 +107,7 @@ def _scene_column(robot_name: str, tracks):
                 "support/**",
                 "com/ground",
                 "com/ground_desired",
-                "contacts/sole_l/cop",
-                "contacts/sole_r/cop",
+                *(f"contacts/{c.name}/cop" for c in robot.structure.contacts),
             )
         ],
         eye_controls=rrb.archetypes.EyeControls3D(
@@ -121,14 +120,16 @@ def _scene_column(robot_name: str, tracks):
     return rrb.Vertical(scene, floor, row_shares=[3, 1])
 
 
-def _plot_column(tracks):
+def _plot_column(robot, tracks):
     import rerun.blueprint as rrb
 
-    first, second = evaluated_quantities(tracks[0].res.experiment)
-    others = [k for k in QUANTITIES if k not in (first, second)]
+    Q = quantities(robot.structure)
+    shown = [k for k in evaluated_quantities(tracks[0].res.experiment) if k in Q]
+    others = [k for k in Q if k not in shown]
 
     def title(key):
-        return QUANTITIES[key].label + (" (right, left)" if key.startswith("hand") else "")
+        q = Q[key]
+        return q.label + (f" ({', '.join(q.columns)})" if len(q.columns) > 1 else "")
 
     qp = rrb.Vertical(
         _series_view(
@@ -143,7 +144,7 @@ def _plot_column(tracks):
     tabs = rrb.Tabs(
         qp,
         rrb.Vertical(*[_series_view(k, title(k)) for k in others], name="other errors"),
-        _series_view("normal_force", "sole normal forces [N]", "LeftBottom"),
+        _series_view("normal_force", "contact normal forces [N]", "LeftBottom"),
         *[
             rrb.TimeSeriesView(
                 origin=f"plots/torques/{tr.name}",
@@ -157,10 +158,9 @@ def _plot_column(tracks):
     )
     return rrb.Vertical(
         _series_view("command", "command input (reference)"),
-        _series_view(first, title(first)),
-        _series_view(second, title(second)),
+        *[_series_view(k, title(k)) for k in shown],
         tabs,
-        row_shares=[0.7, 1.0, 1.0, 1.9],
+        row_shares=[0.7, *([1.0] * len(shown)), 1.9],
     )
 
 

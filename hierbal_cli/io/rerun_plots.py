@@ -1,10 +1,12 @@
 """The time series of a recording, logged block by block, in the figures' units:
 
-``plots/<quantity>/<run>``   task errors at the full 1 kHz: ``hand_pos_err`` [mm] and ``hand_rot_err``
-                             [deg] (right, left), ``com_pos_err`` [mm], ``com_rot_err`` [deg]
+``plots/<quantity>/<run>``   task errors at the full 1 kHz (:func:`~.quantities.quantities`): the
+                             hand task's ``hand_pos_err`` [mm] and ``hand_rot_err`` [deg] (a line
+                             per frame, the evaluated one first), ``com_pos_err`` [mm],
+                             ``com_rot_err`` [deg], ``<task>_pos_err`` / ``_rot_err`` of the others
 ``plots/command/<run>``      the experiment's command input (the reference it changes)
-``plots/relaxation/<run>``   QP scale factors s of the interaction, CoM and posture wrenches
-``plots/normal_force/<run>`` sole normal forces [N], measured (the commanded ones hidden)
+``plots/relaxation/<run>``   QP scale factors s of every task's wrench (``s_<task>``)
+``plots/normal_force/<run>`` every contact's normal force [N], measured (the commanded ones hidden)
 ``plots/qp_status/<run>/controller``  the step's status by name (a state change at each change)
 ``plots/qp_status/<run>/contact``     whether the plant's contact wrench is inside the contact model
 ``plots/torques/<run>``      joint torques [Nm], one series per joint, every ``TORQUE_DECIMATE``-th step
@@ -19,7 +21,7 @@ import numpy as np
 
 from hierbal_cli.base.contract import STATUSES
 
-from .quantities import COUNTERS, QUANTITIES, command_signal, format_metric
+from .quantities import COUNTERS, command_signal, format_metric, quantities
 from .rerun_scene import TIMELINE, shade
 
 #: The torques are plotted at 1 kHz / TORQUE_DECIMATE (250 Hz: far above their bandwidth).
@@ -54,27 +56,31 @@ def log_plots_static(rec, robot, tracks) -> None:
     """The series' names, colours and widths, and the state names of the status lanes."""
     import rerun as rr
 
+    st = robot.structure
+    Q = quantities(st)
+    k = st.n_contacts
     for tr in tracks:
-        c, light, dark, lab = tr.color, shade(tr.color, 0.45), shade(tr.color, -0.35), tr.label
-        styles = {
-            "hand_pos_err": ([f"{lab} right", f"{lab} left"], [c, light], [2.0, 1.0]),
-            "hand_rot_err": ([f"{lab} right", f"{lab} left"], [c, light], [2.0, 1.0]),
-            "com_pos_err": ([lab], [c], [2.0]),
-            "com_rot_err": ([lab], [c], [2.0]),
-            "command": ([lab], [c], [1.5]),
-            "relaxation": (
-                [f"{lab} s_interaction", f"{lab} s_com", f"{lab} s_posture"],
-                [c, light, dark],
-                [2.0, 1.5, 1.0],
-            ),
-            "normal_force": (
-                [f"{lab} left", f"{lab} right", f"{lab} left cmd", f"{lab} right cmd"],
-                [light, c, light, dark],
-                [1.5] * 4,
-            ),
-        }
+        c, lab = tr.color, tr.label
+
+        def lines(columns, widths=(2.0, 1.0), c=c, lab=lab):
+            names = [f"{lab} {col}" for col in columns] if len(columns) > 1 else [lab]
+            return (
+                names,
+                shades(c, len(names)),
+                [widths[min(i, len(widths) - 1)] for i in range(len(names))],
+            )
+
+        styles = {key: lines(q.columns) for key, q in Q.items()}
+        styles["command"] = ([lab], [c], [1.5])
+        styles["relaxation"] = lines([f"s_{t.name}" for t in st.tasks], (2.0, 1.5, 1.0))
+        measured = shades(c, k)
+        styles["normal_force"] = (
+            [f"{lab} {x.name}" for x in st.contacts] + [f"{lab} {x.name} cmd" for x in st.contacts],
+            measured + [shade(col, 0.3) for col in measured],
+            [1.5] * (2 * k),
+        )
         for key, (names, colors, widths) in styles.items():
-            visible = [True, True, False, False] if key == "normal_force" else None
+            visible = [True] * k + [False] * k if key == "normal_force" else None
             rec.log(
                 f"plots/{key}/{tr.name}",
                 rr.SeriesLines(names=names, colors=colors, widths=widths, visible_series=visible),
@@ -143,20 +149,19 @@ def _log_track_rows(rec, robot, tr, lo: int, hi: int, decimate: int) -> None:
         )
 
     if rows.size:
-        view = {k: v[rows] for k, v in S.items() if k in ("e_int", "e_c")}
-        for key, q in QUANTITIES.items():
+        st = robot.structure
+        Q = quantities(st)
+        view = {k: S[k][rows] for k in {q.source for q in Q.values()}}
+        for key, q in Q.items():
             send(key, q.values(view))
         cmd = command_signal(robot, tr.res, rows)
         if cmd is not None:
             send("command", cmd.values)
         send("relaxation", S["s"][rows])
-        F_bal = S["F_bal"][rows].reshape(-1, 2, 6)
-        send(
-            "normal_force",
-            np.column_stack(
-                [S["F_sole"][rows, 0, 2], S["F_sole"][rows, 1, 2], F_bal[:, 0, 2], F_bal[:, 1, 2]]
-            ),
-        )
+        # the normal force of each contact: measured (its frame's z), then commanded (world z)
+        normal = [S["F_sole"][rows, i, 2] for i in range(st.n_contacts)]
+        normal += [S["F_bal"][rows, sl.start + 2] for sl in st.force_slices()]
+        send("normal_force", np.column_stack(normal))
     tk = _grid(lo, hi, max(TORQUE_DECIMATE, decimate))
     if tk.size:
         send("torques", S["tau"][tk], at=rr.TimeColumn(TIMELINE, duration=S["t"][tk]))
@@ -201,6 +206,12 @@ def _send_changes(rec, ent: str, t, codes, lo: int, hi: int, name_of) -> None:
     )
 
 
+def shades(color, k: int) -> list:
+    """``k`` shades of ``color``: itself, then lighter and darker in turn."""
+    steps = (0.0, 0.45, -0.35, 0.25, -0.2, 0.6)
+    return [shade(color, steps[i % len(steps)]) if i else color for i in range(k)]
+
+
 def summary_markdown(tracks, robot_name: str) -> str:
     """Every run's metrics (mm, deg) and counters, and what the 3D scene draws."""
     results = [tr.res for tr in tracks]
@@ -229,10 +240,10 @@ def summary_markdown(tracks, robot_name: str) -> str:
     legend = (
         "**Scene** (" + robot_name + "): orange sphere = CoM, green = its reference, with their "
         "floor projections and the plumb line; coloured outline on the floor = support polygon, "
-        "white dot = net CoP; thick arrows = measured sole forces rising to their CoPs, thin light "
-        "arrows = commanded F_bal (drawn 4 cm outside the foot); purple arrows = external loads "
-        "(hand loads, pushes), labelled in N; axes = hand frames and CoM frame (large: actual, "
-        "small: desired)."
+        "white dot = net CoP; thick arrows = measured contact forces rising to their CoPs, thin "
+        "light arrows = commanded F_bal (drawn 4 cm outside the contact); purple arrows = external "
+        "loads (hand loads, pushes), labelled in N; axes = the tasks' frames and the CoM frame "
+        "(large: actual, small: desired)."
     )
     return "\n\n".join(head) + "\n\n" + "\n".join(lines) + "\n\n" + legend + "\n"
 

@@ -6,20 +6,23 @@
     instance's scale): a mesh is stored once, whatever the number of runs
 ``world/<run>`` (the run's robot ``ROBOT_SPACING`` apart along y; everything below in its frame)
     ``label``                 the controller's name above its robot
-    ``frames/hand_l|hand_r``, ``hand_l_d|hand_r_d``, ``com``, ``com_d``  actual and desired hand
-                              frames, the CoM frame C (CoM position, hip orientation) and its
-                              reference, as axes
+    ``frames/<key>``, ``frames/<key>_d``, ``frames/com``, ``frames/com_d``  the frames of the
+                              model's tasks by their keys (``hand_l``, ``hand_r`` on Talos) and,
+                              for the hand task (the first ``frame6d``), their references; the CoM
+                              frame C (CoM position, hip orientation) and its reference, as axes
     ``com/actual|desired``    the CoM and its reference (inside the pelvis);
     ``com/ground``, ``com/ground_desired``, ``com/plumb``  their projections on the floor and the
                               plumb line from the CoM: what the balance is about, visible from any side
-    ``support/soles``, ``support/polygon``, ``support/cop``  sole outlines, support polygon (their
-                              convex hull) and the net CoP of both soles, on the floor
-    ``contacts/sole_l|sole_r/force``   measured contact force, an arrow rising from below the floor
+    ``support/soles``, ``support/polygon``, ``support/cop``  the soles' outlines (the CoP
+                              rectangles of the ``surface6d`` contacts), the support polygon (the
+                              convex hull of them and of the point contacts) and the net CoP of
+                              every contact, on the floor
+    ``contacts/<contact>/force``   measured contact force, an arrow rising from below the floor
                               to the measured CoP (``FORCE_SCALE``), so no shin hides it
-    ``contacts/sole_l|sole_r/force_cmd``  commanded ``F_bal`` force at its CoP, thinner and lighter,
-                              drawn ``CMD_OFFSET`` outside the foot so that it never lies under the
-                              measured one
-    ``contacts/sole_l|sole_r/cop``     measured CoP of each sole
+    ``contacts/<contact>/force_cmd``  commanded ``F_bal`` force at its CoP (a point contact: at
+                              the point), thinner and lighter, drawn ``CMD_OFFSET`` outside the
+                              contact so that it never lies under the measured one
+    ``contacts/<contact>/cop``     measured CoP of each contact (``sole_l``, ``sole_r`` on Talos)
     ``loads/<name>``          external forces (``LOAD_SCALE`` up to ``LOAD_MAX_LENGTH``, labelled
                               in N): the hand loads hang
                               from the hands, a push ends at the point it acts on
@@ -32,6 +35,9 @@ from typing import Protocol
 
 import numpy as np
 
+from hierbal_cli.base.structure import Structure
+
+from ..sim.experiments import com_task, hand_task
 from .quantities import external_loads
 from .visual import compose, cop_offset, finite_rows, joint_placements, quat_xyzw_from_rot
 
@@ -92,9 +98,26 @@ def shade(rgb, f: float) -> tuple[int, int, int]:
     return r, g, b
 
 
-def log_scene_static(rec, assets, tracks, opacity: float = 1.0) -> None:
+def frame_axes(st: Structure) -> list[tuple[str, float]]:
+    """The frames drawn as axes (entity ``frames/<name>``) with their length [m]: every task
+    frame by its key (the hand task's also ``<key>_d``, its reference), the CoM frame ``com`` and
+    ``com_d``."""
+    hand, com = hand_task(st), com_task(st)
+    out: list[tuple[str, float]] = []
+    for t in st.tasks:
+        if t.type == "posture" or t is com:
+            continue
+        out += [(key, 0.12) for key in t.keys]
+        if t is hand:
+            out += [(f"{key}_d", 0.07) for key in t.keys]
+    if com is not None:
+        out += [("com", 0.18), ("com_d", 0.10)]
+    return out
+
+
+def log_scene_static(rec, assets, tracks, structure: Structure, opacity: float = 1.0) -> None:
     """What does not change: the axes convention, the meshes (once), each run's place and label
-    and the styles of its overlays."""
+    and the styles of its overlays (its contacts and frames: ``structure``'s)."""
     import rerun as rr
 
     rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
@@ -124,7 +147,7 @@ def log_scene_static(rec, assets, tracks, opacity: float = 1.0) -> None:
             "support/polygon": rr.LineStrips3D.from_fields(colors=[tr.color], radii=[0.005]),
             "support/cop": rr.Points3D.from_fields(colors=[(255, 255, 255)], radii=[0.02]),
         }
-        for side in ("sole_l", "sole_r"):
+        for side in (c.name for c in structure.contacts):
             styles[f"contacts/{side}/force"] = rr.Arrows3D.from_fields(
                 colors=[tr.color], radii=[0.009]
             )
@@ -136,14 +159,7 @@ def log_scene_static(rec, assets, tracks, opacity: float = 1.0) -> None:
             )
         for ent, style in styles.items():
             rec.log(f"{p}/{ent}", style, static=True)
-        for key, length in (
-            ("hand_l", 0.12),
-            ("hand_r", 0.12),
-            ("hand_l_d", 0.07),
-            ("hand_r_d", 0.07),
-            ("com", 0.18),
-            ("com_d", 0.10),
-        ):
+        for key, length in frame_axes(structure):
             rec.log(f"{p}/frames/{key}", rr.TransformAxes3D(length), static=True)
 
 
@@ -179,13 +195,13 @@ def _log_asset(rec, ent: str, a, n: int, opacity: float) -> None:
 @dataclass
 class _Kinematics:
     """World placements of one run at the block's frames: geometries and the operational frames
-    (soles, hands, hip), from the recorded configurations (rows past the run's end hold its
-    last pose)."""
+    (the structure's: contacts', then tasks'), from the recorded configurations (rows past the
+    run's end hold its last pose)."""
 
     quat_wg: np.ndarray  # (F, G, 4)
     p_wg: np.ndarray  # (F, G, 3) in the run's frame
-    R_wf: np.ndarray  # (F, 5, 3, 3) sole_l, sole_r, hand_l, hand_r, hip
-    p_wf: np.ndarray  # (F, 5, 3)
+    R_wf: np.ndarray  # (F, frames, 3, 3) in the order of structure.frames
+    p_wf: np.ndarray  # (F, frames, 3)
     R_wj: np.ndarray  # (F, nj, 3, 3) joints, for frames of external loads
     p_wj: np.ndarray
 
@@ -205,10 +221,7 @@ def _kinematics(robot, visual, S: dict, rows: np.ndarray, n_rows: int) -> _Kinem
         quat_wg = quat_xyzw_from_rot(R_wg)
     else:
         quat_wg, p_wg = np.zeros((len(rows), 0, 4)), np.zeros((len(rows), 0, 3))
-    frames = [
-        robot.model.frames[robot.frame_ids[k]]
-        for k in ("sole_l", "sole_r", "hand_l", "hand_r", "hip")
-    ]
+    frames = [robot.model.frames[robot.frame_ids[k]] for k in robot.structure.frame_keys]
     R_wf, p_wf = compose(
         R_wj,
         p_wj,
@@ -291,18 +304,31 @@ def _log_overlays(rec, robot, tr: Track, rows, kin: _Kinematics, sel, times) -> 
     """One run's frames, CoM, support and contact overlays and loads at ``rows``."""
     import rerun as rr
 
-    S, p = tr.series, f"world/{tr.name}"
+    S, p, st = tr.series, f"world/{tr.name}", robot.structure
     R_wf, p_wf = kin.R_wf[sel], kin.p_wf[sel]
     quat_wf = quat_xyzw_from_rot(R_wf)
-    com, com_d = S["com"][rows], S["com_d"][rows]
-    poses = {
-        "hand_l": (p_wf[:, 2], quat_wf[:, 2]),
-        "hand_r": (p_wf[:, 3], quat_wf[:, 3]),
-        "hand_l_d": (S["hand_pos_d"][rows, 0], S["hand_quat_d"][rows, 0]),
-        "hand_r_d": (S["hand_pos_d"][rows, 1], S["hand_quat_d"][rows, 1]),
-        "com": (com, quat_wf[:, 4]),
-        "com_d": (com_d, S["hip_quat_d"][rows]),
+    com = S["com"][rows]
+    hand, com_t = hand_task(st), com_task(st)
+    poses = {}
+    for t in st.tasks:
+        if t.type == "posture" or t is com_t:
+            continue
+        for f, key in enumerate(t.keys):
+            i = st.frame_index(key)
+            poses[key] = (p_wf[:, i], quat_wf[:, i])
+            if t is hand:
+                poses[f"{key}_d"] = (S["hand_pos_d"][rows, f], S["hand_quat_d"][rows, f])
+    points = {
+        "com/actual": com,
+        "com/ground": com * _GROUND + _ABOVE,
+        "support/cop": _net_cop(S, rows),
     }
+    if com_t is not None:
+        com_d = S["com_d"][rows]
+        poses["com"] = (com, quat_wf[:, st.frame_index(com_t.keys[0])])
+        poses["com_d"] = (com_d, S["hip_quat_d"][rows])
+        points["com/desired"] = com_d
+        points["com/ground_desired"] = com_d * _GROUND + 2 * _ABOVE
     for key, (pos, quat) in poses.items():
         rec.send_columns(
             f"{p}/frames/{key}",
@@ -310,41 +336,56 @@ def _log_overlays(rec, robot, tr: Track, rows, kin: _Kinematics, sel, times) -> 
             columns=rr.Transform3D.columns(translation=pos, quaternion=quat),
             strict=True,
         )
-    points = {
-        "com/actual": com,
-        "com/desired": com_d,
-        "com/ground": com * _GROUND + _ABOVE,
-        "com/ground_desired": com_d * _GROUND + 2 * _ABOVE,
-        "support/cop": _net_cop(S, rows),
-    }
     for key, pos in points.items():
         send_points(rec, f"{p}/{key}", times, pos)
     send_strips(rec, f"{p}/com/plumb", times, [[np.stack([c, c * _GROUND])] for c in com])
-    soles = [_sole_outline(robot, R_wf[:, s], p_wf[:, s]) for s in range(2)]  # (F, 5, 3) each
-    send_strips(rec, f"{p}/support/soles", times, [[a, b] for a, b in zip(*soles)])
+    soles = [
+        _sole_outline(c, R_wf[:, i], p_wf[:, i])
+        for i, c in enumerate(st.contacts)
+        if c.type == "surface6d"
+    ]  # (F, 5, 3) each
+    points_c = [p_wf[:, i][:, None, :] for i, c in enumerate(st.contacts) if c.type != "surface6d"]
+    send_strips(
+        rec,
+        f"{p}/support/soles",
+        times,
+        [list(row) for row in zip(*soles)] if soles else [[]] * len(rows),
+    )
+    corners = [o[:, :4] for o in soles] + points_c  # (F, k, 3) each
     send_strips(
         rec,
         f"{p}/support/polygon",
         times,
-        [[_hull_loop(np.concatenate([a[:4], b[:4]]))] for a, b in zip(*soles)],
+        [[_hull_loop(np.concatenate(row))] for row in zip(*corners)]
+        if corners
+        else [[]] * len(rows),
     )
-    _log_contacts(rec, p, S, rows, R_wf, p_wf, times)
+    _log_contacts(rec, p, st, S, rows, R_wf, p_wf, times)
     _log_loads(rec, robot, p, tr.res, rows, kin, sel, times)
 
 
-def _log_contacts(rec, p: str, S: dict, rows, R_wf, p_wf, times) -> None:
-    """Measured and commanded sole forces with their CoPs."""
-    F_bal = S["F_bal"][rows].reshape(-1, 2, 6)
-    for s, side in enumerate(("sole_l", "sole_r")):
-        ent = f"{p}/contacts/{side}"
-        cop = S["cop_world"][rows, s]
-        f_w = np.einsum("fij,fj->fi", R_wf[:, s], S["F_sole"][rows, s, :3]) * FORCE_SCALE
+def _log_contacts(rec, p: str, st: Structure, S: dict, rows, R_wf, p_wf, times) -> None:
+    """Measured and commanded forces of every contact with their CoPs (a point contact's at its
+    point); the commanded arrow ``CMD_OFFSET`` to the outer side of the contact (away from the
+    middle of the contacts along its frame's y)."""
+    F_bal = S["F_bal"][rows]
+    middle = p_wf[:, : st.n_contacts].mean(axis=1)  # (F, 3)
+    for i, (c, sl) in enumerate(zip(st.contacts, st.force_slices())):
+        ent = f"{p}/contacts/{c.name}"
+        cop = S["cop_world"][rows, i]
+        f_w = np.einsum("fij,fj->fi", R_wf[:, i], S["F_sole"][rows, i, :3]) * FORCE_SCALE
         send_arrows(rec, f"{ent}/force", times, cop - f_w, f_w)
         send_points(rec, f"{ent}/cop", times, cop)
-        n_w = R_wf[:, s, :, 2]
-        cop_cmd = p_wf[:, s] + cop_offset(n_w, F_bal[:, s, :3], F_bal[:, s, 3:])
-        outward = R_wf[:, s, :, 1] * (CMD_OFFSET if s == 0 else -CMD_OFFSET)
-        f_cmd = F_bal[:, s, :3] * FORCE_SCALE
+        f = F_bal[:, sl.start : sl.start + 3]
+        if c.type == "surface6d":
+            n_w = R_wf[:, i, :, 2]
+            cop_cmd = p_wf[:, i] + cop_offset(n_w, f, F_bal[:, sl.start + 3 : sl.start + 6])
+        else:
+            cop_cmd = p_wf[:, i]
+        y = R_wf[:, i, :, 1]
+        side = np.where(np.einsum("fi,fi->f", p_wf[:, i] - middle, y) < 0.0, -1.0, 1.0)
+        outward = y * (CMD_OFFSET * side)[:, None]
+        f_cmd = f * FORCE_SCALE
         send_arrows(rec, f"{ent}/force_cmd", times, cop_cmd + outward - f_cmd, f_cmd)
 
 
@@ -382,9 +423,9 @@ def _log_loads(rec, robot, p: str, res, rows, kin: _Kinematics, sel, times) -> N
 
 
 def _net_cop(S: dict, rows) -> np.ndarray:
-    """CoP of both soles together [m, world]: the CoPs weighted by their normal forces (NaN in
+    """CoP of every contact together [m, world]: the CoPs weighted by their normal forces (NaN in
     flight)."""
-    fz = S["F_sole"][rows, :, 2]  # (F, 2) along each sole's normal
+    fz = S["F_sole"][rows, :, 2]  # (F, k) along each contact's normal
     tot = fz.sum(axis=1, keepdims=True)
     cop = np.nan_to_num(S["cop_world"][rows])
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -393,9 +434,9 @@ def _net_cop(S: dict, rows) -> np.ndarray:
     return out
 
 
-def _sole_outline(robot, R_ws, p_ws) -> np.ndarray:
-    """(F, 5, 3) closed rectangle of one sole's CoP limits, in world coordinates."""
-    (x0, x1), (y0, y1) = robot.config.contact.px, robot.config.contact.py
+def _sole_outline(contact, R_ws, p_ws) -> np.ndarray:
+    """(F, 5, 3) closed rectangle of a ``surface6d`` contact's CoP limits, in world coordinates."""
+    (x0, x1), (y0, y1) = contact.cop_x, contact.cop_y
     local = np.column_stack(
         [np.where(_CORNERS[:, 0] == 0, x0, x1), np.where(_CORNERS[:, 1] == 0, y0, y1), np.zeros(5)]
     )

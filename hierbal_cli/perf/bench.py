@@ -20,6 +20,7 @@ import pinocchio as pin
 import scipy.linalg as sla
 
 from hierbal_cli.base.paths import project_root
+from hierbal_cli.base.structure import surface_frame
 from hierbal_codegen import run_codegen
 
 from ..control import Controller
@@ -125,14 +126,16 @@ def trajectory(
 
 
 class PinocchioReference:
-    """The same quantities computed with Pinocchio + NumPy (the reference implementation)."""
+    """The same quantities computed with Pinocchio + NumPy (the reference implementation), over
+    the model's structure: its contacts' and tasks' frames, its hierarchies' levels."""
 
     def __init__(self, robot):
         self.pin = pin
         self.robot = robot
+        self.st = robot.structure
         self.model = robot.model
         self.data = robot.model.createData()
-        self.fids = [robot.frame_ids[k] for k in ("sole_l", "sole_r", "hand_l", "hand_r", "hip")]
+        self.fids = {k: robot.frame_ids[k] for k in self.st.frame_keys}
 
     def mass_matrix(self, q):
         M = self.pin.crba(self.model, self.data, q)
@@ -146,21 +149,43 @@ class PinocchioReference:
         return c, self.pin.jacobianCenterOfMass(self.model, self.data, q)
 
     def task_jacobians(self, q):
-        pin = self.pin
-        pin.computeJointJacobians(self.model, self.data, q)
-        pin.updateFramePlacements(self.model, self.data)
-        J = [
-            pin.getFrameJacobian(self.model, self.data, f, pin.LOCAL_WORLD_ALIGNED)
-            for f in self.fids
-        ]
-        J_com = pin.jacobianCenterOfMass(self.model, self.data, q, False)
-        return np.vstack(J[0:2]), np.vstack(J[2:4]), np.vstack([J_com, J[4][3:6]])
+        """(J_bal, J_t) as the generated ``task_jacobians``: the contacts' rows (a sole 6, a point
+        the 3 linear), then each non-posture task's rows in declaration order."""
+        pin, m, d = self.pin, self.model, self.data
+        pin.computeJointJacobians(m, d, q)
+        pin.updateFramePlacements(m, d)
 
-    def projectors(self, q, variant: str = "int_over_com"):
-        """M, Jacobians, CoM and N_2..N_4 (eq. 3) with NumPy linear algebra."""
+        def J(key):
+            return pin.getFrameJacobian(m, d, self.fids[key], pin.LOCAL_WORLD_ALIGNED)
+
+        J_bal = np.vstack([J(c.name) if c.dim == 6 else J(c.name)[:3] for c in self.st.contacts])
+        rows = []
+        for t in self.st.tasks:
+            if t.type == "frame6d":
+                rows += [J(k) for k in t.keys]
+            elif t.type == "position3d":
+                rows += [J(k)[:3] for k in t.keys]
+            elif t.type == "orientation3d":
+                rows += [J(k)[3:] for k in t.keys]
+            elif t.type == "com_frame":
+                rows += [pin.jacobianCenterOfMass(m, d, q, False), J(t.keys[0])[3:]]
+        return J_bal, np.vstack(rows) if rows else np.zeros((0, m.nv))
+
+    def projectors(self, q, hierarchy: str | None = None):
+        """M, Jacobians, CoM and N_2..N_r (eq. 3, one per level of ``hierarchy``, default the
+        model's first projected one) with NumPy linear algebra."""
+        h = (
+            self.st.hierarchy(hierarchy)
+            if hierarchy
+            else next(x for x in self.st.hierarchies if x.projected)
+        )
         M = self.mass_matrix(q)
-        J_bal, J_int, J_c = self.task_jacobians(q)
-        levels = [J_bal, J_int, J_c] if variant == "int_over_com" else [J_bal, J_c, J_int]
+        J_bal, J_t = self.task_jacobians(q)
+        sl = self.st.task_row_slices()
+        levels = [J_bal] + [
+            np.vstack([J_t[sl[t]] for t in sorted(lvl, key=self.st.task_index)])
+            for lvl in h.levels[:-1]
+        ]
         A = np.vstack(levels)
         cf = sla.cho_factor(M)
         AMi = sla.cho_solve(cf, A.T).T  # A M^-1
@@ -176,7 +201,9 @@ class PinocchioReference:
 
 
 def bench_model(robot, lib, n_calls: int = 2000, seed: int = 0) -> list[Row]:
-    """Rows for the generated model terms and projectors."""
+    """Rows for the generated model terms and the projectors of each projected hierarchy of the
+    model (``model_and_projectors_<hierarchy>``), and the analysis' whole hierarchy of the first
+    (``hierarchy_<hierarchy>``)."""
     qs, vs = trajectory(robot, seed=seed)
     ref = PinocchioReference(robot)
     args = [(q,) for q in qs]
@@ -199,40 +226,55 @@ def bench_model(robot, lib, n_calls: int = 2000, seed: int = 0) -> list[Row]:
             ),
         )
     )
-    for var in ("int_over_com", "com_over_int"):
+    projected = [h for h in robot.structure.hierarchies if h.projected]
+    for h in projected:
+        which = tuple(f"N{k + 2}" for k in range(len(h.levels)))
 
-        def f(q, var=var):
-            return lib.hierarchy(q, var, which=("N2", "N3", "N4"))
+        def f(q, name=h.name, which=which):
+            return lib.hierarchy(q, name, which=which)
 
         rows.append(
             row(
-                f"model_and_projectors_{var}",
+                f"model_and_projectors_{h.c_name}",
                 time_calls(f, args, n_calls),
-                time_calls(lambda q, var=var: ref.projectors(q, var), args, n_calls),
-                "M + Jacobians + CoM + N_2..N_4 in one call",
+                time_calls(lambda q, name=h.name: ref.projectors(q, name), args, n_calls),
+                f"M + Jacobians + CoM + N_2..N_{len(h.levels) + 1} in one call",
             )
         )
-    rows.append(
-        row(
-            "hierarchy_int_over_com",
-            time_calls(lambda q: lib.hierarchy(q, "int_over_com"), args, max(200, n_calls // 4)),
-            note="N_i, Z, Jbar, Lambda (analysis only)",
+    if projected:
+        h = projected[0]
+        rows.append(
+            row(
+                f"hierarchy_{h.c_name}",
+                time_calls(lambda q: lib.hierarchy(q, h.name), args, max(200, n_calls // 4)),
+                note="N_i, Z, Jbar, Lambda (analysis only)",
+            )
         )
-    )
     return rows
 
 
 # --------------------------------------------------------------------------- the controller step
 
 
-def moving_states(robot, lib, n: int = 2000) -> list[tuple]:
-    """A closed-loop moving state: ``n`` steps of hand-sine compressed to ``n`` ms (Int-over-CoM,
-    the Python DAQP path, rigid plant), as ``(q, v, References)``: the hands move all the time."""
-    ctrl = Controller(robot, "int-over-com", backend="daqp", lib=lib)
+def bench_experiment(robot) -> str:
+    """The experiment the bench moves the robot with: ``hand-sine`` (the hands move all the time)
+    for a model with a ``frame6d`` task, else ``com-rotation``."""
+    return (
+        "hand-sine" if any(t.type == "frame6d" for t in robot.structure.tasks) else "com-rotation"
+    )
+
+
+def moving_states(robot, lib, n: int = 2000, hierarchy: str | None = None) -> list[tuple]:
+    """A closed-loop moving state: ``n`` steps of :func:`bench_experiment` compressed to ``n`` ms
+    (``hierarchy``, default the model's first; the Python DAQP path, rigid plant), as
+    ``(q, v, References)``."""
+    ctrl = Controller(
+        robot, hierarchy or robot.structure.hierarchy_names[0], backend="daqp", lib=lib
+    )
     plant = RigidContactPlant(robot)
     plant.reset(robot.q0)
     refs0 = ctrl.references_at(robot.q0)
-    profile = Profile(get_experiment("hand-sine"), robot, refs0, duration=n * 1e-3)
+    profile = Profile(get_experiment(bench_experiment(robot)), robot, refs0, duration=n * 1e-3)
     refs = refs0.copy()
     states = []
     for k in range(n):
@@ -262,8 +304,9 @@ def write_states_file(path, robot, lib, states) -> None:
 
 
 def bench_embedded_c(robot, lib, ws, states, n_calls: int = 20000) -> list[Row]:
-    """Row ``embedded_step_c``: the C timing loop (``hb_bench``, built with the library) over the
-    moving state — no Python in the loop — with its heap-allocation count, for each variant."""
+    """Rows ``embedded_step_c[_<hierarchy>]``: the C timing loop (``hb_bench``, built with the
+    library) over the moving state — no Python in the loop — with its heap-allocation count, for
+    each of the model's hierarchies (the library's variant index; no suffix for the first)."""
     exe = ws.build / "csrc" / "examples" / "hb_bench"
     if not exe.is_file():
         return [
@@ -278,9 +321,10 @@ def bench_embedded_c(robot, lib, ws, states, n_calls: int = 20000) -> list[Row]:
     with tempfile.TemporaryDirectory(prefix="hierbal-bench-") as tmp:
         path = Path(tmp) / "states.bin"
         write_states_file(path, robot, lib, states)
-        for variant, suffix in ((0, ""), (1, "_com_over_int"), (2, "_hro")):
+        for h in robot.structure.hierarchies:
+            suffix = "" if h.index == 0 else f"_{h.c_name}"
             proc = subprocess.run(
-                [str(exe), str(path), str(max(10000, n_calls)), str(variant)],
+                [str(exe), str(path), str(max(10000, n_calls)), str(h.index)],
                 capture_output=True,
                 text=True,
                 check=False,
@@ -317,13 +361,95 @@ def bench_embedded_c(robot, lib, ws, states, n_calls: int = 20000) -> list[Row]:
     return rows
 
 
-def bench_controller(robot, lib, ws, n_calls: int = 2000) -> list[Row]:
+def timing_of(ts) -> Timing:
+    """Median, p95, p99 and max of samples ``ts`` [µs]."""
+    ts = np.asarray(ts, dtype=float)
+    return Timing(
+        float(np.median(ts)),
+        float(np.percentile(ts, 95)),
+        float(np.percentile(ts, 99)),
+        float(ts.max()),
+    )
+
+
+#: What each stage row of the embedded step times (the step's own clock, ``t_us``).
+STAGE_NOTES = {
+    "terms": "model terms: M, g, frames, Jacobians, CoM",
+    "tasks": "task wrenches of eq. (7)",
+    "hierarchy": "factorisation and projections of eq. (10)",
+    "qp": "every QP solve of the ladder (eqs. 11-16)",
+    "ladder": "the rest of the step: certificate, ladder, torques (total - the stages)",
+    "total": "the whole step inside the library",
+}
+
+
+def bench_stages(ctrl, states, n_calls: int = 2000, warmup: int = 50) -> list[Row]:
+    """Rows ``embedded_stage_<stage>``: the embedded step's own timing of its stages
+    (:attr:`StepResult.stage_us`, the contract's ``timing_stages``) over ``n_calls`` steps on the
+    moving state, and ``embedded_stage_ladder`` = total − the other stages (the certificate and
+    the degradation ladder around the QP)."""
+    k = len(states)
+    for i in range(warmup):
+        ctrl.step(*states[i % k])
+    samples: dict[str, list[float]] = {}
+    for i in range(n_calls):
+        stage_us = ctrl.step(*states[i % k]).stage_us or {}
+        for name, us in stage_us.items():
+            samples.setdefault(name, []).append(float(us))
+    if "total" not in samples:
+        return []
+    total = np.asarray(samples["total"])
+    parts = [name for name in samples if name != "total"]
+    ladder = total - sum((np.asarray(samples[name]) for name in parts), np.zeros_like(total))
+    stages = {**{name: samples[name] for name in parts}, "ladder": ladder, "total": total}
+    return [
+        row(
+            f"embedded_stage_{name}",
+            timing_of(ts),
+            note=f"{STAGE_NOTES.get(name, name)} ({ctrl.hierarchy.name}, the step's own clock)",
+        )
+        for name, ts in stages.items()
+    ]
+
+
+def _problems(ctrl, robot, states) -> list[tuple]:
+    """The wrench-distribution problems of the states, as the controller's core poses them: the
+    contacts' rotations from the core's frames (a sole's own frame, a point's fixed surface
+    frame of its normal)."""
+    st, sl, nv = ctrl.structure, ctrl._sl, robot.nv
+    nfr = len(st.frames)
+    fixed = {i: np.array(surface_frame(c.normal)) for i, c in enumerate(st.contacts) if c.dim == 3}
+    problems = []
+    for q, v, r in states:
+        _, out = ctrl.core(q, v, r)
+        Rf = out[sl["R_frames"]].reshape((3, 3 * nfr), order="F")
+        R_c = np.array([fixed.get(i, Rf[:, 3 * i : 3 * i + 3]) for i in range(st.n_contacts)])
+        problems.append(
+            (
+                WrenchProblem(
+                    out[sl["Xi_bal"]].reshape((nv, st.n_force), order="F").copy(),
+                    out[sl["W"]].reshape((nv, st.n_tasks), order="F").copy(),
+                    out[sl["g"]].copy(),
+                    R_c,
+                    out[sl["F_bal_d"]].copy(),
+                ),
+            )
+        )
+    return problems
+
+
+def bench_controller(
+    robot, lib, ws, n_calls: int = 2000, hierarchy: str | None = None
+) -> list[Row]:
     """Rows ``controller_core``, ``qp_clarabel``, ``qp_daqp``, ``controller_step_clarabel``,
-    ``controller_step_daqp``, ``controller_step_embedded`` (one ctypes call) and the C loop, on a
-    closed-loop moving state, beside the Pinocchio + NumPy reference where there is one."""
-    states = moving_states(robot, lib)
-    c_cl = Controller(robot, "int-over-com", backend="clarabel", lib=lib)
-    ref_impl = ReferenceController(robot, "int-over-com")
+    ``controller_step_daqp``, ``controller_step_embedded`` (one ctypes call), the embedded step's
+    stages (``embedded_stage_*``) and the C loop, on a closed-loop moving state with
+    ``hierarchy`` (default the model's first), beside the Pinocchio + NumPy reference where there
+    is one."""
+    hierarchy = hierarchy or robot.structure.hierarchy_names[0]
+    states = moving_states(robot, lib, hierarchy=hierarchy)
+    c_cl = Controller(robot, hierarchy, backend="clarabel", lib=lib)
+    ref_impl = ReferenceController(robot, hierarchy)
     n_ref = max(500, n_calls // 4)
     rows = [
         row(
@@ -333,22 +459,7 @@ def bench_controller(robot, lib, ws, n_calls: int = 2000) -> list[Row]:
             "task wrenches + projected columns, no QP",
         )
     ]
-    problems = []
-    sl = c_cl._sl
-    for q, v, r in states:
-        _, out = c_cl.core(q, v, r)
-        Rf = out[sl["R_frames"]].reshape((3, 15), order="F")
-        problems.append(
-            (
-                WrenchProblem(
-                    out[sl["Xi_bal"]].reshape((robot.nv, 12), order="F").copy(),
-                    out[sl["W"]].reshape((robot.nv, 3), order="F").copy(),
-                    out[sl["g"]].copy(),
-                    np.array([Rf[:, 0:3], Rf[:, 3:6]]),
-                    out[sl["F_bal_d"]].copy(),
-                ),
-            )
-        )
+    problems = _problems(c_cl, robot, states)
     for backend, note in (("clarabel", "exact friction cone"), ("daqp", "pyramid, hot-started")):
         qp = WrenchDistributionQP(c_cl.qp_params, backend=backend)
         rows.append(row(f"qp_{backend}", time_calls(qp.solve, problems, n_calls), note=note))
@@ -361,7 +472,7 @@ def bench_controller(robot, lib, ws, n_calls: int = 2000) -> list[Row]:
             "whole step, clarabel (reference: Pinocchio+NumPy+clarabel)",
         )
     )
-    c_dq = Controller(robot, "int-over-com", backend="daqp", lib=lib)
+    c_dq = Controller(robot, hierarchy, backend="daqp", lib=lib)
     rows.append(
         row(
             "controller_step_daqp",
@@ -370,7 +481,7 @@ def bench_controller(robot, lib, ws, n_calls: int = 2000) -> list[Row]:
             "whole step, daqp in Python",
         )
     )
-    c_em = Controller(robot, "int-over-com", backend="embedded", lib=lib)
+    c_em = Controller(robot, hierarchy, backend="embedded", lib=lib)
     rows.append(
         row(
             "controller_step_embedded",
@@ -379,6 +490,8 @@ def bench_controller(robot, lib, ws, n_calls: int = 2000) -> list[Row]:
             "whole step in C through one ctypes call (reference: controller_step_daqp)",
         )
     )
+    c_em.reset()
+    rows += bench_stages(c_em, states, n_calls)
     rows += bench_embedded_c(robot, lib, ws, states, max(10000, 5 * n_calls))
     return rows
 
@@ -406,11 +519,19 @@ def bench_build(robot) -> list[Row]:
 
 
 def bench_simulation(
-    robot, lib, runs: int = 5, duration: float = 4.0, record: bool = True
+    robot,
+    lib,
+    runs: int = 5,
+    duration: float = 4.0,
+    record: bool = True,
+    hierarchy: str | None = None,
 ) -> list[Row]:
     """Wall time per simulated second of the closed loop (controller + plant + recording), median
-    and max of ``runs`` runs of ``hand-sine`` (Int-over-CoM), for both QP backends and both
-    plants. The MuJoCo rows carry the rigid plant's figure as their reference."""
+    and max of ``runs`` runs of :func:`bench_experiment` (``hierarchy``, default the model's
+    first), for every backend and both plants. The MuJoCo rows carry the rigid plant's figure as
+    their reference."""
+    hierarchy = hierarchy or robot.structure.hierarchy_names[0]
+    experiment = bench_experiment(robot)
     visual = None
     if record:
         visual = load_visual(robot)
@@ -420,8 +541,8 @@ def bench_simulation(
         if record:  # the first recording of a process pays Rerun's start-up (~0.4 s): not timed
             warm = run_simulation(
                 robot,
-                "hand-sine",
-                "int-over-com",
+                experiment,
+                hierarchy,
                 SimOptions(backend="daqp", duration=0.1),
                 lib=lib,
             )
@@ -433,8 +554,8 @@ def bench_simulation(
                     t0 = time.perf_counter()
                     res = run_simulation(
                         robot,
-                        "hand-sine",
-                        "int-over-com",
+                        experiment,
+                        hierarchy,
                         SimOptions(plant=plant, backend=backend, duration=duration),
                         lib=lib,
                     )
@@ -459,10 +580,14 @@ def bench_simulation(
     return rows
 
 
-def bench_c_loop(robot, lib, ws, runs: int = 3) -> list[Row]:
+def bench_c_loop(robot, lib, ws, runs: int = 3, hierarchy: str | None = None) -> list[Row]:
     """Row ``sim_c_mujoco_realtime_factor``: the closed loop in C (``hb_mujoco_loop``: the embedded
-    step on MuJoCo's C API) on com-step and hand-load, wall time per simulated second over
-    ``runs`` runs each; the Python closed loop on the same plant is the reference."""
+    step on MuJoCo's C API) on com-step and (for a model with a ``frame6d`` task) hand-load with
+    ``hierarchy`` (default the model's first), wall time per simulated second over ``runs`` runs
+    each; the Python closed loop on the same plant is the reference."""
+    hierarchy = hierarchy or robot.structure.hierarchy_names[0]
+    hands = any(t.type == "frame6d" for t in robot.structure.tasks)
+    experiments = ("com-step", "hand-load") if hands else ("com-step",)
     exe = ws.build / "csrc" / "examples" / "hb_mujoco_loop"
     if not exe.is_file():
         return [
@@ -475,9 +600,9 @@ def bench_c_loop(robot, lib, ws, runs: int = 3) -> list[Row]:
         ]
     walls, py_walls, rts = [], [], []
     with tempfile.TemporaryDirectory(prefix="hierbal-bench-") as tmp:
-        for exp in ("com-step", "hand-load"):
+        for exp in experiments:
             prefix = Path(tmp) / exp
-            write_scenario(prefix, robot, lib, exp, "int-over-com")
+            write_scenario(prefix, robot, lib, exp, hierarchy)
             for _ in range(runs):
                 r = run_c_loop(exe, prefix)
                 rts.append(r["realtime_factor"])
@@ -491,7 +616,7 @@ def bench_c_loop(robot, lib, ws, runs: int = 3) -> list[Row]:
             worst * 1e6,
             float(np.median(py_walls)) * 1e6,
             float(np.max(py_walls)) * 1e6,
-            f"{1.0 / med:.1f}x real time in C (median of {len(walls)} runs, com-step and hand-load; reference: "
+            f"{1.0 / med:.1f}x real time in C (median of {len(walls)} runs, {' and '.join(experiments)}; reference: "
             f"the Python closed loop with the embedded step, {1.0 / np.median(py_walls):.1f}x)",
             extra={"realtime_factor": 1.0 / med, "realtime_factors": rts},
         )

@@ -1,7 +1,7 @@
 """``hierbal bench --sweep``: the throughput of ``hierbal sweep`` on Dask against a plain loop.
 
-The same runs (``n`` tasks: hip pushes of 60 N from spread directions, the three hierarchies in
-turn, ``duration`` seconds simulated each on the rigid plant, none falling, so every run is full
+The same runs (``n`` tasks: hip pushes of 60 N from spread directions, the model's hierarchies
+in turn, ``duration`` seconds simulated each on the rigid plant, none falling, so every run is full
 length) are made three ways, ``repeats`` times in turn:
 
 - ``plain``: a :class:`~hierbal_cli.sweep.TaskRunner` in this process, one run after the other,
@@ -43,10 +43,12 @@ from ..sweep.execute import register_runner
 from ..sweep.results import RESULTS
 
 
-def bench_study(n: int, duration: float) -> dict:
-    """The benchmark's study as a parsed TOML: exactly ``n`` runs of ``duration`` s (the three
-    hierarchies in turn when ``n`` is a multiple of 3, else Int-over-CoM alone)."""
-    hierarchies = ["int-over-com", "com-over-int", "hro"] if n % 3 == 0 else ["int-over-com"]
+def bench_study(n: int, duration: float, hierarchy_names) -> dict:
+    """The benchmark's study as a parsed TOML: exactly ``n`` runs of ``duration`` s (the model's
+    hierarchies ``hierarchy_names`` in turn when ``n`` is a multiple of their number, else the
+    first alone)."""
+    names = list(hierarchy_names)
+    hierarchies = names if n % len(names) == 0 else names[:1]
     per = n // len(hierarchies)
     return {
         "study": {"name": "bench", "duration": duration},
@@ -146,9 +148,9 @@ def bench_sweep(
 ) -> dict:
     """Times [s] of each way per repeat and the medians' figures (see the module docstring).
     ``progress(text)`` is told what runs next."""
-    plan = build_plan(
-        parse_study(bench_study(n, duration)), (runner := TaskRunner(model, build_dir)).robot
-    )
+    runner = TaskRunner(model, build_dir)
+    names = runner.robot.structure.hierarchy_names
+    plan = build_plan(parse_study(bench_study(n, duration, names)), runner.robot)
     runner.run(plan.tasks[0])
     times: dict[str, list[float]] = {w: [] for w, _, _ in WAYS}
     cpu: dict[str, list[float]] = {k: [] for k in times}
