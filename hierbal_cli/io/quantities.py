@@ -14,11 +14,40 @@ import numpy as np
 from hierbal_cli.base.structure import Structure, Task
 
 from ..control import References
-from ..sim import Profile, get_experiment
-from ..sim.closed_loop import task_error_keys
-from ..sim.experiments import com_task, hand_task
+from ..sim import SERIES_KEYS, Profile, get_experiment
 
 RAD2DEG = 180.0 / math.pi
+
+
+def hand_task(structure: Structure) -> Task | None:
+    """The hand task of a run's series: the model's first ``frame6d`` task (the paper's
+    interaction task), or None."""
+    return next((t for t in structure.tasks if t.type == "frame6d"), None)
+
+
+def com_task(structure: Structure) -> Task | None:
+    """The model's ``com_frame`` task (the paper's frame C), or None."""
+    return next((t for t in structure.tasks if t.type == "com_frame"), None)
+
+
+def task_error_keys(structure: Structure) -> dict[str, str]:
+    """The series key of each non-posture task's errors, as the closed loop records them:
+    ``e_int`` for the hand task, ``e_c`` for the ``com_frame`` task, ``e_<task>`` for every
+    other (``e_task_<task>`` where that would be another series' name)."""
+    hand, com = hand_task(structure), com_task(structure)
+    taken = set(SERIES_KEYS)
+    out: dict[str, str] = {}
+    for t in structure.tasks:
+        if t.type == "posture":
+            continue
+        if t is hand:
+            out[t.name] = "e_int"
+        elif t is com:
+            out[t.name] = "e_c"
+        else:
+            key = f"e_{t.name}"
+            out[t.name] = f"e_task_{t.name}" if key in taken else key
+    return out
 
 
 @dataclass(frozen=True)

@@ -37,8 +37,7 @@ import numpy as np
 
 from hierbal_cli.base.structure import Structure
 
-from ..sim.experiments import com_task, hand_task
-from .quantities import external_loads
+from .quantities import com_task, external_loads, hand_task
 from .visual import compose, cop_offset, finite_rows, joint_placements, quat_xyzw_from_rot
 
 #: Lateral distance between the robots of several runs [m] (along world y).

@@ -11,10 +11,8 @@ import pyarrow.parquet as pq
 from hierbal_cli.base.structure import Structure
 
 from ..errors import OutputError
-from ..sim.closed_loop import task_error_keys
-from ..sim.experiments import com_task, hand_task
 from .files import staged_writer
-from .quantities import error_rows
+from .quantities import com_task, error_rows, hand_task, task_error_keys
 
 _AXES = ("x", "y", "z")
 #: Names of the force variables of each kind of contact (world axes at the contact).

@@ -69,8 +69,11 @@ class WrongProjector:
 
     def hierarchy(self, q, variant, which=("N2", "N3", "N4", "Z", "Jbar", "Lambda")):
         H = {k: np.array(v) for k, v in self.lib.hierarchy(q, variant).items()}
-        J_bal, J_int, J_c = (np.array(x) for x in self.lib.task_jacobians(q))
-        A = np.vstack([J_bal, J_int if variant == "int_over_com" else J_c])
+        st = self.lib.contract.structure
+        h = st.hierarchy(variant)
+        J_bal, J_t = (np.array(x) for x in self.lib.task_jacobians(q))
+        rows = st.task_row_slices()
+        A = np.vstack([J_bal] + [J_t[rows[t]] for t in h.levels[0]])  # the contacts, level 2
         H["N3"] = np.eye(A.shape[1]) - A.T @ np.linalg.pinv(A.T)  # Euclidean, not M-weighted
         return {k: H[k] for k in which}
 
@@ -103,7 +106,7 @@ def test_cli_table_json_and_exit_codes(lib, tmp_path, monkeypatch):
 
     real = rt.GeneratedLibrary.hierarchy
 
-    def broken(self, q, variant="int_over_com", which=("N2", "N3", "N4", "Z", "Jbar", "Lambda")):
+    def broken(self, q, variant="int-over-com", which=("N2", "N3", "N4", "Z", "Jbar", "Lambda")):
         H = {k: np.array(v) for k, v in real(self, q, variant, which).items()}
         if "N2" in H:
             H["N2"] = H["N2"] + 1e-3
@@ -115,7 +118,13 @@ def test_cli_table_json_and_exit_codes(lib, tmp_path, monkeypatch):
 
 
 def test_bad_inputs(tmp_path):
-    assert run("analyze", "-H", "upside-down").exit_code == 2
+    r = run("analyze", "-H", "upside-down")
+    assert r.exit_code == 2
+    lines = [ln for ln in r.output.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("Error: "), r.output
+    assert "upside-down" in lines[0] and "int-over-com, com-over-int, hro" in lines[0], r.output
+    r = run("analyze", "-H", "Not A Name")  # not even a name: refused by the option itself
+    assert r.exit_code == 2 and "not a hierarchy name" in r.output
     r = run("analyze", "--json", str(tmp_path / "nope" / "a.json"))
     assert r.exit_code == 2 and "does not exist" in r.output
     r = run("analyze", "--model", "asimo")

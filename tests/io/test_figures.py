@@ -11,7 +11,6 @@ import pytest
 from click.testing import CliRunner
 
 from hierbal_cli.cli.main import cli
-from hierbal_cli.control import HIERARCHIES
 from hierbal_cli.errors import OutputError
 from hierbal_cli.io import plots
 from hierbal_cli.sim import EXPERIMENTS, SimOptions
@@ -46,7 +45,7 @@ def test_every_figure_reads_right(robot, campaign, name):
     renderer, page = _boxes(fig)
     (legend,) = fig.legends
     labels = [t.get_text() for t in legend.get_texts()]
-    assert labels[:3] == [h.label for h in HIERARCHIES.values()], labels
+    assert labels[:3] == [h.label for h in robot.structure.hierarchies], labels
     assert "command starts" in labels
     lb = legend.get_window_extent(renderer)
     for ax in fig.axes:
@@ -60,7 +59,7 @@ def test_every_figure_reads_right(robot, campaign, name):
     for ax in fig.axes:
         xs = [ln.get_xdata()[0] for ln in ax.get_lines() if ln.get_label() == "command starts"]
         assert xs == [pytest.approx(t0)], f"{name}: command start not marked at {t0} s"
-    keys = plots.plot_keys(exp)
+    keys = plots.plot_keys(exp, robot.structure)
     assert fig.axes[-1].get_xlabel() == "time [s]"
     assert any(
         k.split("_")[0] in fig.axes[1].get_ylabel().lower().replace("-", "") for k in keys[:1]
@@ -120,12 +119,19 @@ def test_experiments_report_embeds_every_figure_and_the_toml_values(tmp_path, ro
     for name, exp in EXPERIMENTS.items():
         assert (out / f"{name}.svg").is_file()
         assert f"![{name}: {exp.figure}]({name}.svg)" in text, name
-    cfg = robot.config
-    assert f"K = {cfg.hand_gains.K[0]:g} N/m" in text and f"μ = {cfg.contact.mu:g}" in text
+    cfg, st = robot.config, robot.structure
+    hand = next(t for t in st.tasks if t.type == "frame6d")
+    assert f"K = {hand.gains['K'][0]:g} N/m" in text and f"μ = {st.contacts[0].mu:g}" in text
+    for t in st.tasks:  # every task's gains and every contact, hierarchy of the TOML
+        assert f"[[tasks]] {t.name} ({t.type})" in text, t.name
+    for c in st.contacts:
+        assert f"[[contacts]] {c.name}" in text and f"f_max = {c.f_max:g} N" in text, c.name
+    for h in st.hierarchies:
+        assert f"[hierarchies.{h.name}]" in text, h.name
     assert f"{cfg.toml_path.name}" in text and "Table II" not in text
     for k, v in cfg.experiments.items():
         assert f"{k} = {v:g}" in text
-    for h in HIERARCHIES.values():
+    for h in st.hierarchies:
         assert f"| {h.label} " in text or f" {h.label} |" in text
     rep = json.loads((out / "report.json").read_text())
     assert rep["figures"]["rigid"] == {name: f"{name}.svg" for name in EXPERIMENTS}

@@ -20,12 +20,12 @@ def _csv(path):
 
 
 @pytest.mark.parametrize("rows", [1, 7, 10_000])
-def test_chunked_writes_give_the_columns_of_the_run(short_runs, tmp_path, monkeypatch, rows):
-    run = short_runs[0]
-    cols = timeseries.timeseries_columns(run)
+def test_chunked_writes_give_the_columns_of_the_run(robot, short_runs, tmp_path, monkeypatch, rows):
+    run, st = short_runs[0], robot.structure
+    cols = timeseries.timeseries_columns(run, st)
     monkeypatch.setattr(timeseries, "CHUNK_ROWS", rows)
-    timeseries.write_timeseries(tmp_path / "a.csv", run)
-    timeseries.write_timeseries(tmp_path / "a.parquet", run)
+    timeseries.write_timeseries(tmp_path / "a.csv", run, st)
+    timeseries.write_timeseries(tmp_path / "a.parquet", run, st)
     names, data = _csv(tmp_path / "a.csv")
     assert names == list(cols)
     table = pq.read_table(tmp_path / "a.parquet")
@@ -42,7 +42,7 @@ def test_chunked_writes_give_the_columns_of_the_run(short_runs, tmp_path, monkey
 
 
 @pytest.mark.slow  # tracemalloc traces every allocation of a 30 s series: about a minute
-def test_a_write_adds_a_chunk_not_a_copy_of_the_series(short_runs, tmp_path, monkeypatch):
+def test_a_write_adds_a_chunk_not_a_copy_of_the_series(robot, short_runs, tmp_path, monkeypatch):
     """The NumPy memory a CSV write allocates at its peak (traced) is a small part of the series'
     size when the chunk is a tenth of the run: here 30 s of series (the short run's rows
     repeated)."""
@@ -52,11 +52,12 @@ def test_a_write_adds_a_chunk_not_a_copy_of_the_series(short_runs, tmp_path, mon
         joint_names=run.joint_names,
     )
     n = len(long.series["t"])
-    series_bytes = sum(a.nbytes for a in timeseries.timeseries_columns(long).values())
+    st = robot.structure
+    series_bytes = sum(a.nbytes for a in timeseries.timeseries_columns(long, st).values())
     monkeypatch.setattr(timeseries, "CHUNK_ROWS", n // 10)
     tracemalloc.start()
     try:
-        timeseries.write_timeseries(tmp_path / "a.csv", long)
+        timeseries.write_timeseries(tmp_path / "a.csv", long, st)
         _, peak = tracemalloc.get_traced_memory()
     finally:
         tracemalloc.stop()
