@@ -32,8 +32,8 @@ enum class Status : int {
 inline const char* name(Status c) noexcept { return romeo_hb_status_name(static_cast<int>(c)); }
 
 enum class Variant : int {
-  int-over-com = ROMEO_HB_VARIANT_INT-OVER-COM,
-  com-over-int = ROMEO_HB_VARIANT_COM-OVER-INT,
+  int_over_com = ROMEO_HB_VARIANT_INT_OVER_COM,
+  com_over_int = ROMEO_HB_VARIANT_COM_OVER_INT,
   hro = ROMEO_HB_VARIANT_HRO,
 };
 inline const char* name(Variant c) noexcept { return romeo_hb_variant_name(static_cast<int>(c)); }
