@@ -46,6 +46,7 @@ def params_refusal(contract, params: np.ndarray) -> ParamsRefusal | None:
     def refusal(reason: str, field: str, index: int, message: str) -> ParamsRefusal:
         return ParamsRefusal(codes[reason], reason, field, index, message)
 
+    tomls = {f.name: f.toml for f in contract.param_fields}
     for field, r in contract.param_ranges.items():
         o, n = off[field]
         x = p[o : o + n]
@@ -54,7 +55,7 @@ def params_refusal(contract, params: np.ndarray) -> ParamsRefusal | None:
         if inside.all():
             continue
         i = int(np.argmax(~inside))
-        where = f"{r.doc}" + (f", TOML {' / '.join(r.toml)}" if r.toml else "")
+        where = f"{r.doc}" + (f", TOML {tomls[field]}" if tomls.get(field) else "")
         if not finite[i]:
             return refusal(
                 "nonfinite",
@@ -75,4 +76,6 @@ def params_refusal(contract, params: np.ndarray) -> ParamsRefusal | None:
         return None
     reason, field, detail = broken
     messages = dict(zip(contract.params_refusals, contract.params_refusal_messages))
-    return refusal(reason, field, -1, f"parameters refused ({detail}): {messages[reason]}: fix them")
+    return refusal(
+        reason, field, -1, f"parameter {field} refused ({detail}): {messages[reason]}: fix it"
+    )

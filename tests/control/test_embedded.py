@@ -168,15 +168,16 @@ def test_contexts_are_independent_across_threads(robot, lib):
 def test_library_refuses_invalid_parameters(robot, lib):
     ctrl = Controller(robot, "int-over-com", lib=lib)
     p = ctrl.params.copy()
-    p[ctrl._param_off["px"][0]] = 1.0  # px min > max
+    p[ctrl._param_off["sole_l_cop_x"][0]] = 1.0  # cop_x min > max
     with pytest.raises(
-        ControllerError, match=r"parameter px = \[1, 0.1\] .* is not \(min, max\) with min < max"
+        ControllerError,
+        match=r"parameter sole_l_cop_x refused \(sole_l's cop_x = \[1, 0.1\]\): .* is not \(min, max\) with min < max",
     ):
         ctrl._ctx.set_params(p)
     p = ctrl.params.copy()
-    p[ctrl._param_off["mu"][0]] = np.nan
+    p[ctrl._param_off["sole_r_mu"][0]] = np.nan
     with pytest.raises(
-        ControllerError, match=r"parameter mu\[0\] .* is nan: give a finite value in \(0, 10\]"
+        ControllerError, match=r"parameter sole_r_mu\[0\] .* is nan: give a finite value in \(0, 10\]"
     ):
         ctrl._ctx.set_params(p)
 

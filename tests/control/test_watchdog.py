@@ -15,7 +15,7 @@ from hierbal_cli.errors import ControllerError
 
 def _damping(ctrl, v):
     off = ctrl._param_off
-    d = ctrl._params[off["D_pose"][0] : off["D_pose"][0] + ctrl.n]
+    d = ctrl._params[off["posture_D"][0] : off["posture_D"][0] + ctrl.n]
     tmax = ctrl._params[off["tau_max"][0] : off["tau_max"][0] + ctrl.n]
     return np.clip(-d * v[6:], -tmax, tmax)
 

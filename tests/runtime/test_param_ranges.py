@@ -167,8 +167,9 @@ def test_the_step_and_the_core_refuse_what_the_checks_refuse(lib):
         with pytest.raises(ControllerError) as exc:
             ctx.set_params(p)
         msg = str(exc.value)
-        assert field in msg and "\n" not in msg, msg
+        assert why.field in msg and "\n" not in msg, msg
         if why.reason in ("nonfinite", "range"):
+            assert why.field == field
             assert lib.contract.param_ranges[field].text in msg, msg
         assert st == core_codes.index("bad_input") and bad == bad_params
         assert not ws.out.any(), (field, x)

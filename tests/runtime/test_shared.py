@@ -140,12 +140,11 @@ def test_gains_and_resets_from_other_threads_never_mix_into_a_step(robot, lib, s
 
     ctrl = Controller(robot, lib=lib)
     refs = ctrl.references_at(robot.q0)
-    cfg = robot.config
 
     def worker(i):
         for k, (q, v) in enumerate(stance_states[i][:60]):
             if i == 0 and k % 5 == 0:
-                ctrl.set_gains(cfg.hand_gains, cfg.com_gains, cfg.K_pose, cfg.D_pose)
+                ctrl.set_gains({t.name: dict(t.gains) for t in robot.structure.tasks})
             elif i == 1 and k % 7 == 0:
                 ctrl.reset()
             else:
