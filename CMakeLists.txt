@@ -12,7 +12,7 @@
 # The C tests (ctest) need Python with hierbal installed for their fixtures, and MuJoCo's C
 # library (the mujoco wheel) for the closed loop.
 cmake_minimum_required(VERSION 3.16)
-project(hierbal VERSION 0.1.0 LANGUAGES C CXX)
+project(hierbal VERSION 0.2.0 LANGUAGES C CXX)
 
 set(HB_MODEL "talos" CACHE STRING "model whose generated sources (generated/<model>/) are built")
 set(HB_GEN_DIR "${CMAKE_CURRENT_SOURCE_DIR}/generated/${HB_MODEL}" CACHE PATH "generated sources of the model")

@@ -18,7 +18,7 @@ The public Python API::
     from hierbal_cli import load_model, Controller, RigidContactPlant
 """
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 from .errors import HierbalError  # noqa: F401
 

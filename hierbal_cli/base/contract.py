@@ -30,13 +30,13 @@ from dataclasses import dataclass
 from .structure import CONTACT_TYPES, TASK_TYPES, Structure, Task
 
 #: Version of the manifest's format (a reader refuses any other).
-MANIFEST_VERSION = 3
+MANIFEST_VERSION = 4
 
 #: Version of the generated library and of its C API (major, minor, patch), emitted as
 #: ``<M>_HB_VERSION*`` and returned by ``<m>_hb_version()``; CMake builds the shared library with
 #: the SONAME ``libhierbal_<m>.so.<major>.<minor>`` (before 1.0 a minor release may change the
 #: API) and refuses to build a header of another version. ``pyproject.toml`` carries the same.
-LIBRARY_VERSION: tuple[int, int, int] = (0, 1, 0)
+LIBRARY_VERSION: tuple[int, int, int] = (0, 2, 0)
 
 
 def version_string() -> str:
@@ -49,9 +49,6 @@ def version_number() -> int:
     major, minor, patch = LIBRARY_VERSION
     return major * 10000 + minor * 100 + patch
 
-
-#: Version of the structure tables (contacts, tasks, hierarchies) of the manifest.
-STRUCTURE_VERSION = 1
 
 #: Status of one step, by code. The order of the ladder (see ``csrc/hb_step.cpp``): the QP
 #: scales the lower task wrenches down (``relaxed``); the torque limits of joints that ``F_bal``

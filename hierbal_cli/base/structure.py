@@ -295,14 +295,6 @@ class Structure:
             off += c.dim
         return out
 
-    def contact_row_slices(self) -> list[slice]:
-        """Each contact's slice of the QP's contact rows (``rc``)."""
-        out, off = [], 0
-        for c in self.contacts:
-            out.append(slice(off, off + c.n_rows))
-            off += c.n_rows
-        return out
-
     def task_row_slices(self) -> dict[str, slice]:
         """Each non-posture task's slice of ``J_t`` (and of ``F_t``, ``xdot_t``, ``e_t``)."""
         out, off = {}, 0
@@ -327,12 +319,6 @@ class Structure:
     def frame_index(self, key: str) -> int:
         return self.frame_keys.index(key)
 
-    @property
-    def max_rows_above_posture(self) -> int:
-        """Rows of ``J_aug`` (contacts and every non-posture task): the same for every hierarchy
-        that uses every task, the largest otherwise."""
-        return max(self.rows_above_posture(h) for h in self.hierarchies)
-
     def rows_above_posture(self, h: Hierarchy) -> int:
         used = set(h.tasks)
         return self.n_force_rows + sum(t.n_rows() for t in self.tasks if t.name in used)
@@ -341,21 +327,6 @@ class Structure:
     def n_force_rows(self) -> int:
         """Rows of ``J_bal`` (the contacts' Jacobian rows: 6 per sole, 3 per point)."""
         return self.n_force
-
-    def level_rows(self, h: Hierarchy) -> list[list[tuple[str, slice]]]:
-        """For each level of ``h`` above the posture: its tasks with their slices of ``J_t``."""
-        sl = self.task_row_slices()
-        return [[(t, sl[t]) for t in lvl] for lvl in h.levels[:-1]]
-
-    def rows_above(self, h: Hierarchy, task: str) -> int:
-        """Rows of ``J_aug`` above the level of ``task`` in ``h`` (the rows its projector ``N_i``
-        removes, eq. 3): the contacts' and those of every level above it."""
-        n = self.n_force_rows
-        for lvl in h.levels:
-            if task in lvl:
-                return n
-            n += sum(self.task(t).n_rows() for t in lvl)
-        raise KeyError(task)
 
     # ---- the manifest's form
     def as_dict(self) -> dict:
@@ -415,9 +386,9 @@ class Structure:
                 float(c["f_min"]),
                 float(c["f_max"]),
                 tuple(float(x) for x in c["Q"]),
-                tuple(c["cop_x"]),  # type: ignore[arg-type]
-                tuple(c["cop_y"]),  # type: ignore[arg-type]
-                tuple(c["normal"]),  # type: ignore[arg-type]
+                tuple(c["cop_x"]),
+                tuple(c["cop_y"]),
+                tuple(c["normal"]),
             )
             for c in d["contacts"]
         )

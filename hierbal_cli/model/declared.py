@@ -73,8 +73,8 @@ def _contact(i: int, c: dict, where: Where) -> Contact:
         c["f_min"],
         c["f_max"],
         tuple(Q),
-        tuple(c["cop_x"]) if sole else (0.0, 0.0),  # type: ignore[arg-type]
-        tuple(c["cop_y"]) if sole else (0.0, 0.0),  # type: ignore[arg-type]
+        tuple(c["cop_x"]) if sole else (0.0, 0.0),
+        tuple(c["cop_y"]) if sole else (0.0, 0.0),
         normal,
     )
 

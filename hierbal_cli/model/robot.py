@@ -127,16 +127,6 @@ class RobotModel:
         return h.hexdigest()
 
 
-def _joint_values(v: JointValues | np.ndarray) -> float | list[float]:
-    """Per-joint values as hashed: one number when every joint has the same (so that a model
-    written with one number keeps the hash it had when that was the only form), else the list."""
-    if isinstance(v, JointValues):  # a loaded model's config has them resolved (load_model)
-        raise ModelError(
-            "per-joint values not resolved to the joints: build the model with load_model"
-        )
-    a = np.asarray(v, dtype=float)
-    return float(a[0]) if np.all(a == a[0]) else [float(x) for x in a]
-
 
 def load_model(name_or_path: str | Path) -> RobotModel:
     """Load and validate a model TOML and build its reduced Pinocchio model.

@@ -402,7 +402,8 @@ NEW_FORM = (
 def _refuse_old_form(raw: dict, name: str) -> None:
     """A TOML of the form before contacts, tasks and hierarchies were data is refused, with the
     new form shown."""
-    fr = raw.get("frames") if isinstance(raw.get("frames"), dict) else {}
+    frames = raw.get("frames")
+    fr: dict = frames if isinstance(frames, dict) else {}
     old = [f"[{k}]" for k in ("contact", "gains", "qp") if k in raw]
     old += [f"[frames] {k}" for k in ("soles", "hands", "hip") if k in fr]
     if old:

@@ -441,12 +441,13 @@ class GeneratedLibrary:
         ):
             raise ControllerError(f"which must be a list of {', '.join(names)}, got {shown(which)}")
         q = checked(q, self._q.shape, "q")
-        N = (_DP * len(h.levels))(*(self._p_hier[k] if k in which else None for k in names[:-3]))
+        null = _DP()  # a NULL entry: that output is not computed
+        N = (_DP * len(h.levels))(*(self._p_hier[k] if k in which else null for k in names[:-3]))
         rest = [self._p_hier[k] if k in which else None for k in ("Z", "Jbar", "Lambda")]
         with self._lock:
             self._q[:] = q
             st = self._hier(self._ctx, self._p_q, h.index, N, *rest)
-            out = {k: self._hier_out[k].copy(order="F") for k in which} if st == 0 else None
+            out = {k: self._hier_out[k].copy(order="F") for k in which}
         if st != 0:
             raise LibraryError(self.core_status_message(st))
         return out

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from hierbal_cli.base import contract as _contract
 from hierbal_cli.base.contract import MANIFEST_VERSION
-from hierbal_cli.base.structure import Hierarchy, Structure
+from hierbal_cli.base.structure import Structure
 from hierbal_cli.base.stamp import (  # noqa: F401 (re-exported)
     MAX_MANIFEST_BYTES,
     STAMP,
@@ -170,8 +170,6 @@ class Contract:
         #: The model's contacts, tasks and hierarchies.
         self.structure: Structure = Structure.from_dict(manifest["structure"])
         self.tasks: tuple[str, ...] = tuple(t.name for t in self.structure.tasks)
-        #: The hierarchies by name (their index is the library's variant).
-        self.variants: dict[str, Hierarchy] = {h.name: h for h in self.structure.hierarchies}
         ranges = {
             k: _contract.ParamRange(
                 float(r["lo"]), float(r["hi"]), bool(r["lo_open"]), r["unit"], r["doc"]

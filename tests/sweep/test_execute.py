@@ -154,7 +154,7 @@ def test_sweep_command_end_to_end_and_resume(tmp_path):
     assert res.exit_code == 0, res.output
     t = read_results(out)
     assert t.num_rows == 8 and len(set(t.column("key").to_pylist())) == 8
-    assert set(t.column("hierbal_version").to_pylist()) == {"0.1.0"}
+    assert set(t.column("hierbal_version").to_pylist()) == {"0.2.0"}
     for f in ("report.md", "report.json", "heatmap.png", "worst.rrd", "study.toml", "study.json"):
         assert (out / f).is_file(), f
     text = (out / "report.md").read_text()

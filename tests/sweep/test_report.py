@@ -36,7 +36,7 @@ def _store(tmp_path, rows):
 
 
 def _info(runner):
-    return {"model_hash": runner.model_hash, "hierbal_version": "0.1.0"}
+    return {"model_hash": runner.model_hash, "hierbal_version": "0.2.0"}
 
 
 def test_chain_limits_and_censoring(tmp_path, runner):
