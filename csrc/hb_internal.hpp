@@ -1,9 +1,13 @@
 // hierbal core, internal declarations shared by its translation units.
 //
 // Model-agnostic: the dimensions, the symbol prefix, the buffer layouts, the contract (status
-// codes, variant table, constants) and the parameter defaults come from the generated header
-// `hb_model.h` of one model (emitted by codegen/c_headers.py from hierbal_cli/base/contract.py). One model
-// per build; every size below is a compile-time constant, so the step allocates nothing.
+// codes, constants), the structure tables (contacts, tasks, hierarchies) and the parameter
+// defaults come from the generated header `hb_model.h` of one model (emitted by
+// codegen/c_headers.py from hierbal_cli/base/contract.py and structure.py). One model per build;
+// every size below is a compile-time constant or maximum (Eigen's bounded dynamic sizes), so the
+// step allocates nothing. The core loops over the tables: one kernel per task type, one row
+// kernel per contact type, the projectors over any number of levels; no code path names a
+// hierarchy.
 //
 // Per model: the internals live in the namespace HB_NS of `hb_model.h` (`hb_<model>`), aliased
 // `hb` here, so that the cores of two models linked statically into one program never share a
@@ -117,9 +121,59 @@ struct HierarchyRow {
   int relax_order[NT];
   int n_aug, n_hro;
 };
-extern const ContactRow kContacts[NCT];
-extern const TaskRow kTasks[NT];
-extern const HierarchyRow kHierarchies[NH];
+inline constexpr ContactRow kContacts[NCT] = HB_CONTACT_TABLE;
+inline constexpr TaskRow kTasks[NT] = HB_TASK_TABLE;
+inline constexpr HierarchyRow kHierarchies[NH] = HB_HIERARCHY_TABLE;
+
+// The tables against the sizes, at compile time: every loop of the core relies on these (a
+// contact's variables and rows contiguous in declaration order, a task's rows of J_t likewise,
+// each hierarchy's J_aug within MAXA rows, its levels within MAXL, the posture alone last), so a
+// header whose tables and sizes disagree does not build.
+constexpr bool contacts_consistent() {
+  int f = 0, rc = 0;
+  for (const ContactRow& c : kContacts) {
+    const bool sole = c.type == HB_CONTACT_SURFACE6D;
+    if (c.f0 != f || c.rc0 != rc || c.dim != (sole ? 6 : 3) || c.n_rows != (sole ? 10 : 6) ||
+        c.n_rows > MAXCR || c.frame < 0 || c.frame >= NFR || (sole && (c.par_cop_x < 0 || c.par_cop_y < 0)))
+      return false;
+    f += c.dim;
+    rc += c.n_rows;
+  }
+  return f == NF && rc == NCR;
+}
+constexpr bool tasks_consistent() {
+  int row = 0, postures = 0;
+  for (const TaskRow& t : kTasks) {
+    if (t.type == HB_TASK_POSTURE) {
+      postures += 1;
+      continue;
+    }
+    const int per_frame = (t.type == HB_TASK_FRAME6D || t.type == HB_TASK_COM_FRAME) ? 6 : 3;
+    if (t.row0 != row || t.n_rows != per_frame * t.n_frames || t.frame0 < 0 || t.frame0 + t.n_frames > NFR)
+      return false;
+    row += t.n_rows;
+  }
+  return row == NTR && postures == 1;
+}
+constexpr bool hierarchies_consistent() {
+  for (const HierarchyRow& h : kHierarchies) {
+    if (h.n_levels < 1 || h.n_levels > MAXL || h.protect < 0 || h.protect >= NT || h.n_relax > NT) return false;
+    int rows = NF, first = NF;
+    for (int i = 0; i < NT; ++i) {
+      const int l = h.level_of_task[i];
+      if (l >= h.n_levels || (kTasks[i].type == HB_TASK_POSTURE) != (l == h.n_levels - 1)) return false;
+      if (l >= 0 && kTasks[i].type != HB_TASK_POSTURE) rows += kTasks[i].n_rows;
+      if (l == 0 && kTasks[i].type != HB_TASK_POSTURE) first += kTasks[i].n_rows;
+    }
+    if (rows != h.n_aug || rows > MAXA || h.n_hro != first) return false;
+    for (int k = 0; k < h.n_relax; ++k)
+      if (h.relax_order[k] < 0 || h.relax_order[k] >= NT) return false;
+  }
+  return true;
+}
+static_assert(contacts_consistent(), "HB_CONTACT_TABLE disagrees with HB_N_FORCE / HB_N_CONTACT_ROWS: regenerate");
+static_assert(tasks_consistent(), "HB_TASK_TABLE disagrees with HB_N_TASK_ROWS (or not one posture): regenerate");
+static_assert(hierarchies_consistent(), "HB_HIERARCHY_TABLE disagrees with the tasks or HB_MAX_*: regenerate");
 
 // ---------------------------------------------------------------- model terms, hierarchy
 

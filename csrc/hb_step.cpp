@@ -27,9 +27,6 @@
 
 namespace HB_NS {
 
-const ContactRow kContacts[NCT] = HB_CONTACT_TABLE;
-const TaskRow kTasks[NT] = HB_TASK_TABLE;
-const HierarchyRow kHierarchies[NH] = HB_HIERARCHY_TABLE;
 
 namespace {
 
