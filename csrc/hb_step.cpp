@@ -1,8 +1,10 @@
 // The whole 1 kHz step and the exported C API.
 //
-// m_hb_step(ctx, q, v, ref, out): input checks -> model terms -> hierarchy -> task wrenches
-// (eq. 7) -> projected columns (eq. 10) -> wrench-distribution QP (eqs. 11-16) -> torque (eq. 17)
-// -> HRO posture (eq. 21) -> the degradation ladder -> the final torque check. In order:
+// m_hb_step(ctx, q, v, ref, out): input checks -> model terms -> task wrenches (eq. 7) ->
+// hierarchy -> projected columns (eq. 10) -> wrench-distribution QP (eqs. 11-16) -> torque
+// (eq. 17) -> HRO posture (eq. 21) -> the degradation ladder -> the final torque check, each
+// stage timed in t_us (terms, tasks, hierarchy, qp, total). The structure (contacts, tasks, the
+// variant's hierarchy) is the generated tables'. In order:
 //
 //   bad_input    the input is refused (NaN/Inf, out of range, zero or non-unit quaternion): the
 //                last torque is held;
@@ -10,7 +12,8 @@
 //                and the step goes on with that;
 //   relaxed      the QP scaled lower task wrenches down (Sec. II-E, order and weights from params);
 //   saturated    the torque limits of joints F_bal cannot reach (arms, torso) would make the QP give
-//                up the CoM wrench: solved again with those limits released, the actuators saturate;
+//                up the wrench of the hierarchy's `protect` task (the CoM): solved again with those
+//                limits released, the actuators saturate;
 //   recovered    eqs. (11)-(16) infeasible: the recovery QP misses eq. (11) by the least amount;
 //   qp_fallback  that failed too: the last torque is held.
 //   watchdog     more than params[watchdog_steps] steps in a row were held (bad_input or

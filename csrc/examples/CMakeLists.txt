@@ -6,7 +6,7 @@ add_executable(hb_example hb_example.c)
 target_link_libraries(hb_example PRIVATE ${HB_LIB} m)
 add_test(NAME example COMMAND hb_example)
 add_executable(hb_hostile hb_hostile.c)
-target_link_libraries(hb_hostile PRIVATE ${HB_LIB} m)
+target_link_libraries(hb_hostile PRIVATE ${HB_LIB} m ${CMAKE_DL_LIBS})  # dlsym: the wrappers by name
 add_test(NAME hostile_calls COMMAND hb_hostile)
 
 # the C++ wrapper (<model>_hierbal.hpp), strict C++17, against the C API

@@ -29,7 +29,7 @@ static void expect(bool ok, const char* what) {
 
 int main() {
   m::Controller ctrl;
-  expect(ctrl.set_variant(m::Variant::int_over_com), "set_variant");
+  expect(ctrl.set_variant(static_cast<m::Variant>(0)), "set_variant (the first hierarchy)");
   expect(!ctrl.set_variant(static_cast<m::Variant>(99)), "an unknown variant is refused");
   const auto q = m::q0();
   std::array<double, m::nv> v{};

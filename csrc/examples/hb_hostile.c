@@ -3,6 +3,8 @@
  * their ranges or inconsistent (to hb_set_params and to the core), NaN and huge states. Nothing
  * may crash; every call answers with its refusal code, a refused parameter vector changes
  * nothing, the step holds the last torque (always finite) and names the reason. */
+#define _GNU_SOURCE /* RTLD_DEFAULT */
+#include <dlfcn.h>
 #include <math.h>
 #include <stdio.h>
 #include <string.h>
@@ -57,6 +59,34 @@ static int all_finite(const double* x, int n) {
   return 1;
 }
 
+/* The generated CasADi-API wrappers of every projected hierarchy, looked up by their names
+ * <model>_projectors_<h>, <model>_lambda_<h>, <model>_hierarchy_<h> (h: the hierarchy's name from
+ * HB_VARIANT_NAMES, dashes as underscores): n of them into `out`, a missing one is a failure. */
+#define MAX_WRAPPERS (3 * HB_N_HIERARCHIES)
+static int wrappers_of_model(api_fn out[MAX_WRAPPERS]) {
+  static const char* const names[HB_N_VARIANTS] = HB_VARIANT_NAMES;
+  static const char* const kinds[3] = {"projectors", "lambda", "hierarchy"};
+  int n = 0;
+  for (int h = 0; h < HB_N_HIERARCHIES; ++h) {
+    if (!hierarchies[h].projected) continue;
+    char c_name[64], sym[160];
+    snprintf(c_name, sizeof(c_name), "%s", names[h]);
+    for (char* c = c_name; *c; ++c)
+      if (*c == '-') *c = '_';
+    for (int k = 0; k < 3; ++k) {
+      snprintf(sym, sizeof(sym), "%s_%s_%s", HB_MODEL_NAME, kinds[k], c_name);
+      void* p = dlsym(RTLD_DEFAULT, sym);
+      if (!p) {
+        fprintf(stderr, "FAILED: the library exports no %s\n", sym);
+        ++failures;
+        continue;
+      }
+      memcpy(&out[n++], &p, sizeof(p)); /* POSIX: a function's address as void* */
+    }
+  }
+  return n;
+}
+
 /* hb_set_params and hb_check_params on `p`: both give `why` (and `field` when a field is refused),
  * and a refusal leaves the context's parameters as `kept`. */
 static void expect_params(void* ctx, const double* p, int why, int field, const double* kept, const char* what) {
@@ -100,16 +130,16 @@ int main(void) {
 
   /* the generated CasADi-API wrappers: NULL arg or res arrays and a NULL q are refused; NULL
    * output entries are not computed */
+  api_fn wrappers[MAX_WRAPPERS];
+  const int n_wrappers = wrappers_of_model(wrappers);
+  EXPECT(n_wrappers > 0, "the library exports the CasADi-API wrappers of its projected hierarchies");
   {
-    static const api_fn wrappers[] = {
-        HB_SYM(projectors_int_over_com), HB_SYM(lambda_int_over_com), HB_SYM(hierarchy_int_over_com),
-        HB_SYM(projectors_com_over_int), HB_SYM(lambda_com_over_int), HB_SYM(hierarchy_com_over_int)};
     static double N[HB_NV * HB_NV];
     const double* arg[1] = {q};
     const double* arg_null[1] = {NULL};
-    double* res[6] = {N, NULL, NULL, NULL, NULL, NULL};
-    double* res_none[6] = {NULL, NULL, NULL, NULL, NULL, NULL};
-    for (int k = 0; k < 6; ++k) {
+    double* res[HB_MAX_LEVELS + 3] = {N};      /* the first output only */
+    double* res_none[HB_MAX_LEVELS + 3] = {NULL};
+    for (int k = 0; k < n_wrappers; ++k) {
       EXPECT(wrappers[k](NULL, res, NULL, NULL, 0) == HB_CODE_NULL_POINTER, "CasADi wrapper: arg NULL");
       EXPECT(wrappers[k](arg, NULL, NULL, NULL, 0) == HB_CODE_NULL_POINTER, "CasADi wrapper: res NULL");
       EXPECT(wrappers[k](NULL, NULL, NULL, NULL, 0) == HB_CODE_NULL_POINTER, "CasADi wrapper: both NULL");
@@ -294,10 +324,9 @@ int main(void) {
     for (int i = 0; i < HB_NV * HB_NV; ++i) worst = fmax(worst, fabs(N_q[i] - N_ref[i]));
     EXPECT(worst <= 1e-12, "hb_hierarchy: a nearly unit quaternion is normalised");
     const double* arg[1] = {qh};
-    double* res[6] = {N_q, NULL, NULL, NULL, NULL, NULL};
+    double* res[HB_MAX_LEVELS + 3] = {N_q};
     for (int i = 3; i < 7; ++i) qh[i] = 0.0;
-    EXPECT(HB_SYM(projectors_int_over_com)(arg, res, NULL, NULL, 0) == HB_CODE_BAD_INPUT,
-           "CasADi wrapper: zero quaternion");
+    EXPECT(n_wrappers > 0 && wrappers[0](arg, res, NULL, NULL, 0) == HB_CODE_BAD_INPUT, "CasADi wrapper: zero quaternion");
   }
 
   /* the name of every code of every enum: the contract's names, "unknown" for any other value */
