@@ -33,11 +33,11 @@ typedef char talos_hb_casadi_real_is_double[sizeof(casadi_real) == sizeof(double
  * [Nm]), a twist (linear [m/s], angular [rad/s]). Quaternions are (x, y, z, w).
  * The layouts of the four buffers (REF, PARAMS, CORE, STEP) follow, each field with
  * its meaning. */
-#define TALOS_HB_VERSION "0.1.0"  /* version of the library and its C API */
+#define TALOS_HB_VERSION "0.2.0"  /* version of the library and its C API */
 #define TALOS_HB_VERSION_MAJOR 0
-#define TALOS_HB_VERSION_MINOR 1
+#define TALOS_HB_VERSION_MINOR 2
 #define TALOS_HB_VERSION_PATCH 0
-#define TALOS_HB_VERSION_NUMBER 100  /* major * 10000 + minor * 100 + patch */
+#define TALOS_HB_VERSION_NUMBER 200  /* major * 10000 + minor * 100 + patch */
 #define TALOS_HB_NQ 35  /* configuration size (p, quat_xyzw, theta) */
 #define TALOS_HB_NV 34  /* velocity size (v_base, omega_base, theta_dot) */
 #define TALOS_HB_NJ 28  /* actuated joints */

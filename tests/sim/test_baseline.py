@@ -1,10 +1,14 @@
 """The paper's 15 experiment runs against the recorded baseline (``tools/record_baseline.py``):
 a change of the code's structure must not change what the controller answers.
 
-Tolerances, per quantity, on every stored step: ``tau`` 1e-9 of the largest torque limit,
-``F_bal`` 1e-9 of ``m g``, ``s`` 1e-9; the status codes and their counts exactly; the metrics
-1e-9 relative (they decide the experiments' verdicts). The closed loop feeds round-off back into
-the state, so the bound is looser than the single step's (~1e-14).
+Tolerances, per quantity, on every stored step: ``tau`` 1e-12 of the largest torque limit,
+``F_bal`` 1e-12 of ``m g``, ``s`` 1e-12; the status codes exactly; the counts exactly but for
+``torque_saturated_steps``, which may differ by one step: the step's ``saturated`` flag compares
+``|τ_j| > τ_max,j`` exactly, and a QP answer on an active torque limit sits there to round-off, so
+one ulp decides it (measured after the structure became data: 1 step in hand-step under
+Int-over-CoM and under HRO, τ equal to 1e-14 of τ_max); the metrics 1e-9 relative (they decide
+the experiments' verdicts). The closed loop feeds round-off back into the state; measured
+differences are ≤ 6e-14 (τ, F_bal) and ≤ 6e-15 (s).
 """
 
 from __future__ import annotations
@@ -41,12 +45,17 @@ def test_experiment_matches_baseline(robot, lib, baseline, experiment, hierarchy
     S = {name: np.asarray(res.series[name])[::every] for name in ("tau", "F_bal", "s", "status")}
     assert S["tau"].shape == baseline[f"{key}/tau"].shape, "another number of steps"
     np.testing.assert_array_equal(S["status"], baseline[f"{key}/status"])
-    assert res.counts == json.loads(str(baseline[f"{key}/counts"]))
+    counts = json.loads(str(baseline[f"{key}/counts"]))
+    flag = "torque_saturated_steps"
+    assert {k: v for k, v in res.counts.items() if k != flag} == {
+        k: v for k, v in counts.items() if k != flag
+    }
+    assert abs(res.counts[flag] - counts[flag]) <= 1, (res.counts[flag], counts[flag])
     tau_max = float(np.max(robot.tau_max))
     mg = robot.mass * 9.81
     for name, scale in (("tau", tau_max), ("F_bal", mg), ("s", 1.0)):
         err = np.max(np.abs(S[name] - baseline[f"{key}/{name}"])) / scale
-        assert err <= 1e-9, f"{key} {name}: {err:.3g} of its scale"
+        assert err <= 1e-12, f"{key} {name}: {err:.3g} of its scale"
     metrics = json.loads(str(baseline[f"{key}/metrics"]))
     assert set(res.metrics) == set(metrics)
     for k, v in metrics.items():
