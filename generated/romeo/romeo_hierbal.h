@@ -33,11 +33,11 @@ typedef char romeo_hb_casadi_real_is_double[sizeof(casadi_real) == sizeof(double
  * [Nm]), a twist (linear [m/s], angular [rad/s]). Quaternions are (x, y, z, w).
  * The layouts of the four buffers (REF, PARAMS, CORE, STEP) follow, each field with
  * its meaning. */
-#define ROMEO_HB_VERSION "0.1.0"  /* version of the library and its C API */
+#define ROMEO_HB_VERSION "0.2.0"  /* version of the library and its C API */
 #define ROMEO_HB_VERSION_MAJOR 0
-#define ROMEO_HB_VERSION_MINOR 1
+#define ROMEO_HB_VERSION_MINOR 2
 #define ROMEO_HB_VERSION_PATCH 0
-#define ROMEO_HB_VERSION_NUMBER 100  /* major * 10000 + minor * 100 + patch */
+#define ROMEO_HB_VERSION_NUMBER 200  /* major * 10000 + minor * 100 + patch */
 #define ROMEO_HB_NQ 34  /* configuration size (p, quat_xyzw, theta) */
 #define ROMEO_HB_NV 33  /* velocity size (v_base, omega_base, theta_dot) */
 #define ROMEO_HB_NJ 27  /* actuated joints */
