@@ -44,6 +44,12 @@ static int is_damping(const double* tau, const double* vel, int v_ok) {
 
 static int equal(const double* a, const double* b) { return memcmp(a, b, sizeof(double) * HB_NJ) == 0; }
 
+/* A step that does not hold the last torque (what ends the watchdog's count): any status but
+ * bad_input, qp_fallback and watchdog (ok, or relaxed where a model's contacts limit its tasks). */
+static int not_held(int status) {
+  return status != HB_STATUS_BAD_INPUT && status != HB_STATUS_QP_FALLBACK && status != HB_STATUS_WATCHDOG;
+}
+
 int main(void) {
   for (int i = 0; i < HB_N_TASKS; ++i)
     if (tasks[i].type == HB_TASK_POSTURE) d_pose = tasks[i].par[1];
@@ -75,7 +81,7 @@ int main(void) {
   EXPECT(HB_SYM(hb_set_params)(ctx, params) == HB_PARAMS_BAD_NONE, "watchdog_steps = 5 accepted");
   double good[HB_NJ];
   for (int round = 0; round < 2; ++round) {
-    EXPECT(HB_SYM(hb_step)(ctx, q, v, ref, out) == HB_STATUS_OK, "a good step");
+    EXPECT(not_held(HB_SYM(hb_step)(ctx, q, v, ref, out)), "a good step");
     memcpy(good, out + HB_STEP_TAU, sizeof(good));
     for (int k = 1; k <= 5; ++k) {
       EXPECT(HB_SYM(hb_step)(ctx, q_nan, v, ref, out) == HB_STATUS_BAD_INPUT, "held steps 1..N");
@@ -93,7 +99,7 @@ int main(void) {
     EXPECT(is_damping(out + HB_STEP_TAU, v_nan, 0), "watchdog with NULL v: zero torque");
   }
   /* a good step ends it; the count starts again (round 2 above passed through the same) */
-  EXPECT(HB_SYM(hb_step)(ctx, q, v, ref, out) == HB_STATUS_OK, "a good step ends the watchdog");
+  EXPECT(not_held(HB_SYM(hb_step)(ctx, q, v, ref, out)), "a good step ends the watchdog");
   memcpy(good, out + HB_STEP_TAU, sizeof(good));
   for (int k = 0; k < 3; ++k) HB_SYM(hb_step)(ctx, q_nan, v, ref, out);
   HB_SYM(hb_reset)(ctx);
