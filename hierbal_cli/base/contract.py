@@ -30,13 +30,13 @@ from dataclasses import dataclass
 from .structure import CONTACT_TYPES, TASK_TYPES, Structure, Task
 
 #: Version of the manifest's format (a reader refuses any other).
-MANIFEST_VERSION = 3
+MANIFEST_VERSION = 4
 
 #: Version of the generated library and of its C API (major, minor, patch), emitted as
 #: ``<M>_HB_VERSION*`` and returned by ``<m>_hb_version()``; CMake builds the shared library with
 #: the SONAME ``libhierbal_<m>.so.<major>.<minor>`` (before 1.0 a minor release may change the
 #: API) and refuses to build a header of another version. ``pyproject.toml`` carries the same.
-LIBRARY_VERSION: tuple[int, int, int] = (0, 1, 0)
+LIBRARY_VERSION: tuple[int, int, int] = (0, 2, 0)
 
 
 def version_string() -> str:
@@ -49,9 +49,6 @@ def version_number() -> int:
     major, minor, patch = LIBRARY_VERSION
     return major * 10000 + minor * 100 + patch
 
-
-#: Version of the structure tables (contacts, tasks, hierarchies) of the manifest.
-STRUCTURE_VERSION = 1
 
 #: Status of one step, by code. The order of the ladder (see ``csrc/hb_step.cpp``): the QP
 #: scales the lower task wrenches down (``relaxed``); the torque limits of joints that ``F_bal``
@@ -674,13 +671,16 @@ def manifest_structure(st: Structure, nv: int) -> dict:
     }
 
 
-def default_F_bal_d(st: Structure, mass: float) -> list[float]:
-    """The default desired contact forces of eq. (12): the weight ``m g`` shared equally by the
-    normal forces of the soles (the ``surface6d`` contacts), nothing on a point contact, no
-    moments; the C library's ``hb_references_at`` gives the same."""
-    soles = [c for c in st.contacts if c.type == "surface6d"]
-    out = [0.0] * st.n_force
-    for c, sl in zip(st.contacts, st.force_slices()):
+def default_F_bal_d(contacts, mass: float) -> list[float]:
+    """The default desired contact forces of eq. (12) for ``contacts`` (each with ``type`` and
+    ``dim``, in declaration order): the weight ``m g`` shared equally by the normal forces of the
+    soles (the ``surface6d`` contacts), nothing on a point contact, no moments; the C library's
+    ``hb_references_at`` gives the same."""
+    soles = [c for c in contacts if c.type == "surface6d"]
+    out: list[float] = []
+    for c in contacts:
+        f = [0.0] * c.dim
         if c.type == "surface6d":
-            out[sl.start + 2] = mass * CONSTANTS["gravity"] / len(soles)
+            f[2] = mass * CONSTANTS["gravity"] / len(soles)
+        out += f
     return out
