@@ -81,17 +81,24 @@ def _entry_points(robot, lib, ctrl):
             robot, backend="clarabel", friction=v, lib=lib
         ),
         "Controller(lib)": lambda v: Controller(robot, lib=v),
-        "Controller(hand_gains)": lambda v: Controller(robot, hand_gains=v, lib=lib),
-        "Controller(K_pose)": lambda v: Controller(robot, K_pose=v, lib=lib),
+        "Controller(gains)": lambda v: Controller(robot, gains=v, lib=lib),
+        "Controller(gains.interaction)": lambda v: Controller(
+            robot, gains={"interaction": v}, lib=lib
+        ),
+        "Controller(gains.posture.K)": lambda v: Controller(
+            robot, gains={"posture": {"K": v}}, lib=lib
+        ),
         "Controller(cond_min)": lambda v: Controller(robot, cond_min=v, lib=lib),
         "Controller(qp_params)": lambda v: Controller(robot, qp_params=v, lib=lib),
         "Controller(qp_settings)": lambda v: Controller(
             robot, backend="daqp", qp_settings=v, lib=lib
         ),
-        "set_gains": lambda v: ctrl.set_gains(v, robot.config.com_gains, v, v),
+        "set_gains": lambda v: ctrl.set_gains(v),
+        "set_gains(com.L)": lambda v: ctrl.set_gains({"com": {"L": v}}),
         "references_at": lambda v: ctrl.references_at(v),
-        "References(theta_d)": lambda v: References(
-            np.zeros((2, 3)), np.zeros((2, 4)), np.zeros(3), np.zeros(4), v
+        "References(structure)": lambda v: References(v, robot.n),
+        "References(posture_theta_d)": lambda v: References(
+            robot.structure, robot.n, posture_theta_d=v
         ),
         "run_simulation(experiment)": lambda v: run_simulation(robot, v, "hro", short, lib=lib),
         "run_simulation(hierarchy)": lambda v: run_simulation(robot, "com-step", v, short, lib=lib),

@@ -93,13 +93,14 @@ def standing_bound(robot) -> StandingBound:
     data = model.createData()
     com = np.array(pin.centerOfMass(model, data, robot.q0))
     pin.framesForwardKinematics(model, data, robot.q0)
-    c = robot.config.contact
     corners = []
     ground = []
-    for sole in robot.config.soles:
-        oMs = data.oMf[model.getFrameId(sole)]
-        for x in c.px:
-            for y in c.py:
+    for c in robot.structure.contacts:
+        if c.type != "surface6d":
+            continue  # the soles make the support polygon
+        oMs = data.oMf[robot.frame_ids[c.name]]
+        for x in c.cop_x:
+            for y in c.cop_y:
                 corners.append((oMs.rotation @ np.array([x, y, 0.0]) + oMs.translation)[:2])
         ground.append(oMs.translation[2])
     pts = np.array(corners)

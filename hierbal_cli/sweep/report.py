@@ -18,7 +18,6 @@ from pathlib import Path
 
 import numpy as np
 
-from ..control import HIERARCHIES
 from ..errors import HierbalError, SweepError
 from ..io.files import atomic_write_bytes, write_json
 from ..io.recording import write_rrd
@@ -442,7 +441,7 @@ def plot_heatmaps(path: Path, plan: Plan, cols: dict, limit_rows: list[dict]) ->
         ax.set_yticks(range(len(lb)), lb, fontsize=7)
         ax.set_xlabel(_axis_label(a))
         ax.set_ylabel(_axis_label(b))
-        ax.set_title("all" if h is None else HIERARCHIES[h].label, fontsize=9)
+        ax.set_title("all" if h is None else plan.labels.get(h, h), fontsize=9)
     fig.colorbar(im, ax=list(axes[0]), label=label)
     _savefig(fig, path)
     return True

@@ -58,7 +58,8 @@ COUNT_METRICS = (
 
 
 def contact_margins(F_sole: np.ndarray, px, py, mu: float) -> dict[str, float]:
-    """The smallest margins of the measured sole wrenches ``F_sole`` (N, k, 6) (sole frames):
+    """The smallest margins of the measured sole wrenches ``F_sole`` (N, k, 6) (sole frames),
+    ``px``, ``py`` the soles' CoP limits (per sole: (k, 2) each, or one pair for all):
 
     - ``cop_margin_min`` [m]: distance of the CoP inside its sole rectangle ``px × py``
       (negative outside), over the steps and soles that carry ``f_z >`` :data:`LOADED` (the CoP
@@ -76,9 +77,14 @@ def contact_margins(F_sole: np.ndarray, px, py, mu: float) -> dict[str, float]:
         }
     fz = F_sole[..., 2]
     loaded = fz > LOADED
+    px, py = np.broadcast_to(np.asarray(px, float), (F_sole.shape[1], 2)), np.broadcast_to(
+        np.asarray(py, float), (F_sole.shape[1], 2)
+    )
     with np.errstate(divide="ignore", invalid="ignore"):
         cx, cy = -F_sole[..., 4] / fz, F_sole[..., 3] / fz  # CoP p = (−m_y, m_x) / f_z
-        cop = np.minimum.reduce([cx - px[0], px[1] - cx, cy - py[0], py[1] - cy])
+        cop = np.minimum.reduce(
+            [cx - px[:, 0], px[:, 1] - cx, cy - py[:, 0], py[:, 1] - cy]
+        )
         fric = mu - np.hypot(F_sole[..., 0], F_sole[..., 1]) / fz
     return {
         "cop_margin_min": float(cop[loaded].min()) if loaded.any() else math.nan,
@@ -91,13 +97,13 @@ def foot_slide(robot, t: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndar
     """``(t_k, slide_k)``: the largest horizontal distance [m] of a sole from where it stood at
     ``q[0]``, every :data:`SLIDE_DECIMATION`-th step of the series ``t`` (N,), ``q`` (N, nq)."""
     model, data = robot.model, robot.model.createData()
-    fids = [robot.frame_ids["sole_l"], robot.frame_ids["sole_r"]]
+    fids = [robot.frame_ids[c.name] for c in robot.structure.contacts if c.type == "surface6d"]
     idx = (
         np.unique(np.append(np.arange(0, len(t), SLIDE_DECIMATION), len(t) - 1))
         if len(t)
         else np.arange(0)
     )
-    p = np.empty((len(idx), 2, 2))
+    p = np.empty((len(idx), len(fids), 2))
     for j, k in enumerate(idx):
         pin.framesForwardKinematics(model, data, q[k])
         p[j] = [data.oMf[f].translation[:2] for f in fids]
@@ -207,7 +213,7 @@ class TaskRunner:
                     "foot_slide_max": nan,
                 },
             }
-        c = self.robot.config.contact
+        soles = [c for c in self.robot.structure.contacts if c.type == "surface6d"]
         status = np.bincount(res.series["status"].astype(np.int64), minlength=len(STATUS_CODES))
         out = {
             "fell": bool(res.fell),
@@ -220,7 +226,15 @@ class TaskRunner:
         out.update({k: float(res.metrics[k]) for k in ERROR_METRICS})
         out.update({k: int(res.counts[k]) for k in COUNT_METRICS})
         out.update({f"steps_{s}": int(status[i]) for s, i in STATUS_CODES.items()})
-        out.update(contact_margins(res.series["F_sole"], c.px, c.py, float(task["contact_mu"])))
+        k = [i for i, c in enumerate(self.robot.structure.contacts) if c.type == "surface6d"]
+        out.update(
+            contact_margins(
+                res.series["F_sole"][:, k],
+                [c.cop_x for c in soles],
+                [c.cop_y for c in soles],
+                float(task["contact_mu"]),
+            )
+        )
         t_k, slide = foot_slide(self.robot, res.series["t"], res.series["q"])
         out["foot_slide_max"] = float(slide.max()) if slide.size else 0.0
         limit = task.max_foot_slide

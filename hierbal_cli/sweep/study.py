@@ -45,7 +45,7 @@ from pathlib import Path
 import numpy as np
 
 from ..arguments import file_problem, shown
-from ..control import CONTROLLER_BACKENDS, HIERARCHIES
+from ..control import CONTROLLER_BACKENDS
 from ..errors import SweepError
 from ..sim import ALL_EXPERIMENTS, PLANTS
 from ..sim.plant_base import (
@@ -65,8 +65,8 @@ else:  # pragma: no cover
 
 @dataclass(frozen=True)
 class AxisDef:
-    """One axis a study may vary: ``kind`` "choice", "frame" (a frame name of the model) or
-    "float"; ``default`` (None: the model's value, resolved by the task builder); for floats the
+    """One axis a study may vary: ``kind`` "choice" (one of ``choices``; none given: a name the
+    model checks, the hierarchy), "frame" (a frame name of the model) or "float"; ``default`` (None: the model's value, resolved by the task builder); for floats the
     admissible interval ``lo``/``hi`` (open ends where ``open_lo``/``open_hi``) and the unit."""
 
     name: str
@@ -84,7 +84,7 @@ class AxisDef:
         if self.kind in ("choice", "frame"):
             if not isinstance(value, str):
                 raise SweepError(f"{where}: {self.name} takes names, got {value!r}")
-            if self.kind == "choice" and value not in self.choices:
+            if self.kind == "choice" and self.choices and value not in self.choices:
                 raise SweepError(
                     f"{where}: {self.name} = {value!r} is unknown: use one of {', '.join(self.choices)}"
                 )
@@ -117,7 +117,12 @@ def _float(name, default, doc, unit="", lo=-math.inf, hi=math.inf, open_lo=False
 AXES: dict[str, AxisDef] = {
     a.name: a
     for a in (
-        AxisDef("hierarchy", "choice", "int-over-com", "controller variant", tuple(HIERARCHIES)),
+        AxisDef(
+            "hierarchy",
+            "choice",
+            "int-over-com",
+            "controller: one of the model's hierarchies (checked against the model)",
+        ),
         AxisDef("plant", "choice", "rigid", "simulation plant", tuple(PLANTS)),
         AxisDef("backend", "choice", "embedded", "controller backend", tuple(CONTROLLER_BACKENDS)),
         AxisDef(

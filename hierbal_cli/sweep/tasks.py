@@ -13,7 +13,7 @@ import hashlib
 import json
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -190,6 +190,8 @@ class Plan:
     study: Study
     tasks: Sequence
     chains: Sequence
+    #: The model's hierarchies: name -> label (the report's panel titles).
+    labels: dict = field(default_factory=dict)
 
     @property
     def total(self) -> int:
@@ -211,9 +213,17 @@ class Plan:
         return list(a.values) if a.values[0] is not None else [base[name]]
 
 
+def hip_frame(robot) -> str:
+    """The frame a push hits by default: the com_frame task's (the hip), else the base's."""
+    for t in robot.structure.tasks:
+        if t.type == "com_frame":
+            return t.frames[0]
+    return robot.model.frames[robot.model.getFrameId(robot.model.names[1])].name
+
+
 def _axes(study: Study, robot) -> tuple[list, list, int]:
     """(grid, random, samples) of :class:`_Points`: defaults resolved."""
-    defaults = {"push.frame": robot.config.hip, "contact_mu": float(robot.config.contact.mu)}
+    defaults = {"push.frame": hip_frame(robot), "contact_mu": float(robot.structure.contacts[0].mu)}
     grid, random = [], []
     for name, a in study.axes.items():
         if a.mode in ("fixed", "grid"):
@@ -227,6 +237,13 @@ def _check_axes(study: Study, robot, grid) -> None:
     """Refuse, from the axis values alone (no run is built): a push frame the model does not
     have (or the world), a grid that repeats a value, a push that ends after the run."""
     values = dict(grid)
+    names = robot.structure.hierarchy_names
+    for h in values["hierarchy"]:
+        if h not in names:
+            raise SweepError(
+                f"study axis hierarchy: {h!r} is not a hierarchy of {robot.name}: use one of "
+                f"{', '.join(names)}"
+            )
     for frame in values["push.frame"]:
         try:
             check_pushes(robot.model, [Push(frame, (0.0, 0.0, 0.0), 0.0, 0.1)], robot.name)
@@ -266,16 +283,17 @@ def build_plan(study: Study, robot) -> Plan:
     grid, random, n = _axes(study, robot)
     _check_axes(study, robot, grid)
     duration, slide = float(study.duration), float(study.max_foot_slide)
+    labels = {h.name: h.label for h in robot.structure.hierarchies}
 
     def task(point: dict) -> Task:
         return Task(tuple(point.items()), robot.name, duration, slide)
 
     bisect = study.bisect_axis
     if bisect is None:
-        return Plan(study, _Points(grid, random, n, task), ())
+        return Plan(study, _Points(grid, random, n, task), (), labels)
     a = study.axes[bisect]
 
     def chain(point: dict) -> Chain:
         return Chain(task(point), bisect, a.survives, a.falls, a.steps)
 
-    return Plan(study, (), _Points(grid, random, n, chain))
+    return Plan(study, (), _Points(grid, random, n, chain), labels)

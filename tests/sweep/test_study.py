@@ -45,7 +45,7 @@ def test_grid_and_range_axes(robot):
     assert plan.total == len(plan.tasks) == 24 and not plan.chains
     assert len({t.key for t in plan.tasks}) == 24
     t = plan.tasks[0]
-    assert t["push.frame"] == robot.config.hip and t["contact_mu"] == robot.config.contact.mu
+    assert t["push.frame"] == "base_link" and t["contact_mu"] == robot.structure.contacts[0].mu
     push = next(t for t in plan.tasks if t["push.azimuth"] == 90.0).sim_options().pushes[0]  # +y
     np.testing.assert_allclose(push.force, [0.0, 50.0, 0.0], atol=1e-12)
     assert t.sim_options().violation_is_fall
@@ -243,10 +243,15 @@ def test_gain_scales_outside_the_schemas_ranges_refused_before_any_run(robot):
     runner.check_gains(build_plan(study, runner.robot))  # the shipped gains scale fine
     stiff = copy.copy(runner.robot)
     cfg = stiff.config
-    stiff.config = replace(cfg, hand_gains=replace(cfg.hand_gains, K=np.full(3, 6e5)))
+    st = cfg.structure
+    tasks = tuple(
+        replace(t, gains={**t.gains, "K": (6e5,) * 3}) if t.name == "interaction" else t
+        for t in st.tasks
+    )
+    stiff.config = replace(cfg, structure=replace(st, tasks=tasks))
     runner.robot = stiff
     with pytest.raises(
-        SweepError, match=r"at gain_scale.hands = 2.*K_h.*narrow the gain_scale axes"
+        SweepError, match=r"at gain_scale.hands = 2.*interaction_K.*narrow the gain_scale axes"
     ):
         runner.check_gains(build_plan(study, stiff))
 
