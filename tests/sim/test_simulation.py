@@ -121,7 +121,7 @@ def test_simulate_json_and_timeseries(lib, tmp_path):
 def test_summary_is_printed(lib):
     res = run("simulate", "-e", "com-step", "--duration", "0.1", "--backend", "daqp")
     assert res.exit_code == 0
-    assert "right-hand position error" in res.output and "real time" in res.output
+    assert "hand position error [mm] (hand_r)" in res.output and "real time" in res.output
 
 
 def test_injected_nan_is_survived(lib, tmp_path):
