@@ -1,5 +1,5 @@
 """Simulation: the plants (Pinocchio rigid contacts, MuJoCo), the paper's experiments and the
-closed loop.
+closed loop, over the model's structure (its contacts, tasks and hierarchies).
 
 ::
 
@@ -17,7 +17,16 @@ from .closed_loop import (
     metrics,
     run_simulation,
 )
-from .experiments import ALL_EXPERIMENTS, EXPERIMENTS, STAND, Experiment, Profile, get_experiment
+from .experiments import (
+    ALL_EXPERIMENTS,
+    EXPERIMENTS,
+    PAPER_HIERARCHIES,
+    STAND,
+    Experiment,
+    Profile,
+    experiment_tasks,
+    get_experiment,
+)
 from .pushes import Push, PushSchedule, parse_push
 from .rigid import PlantStep, RigidContactPlant
 
@@ -27,6 +36,7 @@ __all__ = [
     "Experiment",
     "MAX_DURATION",
     "MujocoPlant",
+    "PAPER_HIERARCHIES",
     "PLANTS",
     "SERIES_KEYS",
     "PlantStep",
@@ -38,6 +48,7 @@ __all__ = [
     "STATUS_CODES",
     "SimOptions",
     "SimResult",
+    "experiment_tasks",
     "get_experiment",
     "make_plant",
     "metrics",

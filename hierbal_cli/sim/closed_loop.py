@@ -408,7 +408,12 @@ def scaled_gains(robot, opts: SimOptions) -> dict:
     ``orientation3d``: the paper's interaction), ``gain_scale_com`` the ``com_frame`` task and
     ``gain_scale_posture`` the posture (:data:`GAIN_SCALE_TASKS`); a task whose factor is 1 keeps
     the model TOML's gains (no override)."""
-    scale = {kind: getattr(opts, key) for key, kinds in GAIN_SCALE_TASKS.items() for kind in kinds}
+    factors = {
+        "gain_scale_hands": opts.gain_scale_hands,
+        "gain_scale_com": opts.gain_scale_com,
+        "gain_scale_posture": opts.gain_scale_posture,
+    }
+    scale = {kind: factors[key] for key, kinds in GAIN_SCALE_TASKS.items() for kind in kinds}
     gains: dict[str, dict[str, tuple[float, ...]]] = {}
     for t in robot.structure.tasks:
         s = float(scale[t.type])
