@@ -94,7 +94,6 @@ def _entry_points(robot, lib, ctrl):
             robot, backend="daqp", qp_settings=v, lib=lib
         ),
         "set_gains": lambda v: ctrl.set_gains(v),
-        "set_gains(com.L)": lambda v: ctrl.set_gains({"com": {"L": v}}),
         "references_at": lambda v: ctrl.references_at(v),
         "References(structure)": lambda v: References(v, robot.n),
         "References(posture_theta_d)": lambda v: References(
@@ -171,7 +170,7 @@ def test_step_never_raises_and_never_returns_nan(robot, lib, backend):
     @given(
         st.sampled_from(["q", "v", "refs", "field"]),
         HOSTILE,
-        st.sampled_from(list(References.FIELDS)),
+        st.sampled_from(list(refs.fields)),
     )
     def run(which, value, field):
         q, v, r = q0, v0, refs

@@ -218,6 +218,10 @@ def _bad_values(param: click.Option, opt: str):
             else:
                 kinds += ["-"]
         return st.sampled_from(kinds)
+    if type(t).__name__ == "HierarchyName":  # a name, checked against the model once loaded
+        return st.sampled_from(
+            ["sideways", "", "Int-over-com", "int over com", "h" * 40, "hro;x", "é", "-hro"]
+        )
     raise AssertionError(f"no hostile values for {opt} ({type(t).__name__}): add them here")
 
 

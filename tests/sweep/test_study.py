@@ -146,7 +146,7 @@ BAD = [
     ({"axes": {"mass_scale": {"uniform": [0.9, math.inf]}}, "study": {"samples": 3}}, "not finite"),
     ({"study": {"duration": math.inf}}, "not finite"),
     ({"axes": {"mass_scale": 0.0}}, "out of range"),
-    ({"axes": {"hierarchy": "hr0"}}, "unknown: use one of"),
+    ({"axes": {"hierarchy": 3}}, "takes names"),
     ({"axes": {"mass_scale": "big"}}, "takes numbers"),
     ({"axes": {"mass_scale": {"uniform": [0.8, 1.2]}}}, "samples = N"),
     ({"axes": {"mass_scale": {"normal": [0.1, 0.2]}}, "study": {"samples": 50}}, "out of range"),
@@ -187,6 +187,14 @@ BAD = [
 def test_bad_study_refused(raw, words):
     with pytest.raises(SweepError, match=re.escape(words)):
         parse_study(raw)
+
+
+def test_a_hierarchy_the_model_does_not_declare_is_refused(robot):
+    with pytest.raises(
+        SweepError,
+        match=re.escape("'hr0' is not a hierarchy of talos: use one of int-over-com, com-over-int, hro"),
+    ):
+        build_plan(parse_study({"axes": {"hierarchy": ["hro", "hr0"]}}), robot)
 
 
 def test_push_after_the_run_and_unknown_frame_refused(robot):
