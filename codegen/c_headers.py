@@ -56,9 +56,11 @@ def _structure_entries(robot, basis) -> list[tuple[str, str, str]]:
     rows = []
     f0 = rc0 = 0
     for c in st.contacts:
-        R = [x for col in zip(*surface_frame(c.normal)) for x in col] if c.type == "point3d" else [
-            1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0
-        ]
+        R = (
+            [x for col in zip(*surface_frame(c.normal)) for x in col]
+            if c.type == "point3d"
+            else [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
+        )
         rows.append(
             "{"
             + ", ".join(
@@ -129,9 +131,20 @@ def _structure_entries(robot, basis) -> list[tuple[str, str, str]]:
         ("N_CONTACT_ROWS", str(st.n_contact_rows), "contact rows of the QP (rc)"),
         ("N_TASK_ROWS", str(st.n_task_rows), "rows of the stacked task Jacobian J_t"),
         ("MAX_AUG", str(max_aug), "largest rows of J_aug over the hierarchies"),
-        ("MAX_LEVELS", str(max(len(h.levels) for h in st.hierarchies)), "largest levels below the contacts"),
-        ("MAX_CONTACT_ROWS", str(max(c.n_rows for c in st.contacts)), "largest rows of one contact"),
-        *((f"CONTACT_{_upper(k)}", str(i), CONTACT_TYPES[k].doc) for i, k in enumerate(CONTACT_TYPES)),
+        (
+            "MAX_LEVELS",
+            str(max(len(h.levels) for h in st.hierarchies)),
+            "largest levels below the contacts",
+        ),
+        (
+            "MAX_CONTACT_ROWS",
+            str(max(c.n_rows for c in st.contacts)),
+            "largest rows of one contact",
+        ),
+        *(
+            (f"CONTACT_{_upper(k)}", str(i), CONTACT_TYPES[k].doc)
+            for i, k in enumerate(CONTACT_TYPES)
+        ),
         *((f"TASK_{_upper(k)}", str(i), "") for i, k in enumerate(TASK_TYPES)),
         (
             "CONTACT_TABLE",
@@ -151,7 +164,11 @@ def _structure_entries(robot, basis) -> list[tuple[str, str, str]]:
             "per hierarchy: {projected, protected task, levels, level of each task (-1: none), "
             "relaxed tasks, relax order, rows of J_aug, rows of the HRO null space}",
         ),
-        ("BASIS_PIVOTS_TABLE", "{" + ", ".join(pivots) + "}", "per hierarchy: pivot columns of J_aug"),
+        (
+            "BASIS_PIVOTS_TABLE",
+            "{" + ", ".join(pivots) + "}",
+            "per hierarchy: pivot columns of J_aug",
+        ),
         ("BASIS_FREE_TABLE", "{" + ", ".join(frees) + "}", "per hierarchy: the free columns"),
         ("CONTACT_NAMES", "{" + ", ".join(f'"{c.name}"' for c in st.contacts) + "}", ""),
         ("TASK_NAMES", "{" + ", ".join(f'"{t.name}"' for t in st.tasks) + "}", ""),

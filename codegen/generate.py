@@ -243,7 +243,6 @@ def manifest_dict(
     sources: dict[str, str],
 ) -> dict:
     """The contents of ``manifest.json``: the model, the hashes, the contract and the functions."""
-    n = robot.n
     return {
         "manifest_version": MANIFEST_VERSION,
         "library_version": contract.version_string(),

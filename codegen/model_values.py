@@ -73,7 +73,9 @@ def augmented_jacobian(robot, h, q) -> np.ndarray:
     """``J_aug`` of hierarchy ``h`` at ``q``: the contacts' rows, then each level's task rows in
     level order (inside a level, in declaration order)."""
     J_bal, J_t = stacked_jacobians(robot, q)
-    rows = [J_bal] + [J_t[t] for lvl in h.levels[:-1] for t in sorted(lvl, key=robot.structure.task_index)]
+    rows = [J_bal] + [
+        J_t[t] for lvl in h.levels[:-1] for t in sorted(lvl, key=robot.structure.task_index)
+    ]
     return np.vstack(rows)
 
 

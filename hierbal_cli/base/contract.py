@@ -295,7 +295,9 @@ PARAM_RANGES: dict[str, ParamRange] = {
     "f_min": ParamRange(0.0, 1e5, False, "N", "least normal force, eq. (13)"),
     "f_max": ParamRange(0.0, 1e5, True, "N", "largest normal force"),
     "mu": ParamRange(0.0, 10.0, True, "", "friction coefficient, eq. (14)"),
-    "cop": ParamRange(-1.0, 1.0, False, "m", "CoP limits (min, max) in the contact frame, eq. (15)"),
+    "cop": ParamRange(
+        -1.0, 1.0, False, "m", "CoP limits (min, max) in the contact frame, eq. (15)"
+    ),
     "tau_max": ParamRange(
         0.0, 1e5, True, "Nm", "joint torque limits, eq. (16) (the URDF's effort limits)"
     ),
@@ -348,11 +350,19 @@ def params_fields(st: Structure, n: int) -> tuple[ParamField, ...]:
             else:
                 kind, size = g, 3 * max(1, t.n_frames)
             out.append(
-                ParamField(f"{t.name}_{g}", size, kind, f"tasks.{t.name}.{g}", PARAM_RANGES[kind].doc)
+                ParamField(
+                    f"{t.name}_{g}", size, kind, f"tasks.{t.name}.{g}", PARAM_RANGES[kind].doc
+                )
             )
         if t.kind.saturates:
             out.append(
-                ParamField(f"{t.name}_e_max", 1, "e_max", f"tasks.{t.name}.e_max", PARAM_RANGES["e_max"].doc)
+                ParamField(
+                    f"{t.name}_e_max",
+                    1,
+                    "e_max",
+                    f"tasks.{t.name}.e_max",
+                    PARAM_RANGES["e_max"].doc,
+                )
             )
     out.append(ParamField("cond_min", 1, "cond_min", "", PARAM_RANGES["cond_min"].doc))
     for c in st.contacts:
@@ -365,8 +375,12 @@ def params_fields(st: Structure, n: int) -> tuple[ParamField, ...]:
         ]
         if c.type == "surface6d":
             out += [
-                ParamField(f"{c.name}_cop_x", 2, "cop", f"{key}.cop_x", "CoP limits along x, eq. (15)"),
-                ParamField(f"{c.name}_cop_y", 2, "cop", f"{key}.cop_y", "CoP limits along y, eq. (15)"),
+                ParamField(
+                    f"{c.name}_cop_x", 2, "cop", f"{key}.cop_x", "CoP limits along x, eq. (15)"
+                ),
+                ParamField(
+                    f"{c.name}_cop_y", 2, "cop", f"{key}.cop_y", "CoP limits along y, eq. (15)"
+                ),
             ]
     out += [
         ParamField("tau_max", n, "tau_max", "", PARAM_RANGES["tau_max"].doc),
@@ -400,7 +414,9 @@ class Relation:
 
 #: The relations between params fields, in the order they are checked.
 PARAM_RELATIONS: tuple[Relation, ...] = (
-    Relation("cop_interval", "a contact's CoP interval cop_x or cop_y is not (min, max) with min < max"),
+    Relation(
+        "cop_interval", "a contact's CoP interval cop_x or cop_y is not (min, max) with min < max"
+    ),
     Relation("f_bounds", "a contact's f_min is not below its f_max"),
     Relation(
         "f_min_weight",

@@ -77,7 +77,7 @@ import numpy as np
 from hierbal_cli.base.contract import CONSTANTS, default_F_bal_d
 from hierbal_cli.base.structure import surface_frame
 
-from ..arguments import NotNumbers, choice, float_array, instance, number, robot_model, shown
+from ..arguments import NotNumbers, choice, float_array, instance, number, robot_model
 from ..errors import ControllerError, LibraryError
 from ..qp import (
     QPParams,
@@ -127,9 +127,7 @@ def _check_arguments(robot, backend, friction, lib, qp_params, qp_settings, gain
             qp_settings, dict, "qp_settings", ControllerError, "a dict of the backend's settings"
         )
     if gains is not None:
-        instance(
-            gains, Mapping, "gains", ControllerError, 'a mapping task -> {"K": ..., "D": ...}'
-        )
+        instance(gains, Mapping, "gains", ControllerError, 'a mapping task -> {"K": ..., "D": ...}')
     if backend == "embedded" and friction not in (None, "pyramid"):
         raise ControllerError(
             "backend 'embedded' solves the friction pyramid: use backend='clarabel' for the cone"
@@ -230,7 +228,16 @@ class Controller:
             self._setup_python_qp(backend, friction, qp_settings)
         params = self._params.copy()
         task_gains_into(params, self._param_off, self.structure, gains or {})
-        self._commit(qp_into(params, self._param_off, self.structure, self.hierarchy, self.qp_params, self.cond_min))
+        self._commit(
+            qp_into(
+                params,
+                self._param_off,
+                self.structure,
+                self.hierarchy,
+                self.qp_params,
+                self.cond_min,
+            )
+        )
         self._setup_result_fields()
 
     def _setup_python_qp(self, backend: str, friction: str | None, qp_settings) -> None:
@@ -276,7 +283,8 @@ class Controller:
         )
 
     def _contact_rotations(self) -> None:
-        """This step's sole rotations into the problem when a point contact makes them a copy."""
+        """The sole rotations of this step into the problem, when a point contact makes them a
+        copy."""
         if self._points:
             for i, c in enumerate(self.structure.contacts):
                 if c.type == "surface6d":
@@ -285,7 +293,18 @@ class Controller:
     def _setup_result_fields(self) -> None:
         """StepResult fields: (start, stop, shape) in a snapshot. The Python backends copy the span
         of the core buffer after W/g/Xi; the embedded step copies its whole buffer."""
-        kept = ("p_frames", "R_frames", "x_com", "xdot_t", "F_t", "tau_pose", "e_t", "V", "sat", "cond")
+        kept = (
+            "p_frames",
+            "R_frames",
+            "x_com",
+            "xdot_t",
+            "F_t",
+            "tau_pose",
+            "e_t",
+            "V",
+            "sat",
+            "cond",
+        )
         nfr = len(self.structure.frames)
         shapes = {"p_frames": (3, nfr), "R_frames": (3, 3 * nfr)}
         off0 = min(self._sl[k].start for k in kept)

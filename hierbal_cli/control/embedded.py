@@ -80,7 +80,8 @@ def embedded_message(ctrl, status: str, snap: np.ndarray, s: np.ndarray) -> str:
     qst = ctrl._qp_statuses[int(snap[o["qp_status"]])]
     if status == "relaxed":
         return ", ".join(
-            f"{t} scaled by {1 - d:.3f}" for t, d in relaxed_tasks(ctrl.lib.contract.tasks, s).items()
+            f"{t} scaled by {1 - d:.3f}"
+            for t, d in relaxed_tasks(ctrl.lib.contract.tasks, s).items()
         )
     if status == "saturated":
         return saturated_message(ctrl.hierarchy.protect)

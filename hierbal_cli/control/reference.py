@@ -92,7 +92,9 @@ class ReferenceController:
         self.h = get_hierarchy(self.st, hierarchy)
         self.model = robot.model
         self.data = robot.model.createData()
-        self.qp = WrenchDistributionQP(QPParams.from_robot(robot, hierarchy=self.h.name), backend=backend)
+        self.qp = WrenchDistributionQP(
+            QPParams.from_robot(robot, hierarchy=self.h.name), backend=backend
+        )
         self.F_bal_d = np.array(default_F_bal_d(self.st.contacts, robot.mass))
 
     def core(self, q, v, refs: References) -> dict:
@@ -110,9 +112,10 @@ class ReferenceController:
         tau_pose = np.zeros(nv - 6)
         for t in st.tasks:
             if t.type == "posture":
-                tau_pose = np.asarray(t.gains["K"]) * (q[7:] - refs.frames(t.name, "theta_d")[0]) + np.asarray(
-                    t.gains["D"]
-                ) * v[6:]
+                tau_pose = (
+                    np.asarray(t.gains["K"]) * (q[7:] - refs.frames(t.name, "theta_d")[0])
+                    + np.asarray(t.gains["D"]) * v[6:]
+                )
                 continue
             if t.type == "com_frame":
                 frames = [(com, d.oMf[fid[t.keys[0]]].rotation)]
@@ -137,12 +140,18 @@ class ReferenceController:
                     if h.projected:
                         W[:, k] = Nk @ np.concatenate([np.zeros(6), tau_pose])
                     else:
-                        first = [J_t[x] for x in sorted(h.levels[0], key=st.task_index)] if li > 0 else []
+                        first = (
+                            [J_t[x] for x in sorted(h.levels[0], key=st.task_index)]
+                            if li > 0
+                            else []
+                        )
                         J_first = np.vstack(first) if first else np.zeros((0, nv))
                         u_null = hro_null_projector(M, J_bal, J_first) @ tau_pose
                 else:
                     W[:, k] = Nk @ (J_t[name].T @ F_t[name])
-            above += [J_t[x] for x in sorted(lvl, key=st.task_index) if st.task(x).type != "posture"]
+            above += [
+                J_t[x] for x in sorted(lvl, key=st.task_index) if st.task(x).type != "posture"
+            ]
         # F_bal^d made consistent with eq. (11) at s = 1 (Q^-1-weighted projection)
         F_d = self.F_bal_d if refs.F_bal_d is None else refs.F_bal_d
         Qinv = 1.0 / np.concatenate([np.asarray(c.Q) for c in st.contacts])
@@ -151,11 +160,15 @@ class ReferenceController:
         F_d = F_d + Qinv * (A.T @ np.linalg.solve((A * Qinv) @ A.T, b))
         R_c = np.array(
             [
-                d.oMf[fid[c.name]].rotation if c.type == "surface6d" else np.array(surface_frame(c.normal))
+                d.oMf[fid[c.name]].rotation
+                if c.type == "surface6d"
+                else np.array(surface_frame(c.normal))
                 for c in st.contacts
             ]
         )
-        F_stack = np.concatenate([F_t[t.name] for t in st.tasks if t.name in F_t]) if F_t else np.zeros(0)
+        F_stack = (
+            np.concatenate([F_t[t.name] for t in st.tasks if t.name in F_t]) if F_t else np.zeros(0)
+        )
         return dict(
             F_bal_d=F_d,
             Xi_bal=J_bal.T,

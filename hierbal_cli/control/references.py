@@ -61,7 +61,7 @@ class References:
         object.__setattr__(self, "n", int(n))
         size = sum(int(np.prod(sh)) for sh in shapes.values())
         self._bind(np.zeros(size), shapes)
-        for name, sh in shapes.items():
+        for name in shapes:
             if name.endswith("_quat"):
                 self._views[name].reshape(-1, 4)[:, 3] = 1.0
         object.__setattr__(self, "F_bal_d_default", True)
@@ -150,7 +150,9 @@ class References:
         line naming the field, or None: a step with them is not ``bad_input`` for their sake."""
         c = CONSTANTS
         classes = ref_ranges(self.structure, self.n)
-        fields = [(k, v) for k, v in self._views.items() if k != "F_bal_d" or not self.F_bal_d_default]
+        fields = [
+            (k, v) for k, v in self._views.items() if k != "F_bal_d" or not self.F_bal_d_default
+        ]
         for k, v in fields:
             if not np.isfinite(v).all():
                 return f"reference {k} has NaN/Inf: give finite values"

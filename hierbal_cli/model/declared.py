@@ -56,7 +56,9 @@ def _contact(i: int, c: dict, where: Where) -> Contact:
     if len(Q) == 1:
         Q = Q * kind.dim
     if len(Q) != kind.dim:
-        raise w.at("Q").wrong(f"{kind.dim} weights (one per force variable) or one for all", list(Q))
+        raise w.at("Q").wrong(
+            f"{kind.dim} weights (one per force variable) or one for all", list(Q)
+        )
     if not c["f_min"] < c["f_max"]:
         raise w.at("f_max").wrong(f"above f_min ({c['f_min']:g} N)", c["f_max"])
     normal = (0.0, 0.0, 1.0)
@@ -95,14 +97,22 @@ def _task(i: int, t: dict, where: Where) -> tuple[Task, dict[str, JointValues]]:
         raise w.at("type").wrong(f"one of {', '.join(TASK_TYPES)}", t["type"])
     frames = tuple(t["frames"])
     if t["type"] == "posture" and frames:
-        raise w.error(f"{w.at('frames').label}: the posture is joint space, it has no frames: remove it")
+        raise w.error(
+            f"{w.at('frames').label}: the posture is joint space, it has no frames: remove it"
+        )
     if t["type"] == "com_frame" and len(frames) != 1:
-        raise w.at("frames").wrong("one frame, the hip whose orientation the CoM frame takes", list(frames))
+        raise w.at("frames").wrong(
+            "one frame, the hip whose orientation the CoM frame takes", list(frames)
+        )
     if t["type"] in ("frame6d", "position3d", "orientation3d") and not frames:
         raise w.at("frames").wrong("a list of one or more frame names", list(frames))
     keys = t["keys"]
     if keys is None:
-        keys = (t["name"],) if len(frames) == 1 else tuple(f"{t['name']}_{k}" for k in range(len(frames)))
+        keys = (
+            (t["name"],)
+            if len(frames) == 1
+            else tuple(f"{t['name']}_{k}" for k in range(len(frames)))
+        )
     if len(keys) != len(frames):
         raise w.at("keys").wrong(f"{len(frames)} keys, one per frame", list(keys))
     for k in keys:
@@ -112,7 +122,9 @@ def _task(i: int, t: dict, where: Where) -> tuple[Task, dict[str, JointValues]]:
     posture: dict[str, JointValues] = {}
     for g in ("K", "D", "L", "B"):
         if g in kind.gains and t[g] is None:
-            raise w.error(f"{w.at(g).label} is missing: a {t['type']} task needs {', '.join(kind.gains)}")
+            raise w.error(
+                f"{w.at(g).label} is missing: a {t['type']} task needs {', '.join(kind.gains)}"
+            )
         if g not in kind.gains and t[g] is not None:
             raise w.error(
                 f"{w.at(g).label} is not a gain of a {t['type']} task ({', '.join(kind.gains)}): remove it"
@@ -124,12 +136,16 @@ def _task(i: int, t: dict, where: Where) -> tuple[Task, dict[str, JointValues]]:
         else:
             gains[g] = _gain3(t[g], w, g)
     if t["e_max"] is not None and not kind.saturates:
-        raise w.error(f"{w.at('e_max').label}: a {t['type']} task has no translational spring: remove it")
+        raise w.error(
+            f"{w.at('e_max').label}: a {t['type']} task has no translational spring: remove it"
+        )
     e_max = float(t["e_max"]) if t["e_max"] is not None else 0.0
     return Task(t["name"], t["type"], frames, tuple(keys), gains, e_max), posture
 
 
-def _hierarchy(index: int, name: str, h: dict, st_tasks: dict[str, Task], q_max: float, where: Where) -> Hierarchy:
+def _hierarchy(
+    index: int, name: str, h: dict, st_tasks: dict[str, Task], q_max: float, where: Where
+) -> Hierarchy:
     w = Where(where.file, f"hierarchies.{name}")
     used: list[str] = []
     for lvl in h["levels"]:
@@ -146,13 +162,18 @@ def _hierarchy(index: int, name: str, h: dict, st_tasks: dict[str, Task], q_max:
         )
     order = tuple(h["relax_order"])
     if sorted(order) != sorted(used):
-        raise w.at("relax_order").wrong(f"an order of exactly this hierarchy's tasks ({', '.join(used)})", list(order))
+        raise w.at("relax_order").wrong(
+            f"an order of exactly this hierarchy's tasks ({', '.join(used)})", list(order)
+        )
     weights = tuple(h["relax_weights"])
     if len(weights) != len(order):
-        raise w.at("relax_weights").wrong(f"{len(order)} weights, one per task of relax_order", list(weights))
+        raise w.at("relax_weights").wrong(
+            f"{len(order)} weights, one per task of relax_order", list(weights)
+        )
     if any(not a < b for a, b in zip(weights[:-1], weights[1:])):
         raise w.at("relax_weights").wrong(
-            f"increasing along relax_order ({', '.join(order)}: the first given up weighs least)", list(weights)
+            f"increasing along relax_order ({', '.join(order)}: the first given up weighs least)",
+            list(weights),
         )
     if not weights[0] > q_max:
         raise w.at("relax_weights").wrong(
@@ -179,20 +200,26 @@ def parse_structure(v: dict, where: Where) -> tuple[Structure, JointValues, Join
     """The structure of the walked TOML ``v`` (see the module docstring) and the posture gains
     as written (the loader resolves them per joint)."""
     if not v["contacts"]:
-        raise where.error("[[contacts]] is empty: declare at least one contact (level 1, balancing)")
+        raise where.error(
+            "[[contacts]] is empty: declare at least one contact (level 1, balancing)"
+        )
     contacts = tuple(_contact(i, c, where) for i, c in enumerate(v["contacts"]))
     parsed = [_task(i, t, where) for i, t in enumerate(v["tasks"])]
     tasks = tuple(t for t, _ in parsed)
     names: dict[str, str] = {}
-    for label, n in [*((f"contacts #{i + 1}", c.name) for i, c in enumerate(contacts)),
-                     *((f"tasks #{i + 1}", t.name) for i, t in enumerate(tasks))]:
+    for label, n in [
+        *((f"contacts #{i + 1}", c.name) for i, c in enumerate(contacts)),
+        *((f"tasks #{i + 1}", t.name) for i, t in enumerate(tasks)),
+    ]:
         if n in names:
-            raise where.error(f"[{names[n]}] and [{label}] are both named {n!r}: give each its own name")
+            raise where.error(
+                f"[{names[n]}] and [{label}] are both named {n!r}: give each its own name"
+            )
         names[n] = label
     postures = [t for t in tasks if t.type == "posture"]
     if len(postures) != 1:
         raise where.error(
-            f"[[tasks]] declares {len(postures)} posture tasks: declare exactly one (type = \"posture\", the last level)"
+            f'[[tasks]] declares {len(postures)} posture tasks: declare exactly one (type = "posture", the last level)'
         )
     frames: dict[str, str] = {}
     keys: dict[str, str] = {}
@@ -201,21 +228,30 @@ def parse_structure(v: dict, where: Where) -> tuple[Structure, JointValues, Join
         *((f"tasks #{i + 1}", k, f) for i, t in enumerate(tasks) for k, f in zip(t.keys, t.frames)),
     ]:
         if frame in frames:
-            what = "a contact and a task" if frames[frame].startswith("contacts") != label.startswith("contacts") else "twice"
+            what = (
+                "a contact and a task"
+                if frames[frame].startswith("contacts") != label.startswith("contacts")
+                else "twice"
+            )
             raise where.error(
                 f"frame {frame!r} is {what} ([{frames[frame]}] and [{label}]): a frame is in one contact or one task "
                 "(two task spaces on one frame are singular); give each its own frame"
             )
         frames[frame] = label
         if key in keys and keys[key] != label:
-            raise where.error(f"[{keys[key]}] and [{label}] both use the frame key {key!r}: give each its own")
+            raise where.error(
+                f"[{keys[key]}] and [{label}] both use the frame key {key!r}: give each its own"
+            )
         keys[key] = label
     if not v["hierarchies"]:
-        raise where.error("[hierarchies] is empty: declare at least one, e.g. [hierarchies.int-over-com]")
+        raise where.error(
+            "[hierarchies] is empty: declare at least one, e.g. [hierarchies.int-over-com]"
+        )
     by_name = {t.name: t for t in tasks}
     q_max = max(max(c.Q) for c in contacts)
     hierarchies = tuple(
-        _hierarchy(i, name, h, by_name, q_max, where) for i, (name, h) in enumerate(v["hierarchies"].items())
+        _hierarchy(i, name, h, by_name, q_max, where)
+        for i, (name, h) in enumerate(v["hierarchies"].items())
     )
     cn = [c_name(h.name) for h in hierarchies]
     dup = sorted({n for n in cn if cn.count(n) > 1})

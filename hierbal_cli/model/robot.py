@@ -127,7 +127,6 @@ class RobotModel:
         return h.hexdigest()
 
 
-
 def load_model(name_or_path: str | Path) -> RobotModel:
     """Load and validate a model TOML and build its reduced Pinocchio model.
 
@@ -435,7 +434,9 @@ def _stance(model, cfg: ModelConfig, frame_ids: dict[str, int]) -> np.ndarray:
     keys = soles(cfg)
     toml = cfg.toml_path.name
     if not keys:
-        raise ConfigError(f"{toml}: [[contacts]] has no surface6d contact (a sole): the robot needs one to stand on")
+        raise ConfigError(
+            f"{toml}: [[contacts]] has no surface6d contact (a sole): the robot needs one to stand on"
+        )
     q = pin.neutral(model)
     for jn, val in cfg.stance.items():
         if model.existJointName(jn):

@@ -52,21 +52,20 @@ from .resources import locate_package_data, models_dir
 from .spec import (
     REQUIRED,
     Boolean,
-    Levels,
-    NumberList,
-    TableMap,
     Identifier,
     Interval,
     JointValues,
     Key,
+    Levels,
     Names,
     Number,
+    NumberList,
     Numbers,
     NumberTable,
     PerJoint,
-    Permutation,
     Table,
     TableArray,
+    TableMap,
     Text,
     Where,
     walk,
@@ -103,6 +102,7 @@ class GainValues(PerJoint):
             f"{self.item.what}, or a list of them (3, x y z, for a Cartesian task; one per joint "
             f'for the posture, or a table joint name = number with "*" for the joints not named)'
         )
+
 
 #: One ``[[contacts]]`` entry (the keys of every type; :func:`_contact` checks them by type).
 CONTACT = Table(
@@ -147,7 +147,9 @@ HIERARCHY = Table(
         "relax_weights": Key(
             NumberList(_param("relax_w")), doc="their soft-constraint weights, in that order"
         ),
-        "protect": Key(Text(), None, "the task the degradation ladder protects (default: last of relax_order)"),
+        "protect": Key(
+            Text(), None, "the task the degradation ladder protects (default: last of relax_order)"
+        ),
     }
 )
 
@@ -228,7 +230,8 @@ SCHEMA = Table(
         "contacts": Key(TableArray(CONTACT), doc="level 1: the contacts that balance the robot"),
         "tasks": Key(TableArray(TASK), doc="the tasks: frames, gains"),
         "hierarchies": Key(
-            TableMap(HIERARCHY, HIERARCHY_RE, "hierarchy name"), doc="the controllers: levels of tasks"
+            TableMap(HIERARCHY, HIERARCHY_RE, "hierarchy name"),
+            doc="the controllers: levels of tasks",
         ),
         "stance": Key(
             Table(
@@ -394,7 +397,7 @@ def parse_config(toml_path: Path) -> ModelConfig:
 NEW_FORM = (
     '[[contacts]] name = "sole_l", frame = ..., type = "surface6d", mu, f_min, f_max, cop_x, '
     'cop_y, Q; [[tasks]] name = "interaction", type = "frame6d", frames = [...], K, D, L, B, '
-    'e_max (and com_frame, posture tasks); [hierarchies.int-over-com] levels = '
+    "e_max (and com_frame, posture tasks); [hierarchies.int-over-com] levels = "
     '[["interaction"], ["com"], ["posture"]], relax_order, relax_weights (see models/talos.toml)'
 )
 
@@ -408,8 +411,7 @@ def _refuse_old_form(raw: dict, name: str) -> None:
     old += [f"[frames] {k}" for k in ("soles", "hands", "hip") if k in fr]
     if old:
         raise ConfigError(
-            f"{name} uses the old form ({', '.join(old)}): declare the structure as "
-            f"{NEW_FORM}"
+            f"{name} uses the old form ({', '.join(old)}): declare the structure as {NEW_FORM}"
         )
 
 

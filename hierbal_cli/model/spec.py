@@ -445,7 +445,9 @@ class Table:
         out = {}
         for name, key in self.keys.items():
             sub = (
-                where.inside(name) if isinstance(key.type, (Table, TableArray, TableMap)) else where.at(name)
+                where.inside(name)
+                if isinstance(key.type, (Table, TableArray, TableMap))
+                else where.at(name)
             )
             if name in value:
                 out[name] = key.type.parse(value[name], sub)

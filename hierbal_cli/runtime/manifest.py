@@ -9,7 +9,6 @@ from pathlib import Path
 
 from hierbal_cli.base import contract as _contract
 from hierbal_cli.base.contract import MANIFEST_VERSION
-from hierbal_cli.base.structure import Structure
 from hierbal_cli.base.stamp import (  # noqa: F401 (re-exported)
     MAX_MANIFEST_BYTES,
     STAMP,
@@ -19,6 +18,7 @@ from hierbal_cli.base.stamp import (  # noqa: F401 (re-exported)
     read_json_file,
     read_stamp,
 )
+from hierbal_cli.base.structure import Structure
 
 from ..errors import LibraryError
 

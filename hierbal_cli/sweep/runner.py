@@ -77,14 +77,13 @@ def contact_margins(F_sole: np.ndarray, px, py, mu: float) -> dict[str, float]:
         }
     fz = F_sole[..., 2]
     loaded = fz > LOADED
-    px, py = np.broadcast_to(np.asarray(px, float), (F_sole.shape[1], 2)), np.broadcast_to(
-        np.asarray(py, float), (F_sole.shape[1], 2)
+    px, py = (
+        np.broadcast_to(np.asarray(px, float), (F_sole.shape[1], 2)),
+        np.broadcast_to(np.asarray(py, float), (F_sole.shape[1], 2)),
     )
     with np.errstate(divide="ignore", invalid="ignore"):
         cx, cy = -F_sole[..., 4] / fz, F_sole[..., 3] / fz  # CoP p = (−m_y, m_x) / f_z
-        cop = np.minimum.reduce(
-            [cx - px[:, 0], px[:, 1] - cx, cy - py[:, 0], py[:, 1] - cy]
-        )
+        cop = np.minimum.reduce([cx - px[:, 0], px[:, 1] - cx, cy - py[:, 0], py[:, 1] - cy])
         fric = mu - np.hypot(F_sole[..., 0], F_sole[..., 1]) / fz
     return {
         "cop_margin_min": float(cop[loaded].min()) if loaded.any() else math.nan,

@@ -4,7 +4,6 @@ foreign libraries and manifests before any call, repair by ``hierbal codegen``."
 from __future__ import annotations
 
 import json
-
 import shutil
 
 import pytest
@@ -43,8 +42,12 @@ def test_manifest_carries_the_contract(robot, lib):
     assert m["model_hash"] == robot.content_hash()
     assert m["params_default"] == params_vector(robot)
     assert [s["name"] for s in m["contract"]["statuses"]] == [s for s, _ in contract.STATUSES]
-    assert [h["name"] for h in m["structure"]["hierarchies"]] == list(robot.structure.hierarchy_names)
-    assert m["structure"] == json.loads(json.dumps(contract.manifest_structure(robot.structure, robot.nv)))
+    assert [h["name"] for h in m["structure"]["hierarchies"]] == list(
+        robot.structure.hierarchy_names
+    )
+    assert m["structure"] == json.loads(
+        json.dumps(contract.manifest_structure(robot.structure, robot.nv))
+    )
     for lay in contract.layouts(robot.structure, robot.nv):
         assert m["layouts"][lay.name] == lay.as_dict()
     names = {f["name"] for f in m["functions"]}
@@ -60,7 +63,10 @@ def test_manifest_carries_the_contract(robot, lib):
     ):
         assert fn in names
     tj = next(f for f in m["functions"] if f["name"] == "talos_task_jacobians")
-    assert [o["shape"] for o in tj["outputs"]] == [[12, 34], [18, 34]]  # J_bal, J_t (hands, CoM frame)
+    assert [o["shape"] for o in tj["outputs"]] == [
+        [12, 34],
+        [18, 34],
+    ]  # J_bal, J_t (hands, CoM frame)
     pj = next(f for f in m["functions"] if f["name"] == "talos_projectors_int_over_com")
     assert [o["name"] for o in pj["outputs"]] == ["N2", "N3", "N4"]
 

@@ -228,9 +228,14 @@ def test_bad_inputs(robot, lib, backend):
     with pytest.raises(ControllerError, match="shape"):
         refs.com_pos = np.zeros(4)
     bad = {"interaction": {"K": [1.0, -1.0, 1.0]}}
-    with pytest.raises(ControllerError, match=r"interaction_K\[1\] .* = -1 is outside \(0, 1e\+06\] N/m"):
+    with pytest.raises(
+        ControllerError, match=r"interaction_K\[1\] .* = -1 is outside \(0, 1e\+06\] N/m"
+    ):
         Controller(robot, "hro", lib=lib, gains=bad)
-    with pytest.raises(ControllerError, match="gains for unknown task 'hands': the model's tasks are interaction, com, posture"):
+    with pytest.raises(
+        ControllerError,
+        match="gains for unknown task 'hands': the model's tasks are interaction, com, posture",
+    ):
         Controller(robot, "hro", lib=lib, gains={"hands": {"K": 1.0}})
     with pytest.raises(ControllerError, match="a posture task has K, D"):
         Controller(robot, "hro", lib=lib, gains={"posture": {"L": 1.0}})
@@ -260,7 +265,8 @@ def test_references_copy_and_controllers_do_not_share_outputs(robot, lib):
     assert e_com[2] == pytest.approx(-0.05), "a deep copy must drive the core with its own buffer"
     r3 = pickle.loads(pickle.dumps(r2))
     assert all(
-        np.array_equal(getattr(r3, k), getattr(r2, k)) for k in ("interaction_pos", "com_pos", "posture_theta_d")
+        np.array_equal(getattr(r3, k), getattr(r2, k))
+        for k in ("interaction_pos", "com_pos", "posture_theta_d")
     )
     assert r3.F_bal_d is None
     q = robot.q0.copy()

@@ -19,7 +19,6 @@ from hierbal_cli.control import Controller
 from hierbal_cli.errors import ControllerError
 
 
-
 def _fixtures():
     path = Path(__file__).parents[1] / "c" / "fixtures.py"
     spec = importlib.util.spec_from_file_location("hb_c_fixtures", path)
@@ -177,7 +176,8 @@ def test_library_refuses_invalid_parameters(robot, lib):
     p = ctrl.params.copy()
     p[ctrl._param_off["sole_r_mu"][0]] = np.nan
     with pytest.raises(
-        ControllerError, match=r"parameter sole_r_mu\[0\] .* is nan: give a finite value in \(0, 10\]"
+        ControllerError,
+        match=r"parameter sole_r_mu\[0\] .* is nan: give a finite value in \(0, 10\]",
     ):
         ctrl._ctx.set_params(p)
 

@@ -29,7 +29,9 @@ def levels(robot, q, variant):
     J_pose = np.hstack([np.zeros((robot.nv - 6, 6)), np.eye(robot.nv - 6)])
     M = pin.crba(m, d, q)
     M = np.triu(M) + np.triu(M, 1).T
-    Ls = [J_bal] + [np.vstack([J_t[t] for t in sorted(lvl, key=st.task_index)]) for lvl in h.levels[:-1]]
+    Ls = [J_bal] + [
+        np.vstack([J_t[t] for t in sorted(lvl, key=st.task_index)]) for lvl in h.levels[:-1]
+    ]
     return M, Ls + [J_pose]
 
 
@@ -110,7 +112,10 @@ def test_hro_has_no_projectors(lib, robot):
 
     with pytest.raises(ControllerError):
         lib.hierarchy(robot.q0, "hro")
-    with pytest.raises(ControllerError, match="unknown hierarchy 'bottom-up': this model declares int-over-com, com-over-int, hro"):
+    with pytest.raises(
+        ControllerError,
+        match="unknown hierarchy 'bottom-up': this model declares int-over-com, com-over-int, hro",
+    ):
         lib.hierarchy(robot.q0, "bottom-up")
 
 

@@ -48,12 +48,17 @@ def test_position3d_force_is_the_spring_gradient_plus_damping(e_scale):
     h = 1e-6
     grad = np.array(
         [
-            (_spring_potential(K, p + h * ei - p_d, 0.1) - _spring_potential(K, p - h * ei - p_d, 0.1))
+            (
+                _spring_potential(K, p + h * ei - p_d, 0.1)
+                - _spring_potential(K, p - h * ei - p_d, 0.1)
+            )
             / (2 * h)
             for ei in np.eye(3)
         ]
     )
-    np.testing.assert_allclose(F, grad + D * (xd - refs.elbow_vel) + refs.elbow_ff, rtol=1e-7, atol=1e-7)
+    np.testing.assert_allclose(
+        F, grad + D * (xd - refs.elbow_vel) + refs.elbow_ff, rtol=1e-7, atol=1e-7
+    )
 
 
 def test_orientation3d_moment_is_the_potential_gradient_plus_damping():
@@ -126,13 +131,22 @@ def test_task_rows_are_derivatives_of_the_frames(request, which):
                 ang = pin.log3(Rp @ Rm.T) / (2 * h)
                 if t.type == "com_frame":
                     lin = (pin.centerOfMass(m, d, qp) - pin.centerOfMass(m, d, qm)) / (2 * h)
-                rows.append({"frame6d": np.r_[lin, ang], "com_frame": np.r_[lin, ang],
-                             "position3d": lin, "orientation3d": ang}[t.type])
+                rows.append(
+                    {
+                        "frame6d": np.r_[lin, ang],
+                        "com_frame": np.r_[lin, ang],
+                        "position3d": lin,
+                        "orientation3d": ang,
+                    }[t.type]
+                )
             np.testing.assert_allclose(J[:, j], np.concatenate(rows), atol=1e-6)
     for c, sl in zip(robot.structure.contacts, robot.structure.force_slices()):
         for j in range(m.nv):
             dv = np.zeros(m.nv)
             dv[j] = h
-            (pp, Rp), (pm, Rm) = placement(pin.integrate(m, q, dv), c.name), placement(pin.integrate(m, q, -dv), c.name)
+            (pp, Rp), (pm, Rm) = (
+                placement(pin.integrate(m, q, dv), c.name),
+                placement(pin.integrate(m, q, -dv), c.name),
+            )
             row = np.r_[(pp - pm) / (2 * h), pin.log3(Rp @ Rm.T) / (2 * h)][: c.dim]
             np.testing.assert_allclose(J_bal[sl, j], row, atol=1e-6)

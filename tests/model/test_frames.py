@@ -57,13 +57,24 @@ def urdf_frames(robot) -> list[str]:
 
 
 @pytest.mark.parametrize(
-    "a, b", [(a, b) for a, b in itertools.combinations(range(len(KEYS)), 2) if KEYS[a][0] != KEYS[b][0]]
+    "a, b",
+    [(a, b) for a, b in itertools.combinations(range(len(KEYS)), 2) if KEYS[a][0] != KEYS[b][0]],
 )
 def test_two_owners_of_one_frame_are_refused_naming_both(tmp_path, robot, a, b):
     """Each pair of entries (a contact or a task) on a frame drawn (seeded) from the URDF's links."""
     rng = np.random.default_rng([SEED, a, b])
-    names = [n for n in urdf_frames(robot) if n not in ("left_sole_link", "right_sole_link",
-             "gripper_left_base_link", "gripper_right_base_link", "base_link")]
+    names = [
+        n
+        for n in urdf_frames(robot)
+        if n
+        not in (
+            "left_sole_link",
+            "right_sole_link",
+            "gripper_left_base_link",
+            "gripper_right_base_link",
+            "base_link",
+        )
+    ]
     name = str(rng.choice(names))
     doc = with_frame(with_frame(talos(), a, name), b, name)
     kind = "a contact and a task" if KEYS[a][0][:5] != KEYS[b][0][:5] else "twice"
@@ -107,7 +118,9 @@ def test_a_custom_frame_at_an_offset_is_another_frame(tmp_path):
     [(0, "contacts 'sole_l' frame"), (3, "tasks 'interaction' frames"), (4, "tasks 'com' frames")],
 )
 def test_universe_is_not_an_operational_frame(tmp_path, k, label):
-    refused(tmp_path, with_frame(talos(), k, "universe"), f"[{label}] is 'universe', the world frame")
+    refused(
+        tmp_path, with_frame(talos(), k, "universe"), f"[{label}] is 'universe', the world frame"
+    )
 
 
 def test_universe_is_not_a_custom_frames_parent(tmp_path):
@@ -209,7 +222,10 @@ def test_urdf_path_written_with_dot_slash_is_the_same_file(tmp_path, robot):
 @pytest.mark.parametrize(
     "changes, words",
     [
-        ({"tasks__1__frames": ["left_sole_link"]}, ["frame 'left_sole_link' is a contact and a task"]),
+        (
+            {"tasks__1__frames": ["left_sole_link"]},
+            ["frame 'left_sole_link' is a contact and a task"],
+        ),
         ({"joints__locked": ["root_joint"]}, ["free-flyer root joint"]),
         ({"urdf__path": "talos_reduced.urdf"}, ["looked for"]),
     ],

@@ -106,7 +106,12 @@ NUMERIC = [
 ]
 #: every table, the root first (an array of tables itself is not one, its entries are)
 TABLES = sorted(
-    {p[:i] for p, _ in LEAVES for i in range(len(p)) if not isinstance(_schema_type(p[:i]), TableArray)},
+    {
+        p[:i]
+        for p, _ in LEAVES
+        for i in range(len(p))
+        if not isinstance(_schema_type(p[:i]), TableArray)
+    },
     key=lambda p: (len(p), [str(x) for x in p]),
 )
 
@@ -178,7 +183,9 @@ def _wrong_type(t):
         return st.one_of(_finite, _text, _tables, bad_lists)
     if isinstance(t, Number):
         return st.one_of(_text, _bools, st.lists(_finite, min_size=1, max_size=3), _tables)
-    if isinstance(t, PerJoint):  # a list one value per joint (3 per axis for a task), a table joint names
+    if isinstance(
+        t, PerJoint
+    ):  # a list one value per joint (3 per axis for a task), a table joint names
         return st.one_of(
             _text,
             _bools,
@@ -192,11 +199,20 @@ def _wrong_type(t):
         return st.one_of(_finite, _text, _tables, st.lists(_bools, min_size=1, max_size=2))
     if isinstance(t, Levels):
         return st.one_of(
-            _finite, _text, _tables, st.just([]), st.just([[]]), st.lists(_finite, min_size=1, max_size=2)
+            _finite,
+            _text,
+            _tables,
+            st.just([]),
+            st.just([[]]),
+            st.lists(_finite, min_size=1, max_size=2),
         )
     if isinstance(t, NumberList):  # a length other than the contact's 6 (or one)
         return st.one_of(
-            _text, _bools, _tables, st.just([]), st.lists(_text, min_size=1, max_size=2),
+            _text,
+            _bools,
+            _tables,
+            st.just([]),
+            st.lists(_text, min_size=1, max_size=2),
             st.lists(st.floats(0.01, 1.0), min_size=2, max_size=5),
         )
     n = t.n if isinstance(t, Numbers) else 2
@@ -267,7 +283,10 @@ def infeasible(draw):
             ("hierarchies", "hro", "relax_weights"),
             draw(st.permutations([1e4, 1e6, 1e8]).filter(lambda w: list(w) != [1e4, 1e6, 1e8])),
         ),
-        "weights_q": (("hierarchies", "hro", "relax_weights"), [draw(st.floats(1e-3, 1.0)), 1e6, 1e8]),
+        "weights_q": (
+            ("hierarchies", "hro", "relax_weights"),
+            [draw(st.floats(1e-3, 1.0)), 1e6, 1e8],
+        ),
         "stance": (("stance", "joints", "leg_left_4_joint"), draw(st.floats(2.7, 6.2))),
         "per_joint": (("tasks", 2, "K"), {"no_such_joint": 1.0, "*": 10.0}),
         "locked": (("joints", "locked"), ["gripper_left_joint", "no_such_joint"]),

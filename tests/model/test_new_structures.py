@@ -101,7 +101,9 @@ def test_core_equals_the_numpy_reference(request, which):
         for _ in range(4):
             q = pin.integrate(robot.model, robot.q0, 0.1 * rng.normal(size=robot.nv))
             v = 0.3 * rng.normal(size=robot.nv)
-            refs = ctrl.references_at(pin.integrate(robot.model, robot.q0, 0.05 * rng.normal(size=robot.nv)))
+            refs = ctrl.references_at(
+                pin.integrate(robot.model, robot.q0, 0.05 * rng.normal(size=robot.nv))
+            )
             st, out = ctrl.core(q, v, refs)
             assert st == 0
             c = ref.core(q, v, refs)

@@ -104,7 +104,11 @@ def test_talos_parsed_values(robot):
     [
         (
             {"tasks__0__D": "x"},
-            ["[tasks #1] D must be a positive number <= 1e6, or a list of them", 'got "x"', "fix the value"],
+            [
+                "[tasks #1] D must be a positive number <= 1e6, or a list of them",
+                'got "x"',
+                "fix the value",
+            ],
         ),
         (
             {"joints__armature": [0.1, 0.1]},
@@ -125,53 +129,139 @@ def test_talos_parsed_values(robot):
         ),
         ({"contacts__0__mu": True}, ["[contacts #1] mu must be a positive number", "got true"]),
         ({"contacts__1__mu": 0.0}, ["[contacts #2] mu must be a positive number", "got 0.0"]),
-        ({"contacts__0__cop_x": [0.1, -0.08]}, ["[contacts #1] cop_x must be [min, max] with min < max"]),
+        (
+            {"contacts__0__cop_x": [0.1, -0.08]},
+            ["[contacts #1] cop_x must be [min, max] with min < max"],
+        ),
         ({"contacts__0__Q": {"f": 1}}, ["[contacts #1] Q must be", "got a table"]),
         ({"contacts__0__Q": [1.0, 1.0]}, ["[contacts #1] Q must be 6 weights"]),
-        ({"contacts__0__f_min": 500.0, "contacts__1__f_min": 500.0}, ["f_min adds up to 1000 N", "885.6 N"]),
+        (
+            {"contacts__0__f_min": 500.0, "contacts__1__f_min": 500.0},
+            ["f_min adds up to 1000 N", "885.6 N"],
+        ),
         ({"contacts__0__f_max": 40.0}, ["[contacts #1] f_max must be above f_min (50 N)"]),
-        ({"contacts__0__cop_x": [0.3, 0.4], "contacts__1__cop_x": [0.3, 0.4]}, ["outside the support polygon"]),
-        ({"contacts__0__type": "surface"}, ["[contacts #1] type must be one of surface6d, point3d"]),
-        ({"contacts__0__cop_y": None}, ["[contacts #1] cop_y is missing: a surface6d contact needs it"]),
-        ({"contacts__0__normal": [0.0, 0.0, 1.0]}, ["[contacts #1] normal is not a key of a surface6d contact"]),
+        (
+            {"contacts__0__cop_x": [0.3, 0.4], "contacts__1__cop_x": [0.3, 0.4]},
+            ["outside the support polygon"],
+        ),
+        (
+            {"contacts__0__type": "surface"},
+            ["[contacts #1] type must be one of surface6d, point3d"],
+        ),
+        (
+            {"contacts__0__cop_y": None},
+            ["[contacts #1] cop_y is missing: a surface6d contact needs it"],
+        ),
+        (
+            {"contacts__0__normal": [0.0, 0.0, 1.0]},
+            ["[contacts #1] normal is not a key of a surface6d contact"],
+        ),
         ({"contacts": []}, ["[[contacts]] is empty"]),
-        ({"tasks__1__K": [1000.0, 0.0, 1000.0]}, ["[tasks #2] K[1] must be a positive number", "got 0.0"]),
+        (
+            {"tasks__1__K": [1000.0, 0.0, 1000.0]},
+            ["[tasks #2] K[1] must be a positive number", "got 0.0"],
+        ),
         ({"tasks__2__K": -1.0}, ["[tasks #3] K must be a positive number"]),
         ({"tasks__0__K": [1.0, 2.0]}, ["[tasks #1] K must be 3 numbers (x, y, z) or one for all"]),
         ({"tasks__0__type": "pose"}, ["[tasks #1] type must be one of frame6d, position3d"]),
         ({"tasks__0__frames": []}, ["[tasks #1] frames must be a list of one or more frame names"]),
-        ({"tasks__1__frames": ["base_link", "torso_2_link"]}, ["[tasks #2] frames must be one frame, the hip"]),
+        (
+            {"tasks__1__frames": ["base_link", "torso_2_link"]},
+            ["[tasks #2] frames must be one frame, the hip"],
+        ),
         ({"tasks__0__L": None}, ["[tasks #1] L is missing: a frame6d task needs K, D, L, B"]),
         ({"tasks__2__L": 1.0}, ["[tasks #3] L is not a gain of a posture task (K, D): remove it"]),
-        ({"tasks__2__e_max": 0.1}, ["[tasks #3] e_max: a posture task has no translational spring"]),
+        (
+            {"tasks__2__e_max": 0.1},
+            ["[tasks #3] e_max: a posture task has no translational spring"],
+        ),
         ({"tasks__0__keys": ["hand_l"]}, ["[tasks #1] keys must be 2 keys, one per frame"]),
-        ({"tasks__2__type": "com_frame", "tasks__2__frames": ["torso_2_link"], "tasks__2__L": 1.0,
-          "tasks__2__B": 1.0, "tasks__2__K": 1.0, "tasks__2__D": 1.0}, ["declares 0 posture tasks"]),
+        (
+            {
+                "tasks__2__type": "com_frame",
+                "tasks__2__frames": ["torso_2_link"],
+                "tasks__2__L": 1.0,
+                "tasks__2__B": 1.0,
+                "tasks__2__K": 1.0,
+                "tasks__2__D": 1.0,
+            },
+            ["declares 0 posture tasks"],
+        ),
         ({"tasks__1__name": "sole_l"}, ["[contacts #1] and [tasks #2] are both named 'sole_l'"]),
-        ({"tasks__1__frames": ["left_sole_link"]}, ["frame 'left_sole_link' is a contact and a task", "[contacts #1]", "[tasks #2]"]),
-        ({"tasks__1__frames": ["gripper_left_base_link"]}, ["frame 'gripper_left_base_link' is twice", "[tasks #1] and [tasks #2]"]),
+        (
+            {"tasks__1__frames": ["left_sole_link"]},
+            ["frame 'left_sole_link' is a contact and a task", "[contacts #1]", "[tasks #2]"],
+        ),
+        (
+            {"tasks__1__frames": ["gripper_left_base_link"]},
+            ["frame 'gripper_left_base_link' is twice", "[tasks #1] and [tasks #2]"],
+        ),
         ({"tasks__1__keys": ["hand_l"]}, ["both use the frame key 'hand_l'"]),
-        ({"hierarchies__int_over_com__levels": [["interaction"], ["com"], ["posture"], ["hands"]]},
-         ["[hierarchies.int-over-com] levels must be levels of declared tasks", 'got "hands"']),
-        ({"hierarchies__int_over_com__levels": [["interaction"], ["com", "interaction"], ["posture"]]},
-         ["[hierarchies.int-over-com] levels must be each task in one level only"]),
-        ({"hierarchies__int_over_com__levels": [["interaction"], ["posture"], ["com"]]},
-         ['levels must be the posture task "posture" alone in the last level']),
-        ({"hierarchies__int_over_com__levels": [["interaction"], ["com", "posture"]]},
-         ['levels must be the posture task "posture" alone in the last level']),
-        ({"hierarchies__int_over_com__levels": [["interaction"], [], ["com"], ["posture"]]},
-         ["[hierarchies.int-over-com] levels[1] must be a non-empty list of task names"]),
-        ({"hierarchies__int_over_com__relax_order": ["posture", "com"]},
-         ["[hierarchies.int-over-com] relax_order must be an order of exactly this hierarchy's tasks"]),
-        ({"hierarchies__hro__relax_weights": [1e8, 1e6, 1e4]},
-         ["[hierarchies.hro] relax_weights must be increasing along relax_order"]),
+        (
+            {
+                "hierarchies__int_over_com__levels": [
+                    ["interaction"],
+                    ["com"],
+                    ["posture"],
+                    ["hands"],
+                ]
+            },
+            ["[hierarchies.int-over-com] levels must be levels of declared tasks", 'got "hands"'],
+        ),
+        (
+            {
+                "hierarchies__int_over_com__levels": [
+                    ["interaction"],
+                    ["com", "interaction"],
+                    ["posture"],
+                ]
+            },
+            ["[hierarchies.int-over-com] levels must be each task in one level only"],
+        ),
+        (
+            {"hierarchies__int_over_com__levels": [["interaction"], ["posture"], ["com"]]},
+            ['levels must be the posture task "posture" alone in the last level'],
+        ),
+        (
+            {"hierarchies__int_over_com__levels": [["interaction"], ["com", "posture"]]},
+            ['levels must be the posture task "posture" alone in the last level'],
+        ),
+        (
+            {"hierarchies__int_over_com__levels": [["interaction"], [], ["com"], ["posture"]]},
+            ["[hierarchies.int-over-com] levels[1] must be a non-empty list of task names"],
+        ),
+        (
+            {"hierarchies__int_over_com__relax_order": ["posture", "com"]},
+            [
+                "[hierarchies.int-over-com] relax_order must be an order of exactly this hierarchy's tasks"
+            ],
+        ),
+        (
+            {"hierarchies__hro__relax_weights": [1e8, 1e6, 1e4]},
+            ["[hierarchies.hro] relax_weights must be increasing along relax_order"],
+        ),
         ({"hierarchies__hro__relax_weights": [0.5, 1e6, 1e8]}, ["above every contact's Q entry"]),
-        ({"hierarchies__hro__relax_weights": [1e6, 1e8]}, ["must be 3 weights, one per task of relax_order"]),
-        ({"hierarchies__hro__protect": "hands"}, ["[hierarchies.hro] protect must be one of this hierarchy's tasks"]),
-        ({"hierarchies__hro__projected": "no"}, ["[hierarchies.hro] projected must be true or false"]),
+        (
+            {"hierarchies__hro__relax_weights": [1e6, 1e8]},
+            ["must be 3 weights, one per task of relax_order"],
+        ),
+        (
+            {"hierarchies__hro__protect": "hands"},
+            ["[hierarchies.hro] protect must be one of this hierarchy's tasks"],
+        ),
+        (
+            {"hierarchies__hro__projected": "no"},
+            ["[hierarchies.hro] projected must be true or false"],
+        ),
         ({"hierarchies": {}}, ["[hierarchies] is empty"]),
-        ({"hierarchies__int_over_com__levelz": 1}, ["unknown key [hierarchies.int-over-com] levelz"]),
-        ({"tasks__0__Kp": 1.0}, ["unknown key [tasks #1] Kp", "valid keys of [tasks #1] are name, type"]),
+        (
+            {"hierarchies__int_over_com__levelz": 1},
+            ["unknown key [hierarchies.int-over-com] levelz"],
+        ),
+        (
+            {"tasks__0__Kp": 1.0},
+            ["unknown key [tasks #1] Kp", "valid keys of [tasks #1] are name, type"],
+        ),
         ({"gain": {"x": 1}}, ["unknown section [gain]", "[tasks]"]),
         ({"tasks__0__K\nx": 1.0}, ['unknown key [tasks #1] "K\\nx"']),
         ({"stance__joints__a\nb": 0.1}, ["[stance] joints names 'a\\nb'"]),
@@ -406,7 +496,9 @@ def test_a_bad_entry_of_a_per_joint_value_is_named(tmp_path, value, words):
 
 def test_an_old_form_toml_is_refused_with_the_new_form(tmp_path):
     old = (project_root() / "tests" / "model" / "old_form_talos.toml").read_text()
-    msg = refused(tmp_path, old, "uses the old form", "[contact]", "[gains]", "[qp]", "[frames] soles")
+    msg = refused(
+        tmp_path, old, "uses the old form", "[contact]", "[gains]", "[qp]", "[frames] soles"
+    )
     assert "[[contacts]]" in msg and "[[tasks]]" in msg and "[hierarchies.int-over-com]" in msg
 
 
@@ -431,7 +523,10 @@ def test_rows_above_the_posture_must_leave_it_room(tmp_path):
             "name": "arms",
             "type": "frame6d",
             "frames": ["arm_left_5_link", "arm_right_5_link"],
-            "K": 100.0, "D": 10.0, "L": 1.0, "B": 0.1,
+            "K": 100.0,
+            "D": 10.0,
+            "L": 1.0,
+            "B": 0.1,
         },
     )
     for h in doc["hierarchies"].values():
@@ -442,7 +537,9 @@ def test_rows_above_the_posture_must_leave_it_room(tmp_path):
 
 
 def test_an_unknown_frame_is_named_with_its_key(tmp_path):
-    with pytest.raises(UnknownFrameError, match=r"frame 'no_such_frame' \(tasks 'com' frames in robot.toml\)"):
+    with pytest.raises(
+        UnknownFrameError, match=r"frame 'no_such_frame' \(tasks 'com' frames in robot.toml\)"
+    ):
         load_model(write(tmp_path, talos(tasks__1__frames=["no_such_frame"])))
 
 
@@ -465,4 +562,6 @@ def test_a_hierarchy_under_any_name_and_a_subset_of_tasks(tmp_path):
     assert r.structure.rows_above_posture(h) == 18
     w = dict(zip([f.name for f in contract.params_fields(r.structure, r.n)], range(1000)))
     assert "relax_w" in w  # one row of weights per hierarchy: 4 x 3 here
-    assert next(f.size for f in contract.params_fields(r.structure, r.n) if f.name == "relax_w") == 12
+    assert (
+        next(f.size for f in contract.params_fields(r.structure, r.n) if f.name == "relax_w") == 12
+    )

@@ -126,7 +126,9 @@ def test_c_and_python_agree_on_random_vectors_and_the_cross_checks(lib):
         {o["sole_l_f_min"]: fmax * (1 + 1e-12)},
         {o["sole_l_f_min"]: np.nextafter(fmax, np.inf)},
         {o["sole_r_f_max"]: d[o["sole_r_f_min"]]},
-        {o["relax_w"] + 1: d[o["relax_w"]]},  # int-over-com: com's weight tied with the interaction's
+        {
+            o["relax_w"] + 1: d[o["relax_w"]]
+        },  # int-over-com: com's weight tied with the interaction's
         {o["relax_w"] + nt + 2: 1.0},  # com-over-int: the posture's weight at the largest Q
         {o["relax_w"] + 2 * nt + 2: 1.0 + 1e-12},
         {o["sole_l_Q"] + 3: 1e4},
@@ -213,7 +215,9 @@ def _toml_targets(robot) -> list[tuple[str, tuple, int | None, int | None]]:
             entry = {"cop_x": 0, "cop_y": 1}.get(parts[2])
             out.append((f.name, ("contacts", i, parts[2]), entry, entry))
         elif parts[0] == "hierarchies":
-            out.append((f.name, ("hierarchies", "int-over-com", "relax_weights"), 2, st.task_index("com")))
+            out.append(
+                (f.name, ("hierarchies", "int-over-com", "relax_weights"), 2, st.task_index("com"))
+            )
     return out
 
 

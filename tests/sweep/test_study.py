@@ -192,7 +192,9 @@ def test_bad_study_refused(raw, words):
 def test_a_hierarchy_the_model_does_not_declare_is_refused(robot):
     with pytest.raises(
         SweepError,
-        match=re.escape("'hr0' is not a hierarchy of talos: use one of int-over-com, com-over-int, hro"),
+        match=re.escape(
+            "'hr0' is not a hierarchy of talos: use one of int-over-com, com-over-int, hro"
+        ),
     ):
         build_plan(parse_study({"axes": {"hierarchy": ["hro", "hr0"]}}), robot)
 
