@@ -13,7 +13,7 @@ QP (wrench distribution)      :class:`QPError`
 simulation (plants, runs)     :class:`PlantError`, :class:`SimulationError`, :class:`ExperimentError`
 analysis                      :class:`AnalysisError`
 outputs (files, recordings)   :class:`OutputError`
-sweeps (studies, clusters)    :class:`SweepError`
+sweeps (studies, clusters)    :class:`SweepError` (:class:`ResultsWriteError`)
 ============================  =======================================================
 """
 
@@ -33,6 +33,7 @@ __all__ = [
     "OutputError",
     "PlantError",
     "QPError",
+    "ResultsWriteError",
     "SimulationError",
     "SweepError",
     "UnknownFrameError",
@@ -107,3 +108,19 @@ class OutputError(HierbalError):
 class SweepError(HierbalError):
     """A study file that cannot be run (unknown axis, empty range, non-finite value), a results
     folder that cannot be used or resumed, or a cluster that cannot run the study."""
+
+
+class ResultsWriteError(SweepError):
+    """A part file of a sweep's results that could not be written (a full disk, the file size
+    limit): its ``path``, ``why`` (the system's reason) and the ``rows`` of the task that are lost
+    with it. Raised on a worker and sent to the client, which stops the sweep on it."""
+
+    def __init__(self, path: str, why: str, rows: int):
+        self.path, self.why, self.rows = str(path), str(why), int(rows)
+        super().__init__(self.path, self.why, self.rows)  # the arguments pickle it back
+
+    def __str__(self) -> str:
+        lost = (
+            "the row of its task is" if self.rows == 1 else f"the {self.rows} rows of its task are"
+        )
+        return f"cannot write {self.path} ({self.why}): {lost} lost"

@@ -198,6 +198,7 @@ def command(ctx, study_path, out_dir, scheduler, scheduler_file, workers, resume
             "wall_time_s": run.wall_time_s,
             "workers": run.workers,
             "dask_tasks": run.tasks,
+            "dask_tasks_in_flight": {"most": run.peak_in_flight, "mean": run.mean_in_flight},
             "runs_done": run.done,
             "runs_skipped": run.skipped,
             "failures": run.failures,

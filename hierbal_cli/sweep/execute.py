@@ -16,6 +16,11 @@ scheduler file of ``dask scheduler --scheduler-file``). :func:`run_plan` registe
   batch of grid runs sized from the measured run time (:data:`TASK_SECONDS` of runs per task,
   fewer near the end so that every worker keeps work), so that the scheduler sees a task every
   second per worker, not one per run.
+- **Coarse grids.** A chain whose first steps are a coarse grid (``coarse`` on the bisection)
+  has its grid runs batched like grid runs, all submitted at once; once the client knows the
+  outcomes its first steps need (from the finished tasks, or stored), the rest of the chain is
+  one task, submitted before any further grid batch. A chain keeps up to ``coarse − 1`` workers
+  busy instead of one.
 - **Workers write their rows.** A task writes its rows as one Parquet part file into the output
   folder itself (atomically) and returns only their keys and outcomes, so the rows never pass
   through the client; the output folder must be on storage that every worker mounts at the
@@ -35,11 +40,12 @@ import contextlib
 import fcntl
 import logging
 import os
-import shutil
 import signal
 import socket
 import time
 import zlib
+from collections import ChainMap
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -50,11 +56,11 @@ from hierbal_cli.base.stamp import MAX_MANIFEST_BYTES, JsonFileError, read_json_
 
 from .. import __version__
 from ..arguments import shown
-from ..errors import HierbalError, SweepError
-from ..io.files import write_json
+from ..errors import HierbalError, ResultsWriteError, SweepError
+from ..io.files import atomic_write_bytes, write_json
 from .results import RESULTS, check_writable, clear_partial, read_results, write_part
 from .runner import TaskRunner
-from .tasks import BisectState, Plan
+from .tasks import BisectState, Chain, Plan
 
 log = logging.getLogger(__name__)
 
@@ -101,8 +107,16 @@ class RunnerPlugin(WorkerPlugin):
 
     idempotent = True
 
-    def __init__(self, model: str, build_dir: str | None, model_hash: str, out_dir: str = ""):
+    def __init__(
+        self,
+        model: str,
+        build_dir: str | None,
+        model_hash: str,
+        out_dir: str = "",
+        runner_class: Callable[..., TaskRunner] = TaskRunner,
+    ):
         self.model, self.build_dir, self.model_hash = model, build_dir, model_hash
+        self.runner_class = runner_class
         self.out_dir = out_dir
         where = zlib.crc32(f"{build_dir}|{out_dir}".encode())
         self.name = f"hierbal-sweep-{model_hash[:16]}-{where:08x}"
@@ -113,7 +127,7 @@ class RunnerPlugin(WorkerPlugin):
         with contextlib.suppress(ValueError):  # not the main thread: the nanny's signals rule
             signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the client's to handle
         try:
-            self.runner = TaskRunner(self.model, self.build_dir, self.model_hash)
+            self.runner = self.runner_class(self.model, self.build_dir, self.model_hash)
             if self.out_dir:
                 check_writable(Path(self.out_dir))
         except HierbalError as exc:
@@ -128,12 +142,17 @@ class RunnerPlugin(WorkerPlugin):
 
 
 def register_runner(
-    client: Client, model: str, build_dir, model_hash: str, out_dir=""
+    client: Client,
+    model: str,
+    build_dir,
+    model_hash: str,
+    out_dir="",
+    runner_class: Callable[..., TaskRunner] = TaskRunner,
 ) -> RunnerPlugin:
     """Register the :class:`RunnerPlugin` of the model on every worker of ``client``'s cluster
     (and every worker that joins later); what each worker said is :func:`worker_states`'s."""
     plugin = RunnerPlugin(
-        model, None if build_dir is None else str(build_dir), model_hash, str(out_dir)
+        model, None if build_dir is None else str(build_dir), model_hash, str(out_dir), runner_class
     )
     client.register_plugin(plugin, name=plugin.name)
     return plugin
@@ -159,7 +178,15 @@ def _runner(plugin: str) -> TaskRunner:
     return runner
 
 
-def _done(rows: list[dict]) -> list[tuple[str, bool, str, float]]:
+def _store(out_dir: str, rows: list[dict]):
+    """Write a task's ``rows`` as one part file; return (key, fell, error, wall time [s]) per run,
+    or the :class:`~hierbal_cli.errors.ResultsWriteError` of a part that could not be written (a
+    value, not an exception: a full disk is an outcome the client stops on, not a task for the
+    worker to log as failed)."""
+    try:
+        write_part(out_dir, rows)
+    except ResultsWriteError as exc:
+        return exc
     return [(r["key"], bool(r["fell"]), r["error"], float(r["wall_time_s"])) for r in rows]
 
 
@@ -167,9 +194,7 @@ def run_batch(plugin: str, out_dir: str, tasks) -> list[tuple[str, bool, str, fl
     """A Dask task: the runs of ``tasks``, their rows written as one part file into
     ``out_dir``; returns (key, fell, error, wall time [s]) per run."""
     runner = _runner(plugin)
-    rows = [runner.run(t) for t in tasks]
-    write_part(out_dir, rows)
-    return _done(rows)
+    return _store(out_dir, [runner.run(t) for t in tasks])
 
 
 def run_chain(plugin: str, out_dir: str, chain, state: BisectState) -> list[tuple]:
@@ -180,8 +205,14 @@ def run_chain(plugin: str, out_dir: str, chain, state: BisectState) -> list[tupl
     while state.step < chain.steps:
         row, state = runner.bisect_step(chain, state)
         rows.append(row)
-    write_part(out_dir, rows)
-    return _done(rows)
+    return _store(out_dir, rows)
+
+
+def run_nodes(plugin: str, out_dir: str, nodes) -> list[tuple]:
+    """A Dask task: the coarse-grid runs ``nodes`` ((chain, state) each, independent runs of
+    the states a chain's first steps could reach), written as one part file into ``out_dir``."""
+    runner = _runner(plugin)
+    return _store(out_dir, [runner.bisect_step(chain, state)[0] for chain, state in nodes])
 
 
 def scheduler_file_address(path) -> str:
@@ -358,7 +389,15 @@ def prepare_output(
     return dict(zip(stored.column("key").to_pylist(), stored.column("fell").to_pylist()))
 
 
-def _start_output(out_dir: Path, plan: Plan, model_hash: str) -> None:
+def stored_text(out_dir: Path, runs: int) -> str:
+    """What is kept of a sweep stopped by a write that failed: the ``runs`` stored."""
+    where = Path(out_dir) / RESULTS
+    if not runs:
+        return f"no run is stored in {where} yet"
+    return f"the {runs} runs stored in {where} are kept (one part file per finished task)"
+
+
+def _start_output(out_dir: Path, plan: Plan, model_hash: str, stored) -> None:
     """Create ``out_dir`` with ``study.json`` (the parsed study, its hash, the model hash, the
     hierbal version) and a copy of the study file; remove a killed writer's temporary files."""
     try:
@@ -374,24 +413,31 @@ def _start_output(out_dir: Path, plan: Plan, model_hash: str) -> None:
         raise SweepError(
             f"cannot create {out_dir / RESULTS} ({exc.strerror}): choose another --out"
         ) from None
-    write_json(
-        out_dir / "study.json",
-        {
-            "study": plan.study.as_dict(),
-            "study_hash": plan.study.hash,
-            "model_hash": model_hash,
-            "hierbal_version": __version__,
-            "runs": plan.total,
-        },
-    )
-    if plan.study.source and Path(plan.study.source).is_file():
-        shutil.copyfile(plan.study.source, out_dir / "study.toml")
+    doc = {
+        "study": plan.study.as_dict(),
+        "study_hash": plan.study.hash,
+        "model_hash": model_hash,
+        "hierbal_version": __version__,
+        "runs": plan.total,
+    }
+    for name in ("study.json", "study.toml"):
+        try:
+            if name == "study.json":
+                write_json(out_dir / name, doc)
+            elif plan.study.source and Path(plan.study.source).is_file():
+                atomic_write_bytes(out_dir / name, Path(plan.study.source).read_bytes())
+        except OSError as exc:
+            raise SweepError(
+                f"cannot write {out_dir / name} ({exc.strerror or exc}): no run started; "
+                f"{stored_text(out_dir, len(stored))}: free space or choose another --out"
+            ) from None
 
 
 @dataclass
 class SweepRun:
     """What :func:`run_plan` did: runs done now, skipped (stored before), failed (with why), the
-    Dask tasks it took, and the workers that refused the study (with why)."""
+    Dask tasks it took, the workers that refused the study (with why), and the most and the
+    mean (over the sweep's time) of its tasks in flight (submitted, not finished)."""
 
     total: int
     done: int = 0
@@ -402,28 +448,123 @@ class SweepRun:
     workers: int = 0
     tasks: int = 0
     refused: dict[str, str] = field(default_factory=dict)
+    peak_in_flight: int = 0
+    mean_in_flight: float = 0.0
 
 
-def _units(plan: Plan, stored: dict[str, bool], size):
-    """The Dask tasks still to run, lazily: (function, arguments, runs, key). A chain is replayed
-    from its stored runs and its rest is one task; grid runs not stored go in batches of
-    ``size()`` runs (asked for anew before each batch)."""
-    for chain in plan.chains:
-        state = chain.start()
-        while state.step < chain.steps and (k := chain.task(state).key) in stored:
-            state = state.after(bool(stored[k]))
-        if state.step < chain.steps:
-            yield run_chain, (chain, state), chain.steps - state.step, f"chain-{chain.id}"
-    batch: list = []
-    for task in plan.tasks:
-        if stored and task.key in stored:
-            continue
-        batch.append(task)
-        if len(batch) >= size():
-            yield run_batch, (tuple(batch),), len(batch), f"batch-{batch[0].key}"
+class _Units:
+    """The Dask tasks still to run, made lazily: :meth:`next` gives (function, arguments, runs,
+    key) or None when nothing can be submitted before more results are in.
+
+    A plain chain is replayed from its stored runs and its rest is one task. A chain with a
+    coarse grid first has the runs of its grid that are not stored batched with those of the
+    next chains; it waits until the runs of its first ``levels`` steps are known (stored, or
+    reported by :meth:`record`), and its rest is then one task, submitted before any further
+    batch of grid runs (it is on the study's critical path). Grid runs not stored go in batches
+    of ``size()`` runs (asked for anew before each batch)."""
+
+    def __init__(self, plan: Plan, stored: dict[str, bool], size):
+        self.plan, self.stored, self.size = plan, stored, size
+        self.waiting: dict[str, Chain] = {}  # chains whose coarse grid is not all known yet
+        self.watched: set[str] = set()  # the keys of their grid runs
+        self.outcomes: dict[str, bool] = {}  # those of them reported in this sweep
+        self._source = self._generate()
+        self.exhausted = False
+        self._changed = False  # a chain may be ready: outcomes or chains came in since a look
+
+    def record(self, results) -> None:
+        """Keep the outcomes of the waiting chains' grid runs among ``results`` (key, fell, ...)."""
+        for key, fell, *_ in results:
+            if key in self.watched:
+                self.outcomes[key] = bool(fell)
+                self._changed = True
+
+    def next(self):
+        while True:
+            unit = self._ready()
+            if unit is not None or self.exhausted:
+                return unit
+            item = next(self._source, None)
+            if item is None:
+                self.exhausted = True
+            elif isinstance(item, Chain):
+                self.waiting[item.id] = item
+                self.watched.update(item.task(st).key for st in item.coarse_states())
+                self._changed = True
+            else:
+                return item
+
+    def _ready(self):
+        """The rest of the first waiting chain whose grid runs are known (chains with nothing
+        left are dropped on the way); None if there is none."""
+        if not self._changed:
+            return None
+        for cid, chain in list(self.waiting.items()):
+            unit = self._resume_chain(chain)
+            if unit is False:
+                continue
+            del self.waiting[cid]
+            for st in chain.coarse_states():
+                key = chain.task(st).key
+                self.watched.discard(key)
+                self.outcomes.pop(key, None)
+            if unit is not None:
+                return unit
+        self._changed = False
+        return None
+
+    def blocked(self) -> list[Chain]:
+        """Once nothing is in flight and :meth:`next` gives None: the chains that wait for
+        grid runs that failed (dropped: they cannot go on)."""
+        chains = list(self.waiting.values())
+        self.waiting.clear()
+        self.watched.clear()
+        self.outcomes.clear()
+        return chains
+
+    def _resume_chain(self, chain: Chain):
+        """The task of the rest of ``chain``, None when nothing is left of it, False while the
+        runs of its coarse grid are not all known."""
+        known = ChainMap(self.outcomes, self.stored)
+        state = chain.replay(known)
+        if state.step < chain.levels:
+            return False
+        if state.step >= chain.steps:
+            return None
+        return run_chain, (chain, state), chain.steps - state.step, f"chain-{chain.id}"
+
+    def _generate(self):
+        """Units of the plan in order, and (for coarse grids) each chain once its grid runs are
+        in a unit given before."""
+        batch: list = []
+        for chain in self.plan.chains:
+            if not chain.levels:
+                state = chain.replay(self.stored)
+                if state.step < chain.steps:
+                    yield run_chain, (chain, state), chain.steps - state.step, f"chain-{chain.id}"
+                continue
+            yield chain  # waits before any of its grid runs is submitted
+            for st in chain.coarse_states():
+                if chain.task(st).key in self.stored:
+                    continue
+                batch.append((chain, st))
+                if len(batch) >= self.size():
+                    c, first = batch[0]
+                    yield run_nodes, (tuple(batch),), len(batch), f"nodes-{c.task(first).key}"
+                    batch = []
+        if batch:
+            c, first = batch[0]
+            yield run_nodes, (tuple(batch),), len(batch), f"nodes-{c.task(first).key}"
             batch = []
-    if batch:
-        yield run_batch, (tuple(batch),), len(batch), f"batch-{batch[0].key}"
+        for task in self.plan.tasks:
+            if self.stored and task.key in self.stored:
+                continue
+            batch.append(task)
+            if len(batch) >= self.size():
+                yield run_batch, (tuple(batch),), len(batch), f"batch-{batch[0].key}"
+                batch = []
+        if batch:
+            yield run_batch, (tuple(batch),), len(batch), f"batch-{batch[0].key}"
 
 
 class _Cluster:
@@ -499,6 +640,7 @@ def run_plan(
     on_task=None,
     on_warning=None,
     batch: int | None = None,
+    runner_class: Callable[..., TaskRunner] = TaskRunner,
 ) -> SweepRun:
     """Run the plan's runs that are not ``stored`` (:func:`prepare_output`) on ``client``'s
     cluster; each task writes its rows into ``out_dir`` itself.
@@ -506,13 +648,17 @@ def run_plan(
     ``on_progress(done, total, failed)`` after each task (and once at the start);
     ``on_task(results)`` with each finished task's (key, fell, error, wall time) per run;
     ``on_warning(text)`` for a worker that refused the study or a cluster without workers.
-    ``batch``: runs per grid task (default: sized from the measured run time). Failed tasks (an
+    ``batch``: runs per grid task (default: sized from the measured run time); ``runner_class``:
+    what makes the runs on each worker (a stand-in that only sleeps measures the scheduling of a
+    study on many workers, :mod:`hierbal_cli.perf.bisect_bench`). Failed tasks (an
     exception other than a fall, a task that killed workers repeatedly) are reported in
     :attr:`SweepRun.failures`, not raised; a cluster where no worker can run the study raises.
     """
     out_dir = Path(out_dir).resolve()
-    _start_output(out_dir, plan, model_hash)
-    plugin = register_runner(client, plan.study.model, build_dir, model_hash, out_dir / RESULTS)
+    _start_output(out_dir, plan, model_hash, stored)
+    plugin = register_runner(
+        client, plan.study.model, build_dir, model_hash, out_dir / RESULTS, runner_class
+    )
     cluster = _Cluster(client, plugin.name, on_warning)
     run = SweepRun(total=plan.total, skipped=len(stored))
     try:
@@ -535,13 +681,13 @@ def run_plan(
         mean = sum(run_times) / len(run_times) if run_times else None
         return _batch_size(mean, run.total - submitted, len(cluster.ready))
 
-    units = _units(plan, stored, size)
+    units = _Units(plan, stored, size)
     in_flight: dict = {}
 
     def top_up() -> None:
         nonlocal submitted
         while len(in_flight) < WINDOW_PER_WORKER * max(1, len(cluster.ready)):
-            unit = next(units, None)
+            unit = units.next()
             if unit is None:
                 return
             fn, args, runs, key = unit
@@ -557,10 +703,12 @@ def run_plan(
             in_flight[fut] = runs
             submitted += runs
             run.tasks += 1
+            run.peak_in_flight = max(run.peak_in_flight, len(in_flight))
 
     if on_progress:
         on_progress(run.skipped, run.total, 0)
-    last_look = time.monotonic()
+    last_look = last_count = t0_in_flight = time.monotonic()
+    in_flight_s = 0.0  # the integral of the tasks in flight over the sweep's time [s]
     try:
         top_up()
         while in_flight:
@@ -570,15 +718,23 @@ def run_plan(
                 ).done
             except TimeoutError:
                 finished = set()
+            now = time.monotonic()
+            in_flight_s += len(in_flight) * (now - last_count)
+            last_count = now
             for fut in finished:
                 runs = in_flight.pop(fut)
                 if fut.status != "finished":
                     run.failures.append(f"{fut.key}: {fut.exception()!r}")
                     run.failed_runs += runs
+                elif isinstance(results := fut.result(), ResultsWriteError):  # a full disk
+                    raise SweepError(
+                        f"{results}; {stored_text(out_dir, run.skipped + run.done)}: free space "
+                        "and run again with --resume"
+                    )
                 else:
-                    results = fut.result()
                     run.done += len(results)
                     run_times.extend(r[3] for r in results)
+                    units.record(results)
                     if on_task:
                         on_task(results)
                 fut.release()
@@ -588,10 +744,14 @@ def run_plan(
                 cluster.look()
                 last_look = time.monotonic()
             top_up()
+            if not in_flight:
+                for chain in units.blocked():  # its grid runs failed: the rest cannot run
+                    run.failed_runs += chain.steps - chain.levels
     finally:
         if in_flight:
             client.cancel(list(in_flight))
         run.wall_time_s = time.perf_counter() - t0
+        run.mean_in_flight = in_flight_s / max(time.monotonic() - t0_in_flight, 1e-9)
         run.workers = len(cluster.ready)
         run.refused = dict(cluster.refused)
         with contextlib.suppress(Exception):  # a long-lived cluster keeps no runner per sweep

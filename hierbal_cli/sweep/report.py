@@ -19,11 +19,11 @@ from pathlib import Path
 import numpy as np
 
 from ..control import HIERARCHIES
-from ..errors import HierbalError, SweepError
-from ..io.files import atomic_write_bytes, write_json
+from ..errors import HierbalError, OutputError, SweepError
+from ..io.files import atomic_write_bytes, json_bytes, target_of
 from ..io.recording import write_rrd
 from .bound import StandingBound
-from .results import as_columns
+from .results import RESULTS, as_columns
 from .study import AXES
 from .tasks import Plan, Task
 
@@ -43,8 +43,10 @@ def _fmt(v) -> str:
 
 def chain_limits(plan: Plan, cols: dict) -> list[dict]:
     """Per chain of ``plan``: its fixed parameters, ``limit`` (the largest value survived, the
-    surviving end if none), ``falls`` (the smallest that fell), ``runs`` stored, and
-    ``censored``: "≥" when no run fell (the limit may be higher), "≤" when none survived."""
+    surviving end if none), ``falls`` (the smallest that fell), ``runs`` stored (a coarse grid's
+    included), and ``censored``: "≥" when no run fell (the limit may be higher), "≤" when none
+    survived. The bisection is replayed on the stored runs, so a chain with a coarse grid has the
+    limit of the plain bisection."""
     fell = dict(zip(cols.get("key", []), cols.get("fell", [])))
     reason = dict(zip(cols.get("key", []), cols.get("fall_reason", [])))
     out = []
@@ -59,13 +61,17 @@ def chain_limits(plan: Plan, cols: dict) -> list[dict]:
         censored = (
             "" if state.any_fell and state.any_survived else ("≥" if not state.any_fell else "≤")
         )
+        if chain.levels:  # the grid's runs off the bisection's path count too
+            runs = sum(chain.task(st).key in fell for st in chain.coarse_states()) + max(
+                0, runs - chain.levels
+            )
         out.append(
             {
                 **dict(chain.base.params),
                 "limit": state.survives,
                 "falls": state.falls,
                 "runs": runs,
-                "complete": runs == chain.steps,
+                "complete": runs == chain.runs,
                 "censored": censored if runs else "",
                 "resolution": chain.resolution(),
                 "why it fell": why,
@@ -120,8 +126,7 @@ def _summary_rows(plan: Plan, cols: dict, hierarchy: str) -> list[dict]:
         idx = np.array(members)
         fell = cols["fell"][idx].astype(bool)
         up = idx[~fell]
-        pushed = cols["push.magnitude"][idx].astype(float) > 0
-        early = fell & pushed & (cols["time_of_fall"][idx] < cols["push.onset"][idx])
+        early = fell_before_push(cols, idx)
         sag = cols["com_pos_err_max"][up] > SAG_LIMIT
         out.append(
             {
@@ -185,9 +190,16 @@ def _limit_table(plan: Plan, rows: list[dict]) -> list[str]:
         r["limit"] = f"{r['censored']}{r['limit']:.4g}"
         shown.append(r)
     unit = AXES[axis].unit
+    c = plan.chains[0]
+    grid = (
+        f": its first {c.levels} steps a coarse grid of {2**c.levels} cells, whose "
+        f"{2**c.levels - 1} runs went at once, {c.runs} runs per chain"
+        if c.levels
+        else ""
+    )
     head = [
-        f"Largest {axis} survived [{unit}] (bisection from {plan.chains[0].survives:g} towards "
-        f"{plan.chains[0].falls:g}, {plan.chains[0].steps} runs per chain)"
+        f"Largest {axis} survived [{unit}] (bisection from {c.survives:g} towards "
+        f"{c.falls:g}, {c.steps} steps per chain{grid})"
     ]
     if axis == "push.magnitude":
         head.append(
@@ -301,13 +313,22 @@ def _markdown(
     return "\n".join(lines) + "\n"
 
 
+def _write(path: Path, data: bytes) -> None:
+    """``data`` to ``path``, atomically; an OSError names ``path`` (a failed write does not)."""
+    try:
+        atomic_write_bytes(path, data)
+    except OSError as exc:
+        exc.filename = exc.filename or str(path)
+        raise
+
+
 def _savefig(fig, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110)
     plt.close(fig)
-    atomic_write_bytes(path, buf.getvalue())
+    _write(path, buf.getvalue())
 
 
 def plot_polar(path: Path, plan: Plan, limit_rows: list[dict], bound: StandingBound | None) -> bool:
@@ -448,21 +469,39 @@ def plot_heatmaps(path: Path, plan: Plan, cols: dict, limit_rows: list[dict]) ->
     return True
 
 
+def fell_before_push(cols: dict, idx=slice(None)) -> np.ndarray:
+    """Per run of ``idx``: it fell before its push began (a push of 0 N never began), so the fall
+    says nothing of the push (the model error, the gains alone made the robot fall)."""
+    fell = cols["fell"][idx].astype(bool)
+    pushed = cols["push.magnitude"][idx].astype(float) > 0
+    with np.errstate(invalid="ignore"):
+        early = cols["time_of_fall"][idx].astype(float) < cols["push.onset"][idx].astype(float)
+    return fell & pushed & early
+
+
 def worst_row(plan: Plan, cols: dict) -> int | None:
-    """Index of the worst run: the weakest bisected value that fell (bisection studies), else
-    the earliest fall, else the largest CoM error; None without runs."""
+    """Index of the worst run: among the falls that are not before the push
+    (:func:`fell_before_push`, counted apart in the tables), the weakest bisected value
+    (bisection studies), else the earliest fall; without such a fall, the largest CoM error of
+    the runs survived; when every run fell before its push, the earliest of them. None without
+    runs."""
     n = len(cols["key"])
     if not n:
         return None
     fell = cols["fell"].astype(bool)
+    counted = fell & ~fell_before_push(cols)
     axis = plan.study.bisect_axis
-    if fell.any():
-        score = cols[axis] if axis else cols["time_of_fall"]
-        order = np.where(fell, np.nan_to_num(score.astype(float), nan=np.inf), np.inf)
+    if counted.any():
+        score = (cols[axis] if axis else cols["time_of_fall"]).astype(float)
         if axis and plan.chains[0].falls < plan.chains[0].survives:
-            order = np.where(fell, -score.astype(float), np.inf)
+            score = -score
+        order = np.where(counted, np.nan_to_num(score, nan=np.inf), np.inf)
         return int(np.argmin(order))
-    return int(np.nanargmax(cols["com_pos_err_max"]))
+    err = np.where(fell, np.nan, cols["com_pos_err_max"].astype(float))
+    if np.isfinite(err).any():
+        return int(np.nanargmax(err))
+    t = np.nan_to_num(cols["time_of_fall"].astype(float), nan=np.inf)
+    return int(np.argmin(np.where(fell, t, np.inf)))
 
 
 def task_of_row(cols: dict, i: int) -> Task:
@@ -502,11 +541,23 @@ def write_report(
     out_dir = Path(out_dir)
     stage = out_dir / f".report-{os.getpid()}"
     shutil.rmtree(stage, ignore_errors=True)
-    stage.mkdir()
     try:
+        stage.mkdir()
         made = _make_report(stage, plan, table, run_info, bound, runner)
         for name in sorted(made, key=lambda n: n == "report.md"):
             os.replace(stage / name, out_dir / name)
+    except (OSError, OutputError) as exc:  # a full disk: the report is not made, the runs stay
+        if isinstance(exc, OSError):
+            staged = target_of(exc.filename) if exc.filename else stage
+            name = staged.name if staged.parent in (stage, out_dir) else "report.md"
+            why = f"cannot write {out_dir / name} ({exc.strerror or exc})"
+        else:
+            why = str(exc)
+        raise SweepError(
+            f"{why}: the report is not written (a report made before is as it was); the "
+            f"{table.num_rows} runs stored in {out_dir / RESULTS} are kept: free space and run "
+            "again with --resume to write it"
+        ) from None
     finally:
         shutil.rmtree(stage, ignore_errors=True)
     return out_dir / "report.md"
@@ -535,6 +586,7 @@ def _make_report(out_dir: Path, plan, table, run_info, bound, runner) -> list[st
             "fell": bool(cols["fell"][worst]),
             "time_of_fall": cols["time_of_fall"][worst],
             "fall_reason": cols["fall_reason"][worst],
+            "falls_before_the_push_passed_over": int(fell_before_push(cols).sum()),
         }
         if runner is not None:
             why = _write_worst_rrd(out_dir / "worst.rrd", runner, task)
@@ -551,10 +603,19 @@ def _make_report(out_dir: Path, plan, table, run_info, bound, runner) -> list[st
                 if w["fell"]
                 else "; survived"
             )
+            + (
+                f" ({k} {'fall' if k == 1 else 'falls'} before the push, counted apart above, "
+                "passed over)"
+                if (k := w["falls_before_the_push_passed_over"])
+                else ""
+            )
             + ".\n"
         )
-    write_json(out_dir / "report.json", {"study": plan.study.as_dict(), **info, "limits": limits})
-    atomic_write_bytes(out_dir / "report.md", text.encode())
+    _write(
+        out_dir / "report.json",
+        json_bytes({"study": plan.study.as_dict(), **info, "limits": limits}),
+    )
+    _write(out_dir / "report.md", text.encode())
     return [*figures, *rrd, "report.json", "report.md"]
 
 
@@ -564,5 +625,9 @@ def _write_worst_rrd(path: Path, runner, task: Task) -> str:
         res = runner.simulate(task)
     except HierbalError as exc:
         return f"the re-simulation failed: {exc}"
-    write_rrd(path, runner.robot, [res])
+    try:
+        write_rrd(path, runner.robot, [res])
+    except OSError as exc:
+        exc.filename = exc.filename or str(path)
+        raise
     return ""

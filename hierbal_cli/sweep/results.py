@@ -37,7 +37,7 @@ import pyarrow.parquet as pq
 
 from hierbal_cli.base.contract import STATUS_CODES
 
-from ..errors import SweepError
+from ..errors import ResultsWriteError, SweepError
 from ..io.files import atomic_write_bytes
 from .runner import COUNT_METRICS, ERROR_METRICS
 from .study import AXES
@@ -96,7 +96,8 @@ def _table(rows: list[dict]) -> pa.Table:
 def write_part(out_dir, rows: list[dict]) -> Path | None:
     """Write ``rows`` as one new part file of ``DIR/results`` (``out_dir`` is ``DIR`` or
     ``DIR/results``), atomically; None when there are no rows. A write that fails (a full
-    disk) names the file and keeps the parts written before."""
+    disk) raises :class:`~hierbal_cli.errors.ResultsWriteError` and leaves no file behind (the
+    parts written before are as they were)."""
     if not rows:
         return None
     d = Path(out_dir)
@@ -107,11 +108,7 @@ def write_part(out_dir, rows: list[dict]) -> Path | None:
     try:
         atomic_write_bytes(path, buf.getvalue())
     except OSError as exc:
-        raise SweepError(
-            f"cannot write {path} ({exc.strerror or exc}): the {len(rows)} rows of this task are "
-            f"lost, every part written before in {d} is kept; free space and run again with "
-            "--resume"
-        ) from None
+        raise ResultsWriteError(str(path), exc.strerror or str(exc), len(rows)) from None
     return path
 
 

@@ -15,6 +15,7 @@ A study is a TOML file with three tables::
     plant = "rigid"                                         # a value: fixed
     push.azimuth = { start = 0, stop = 330, step = 30 }     # a range: a grid (stop included)
     push.magnitude = { bisect = [0, 800], steps = 7 }       # a bisection: surviving end first
+    # push.magnitude = { bisect = [0, 800], steps = 7, coarse = 8 }   # its first 3 steps as a grid
     mass_scale = { uniform = [0.8, 1.2] }                   # random samples (also normal = [m, s])
 
     [report]
@@ -25,7 +26,12 @@ form a Cartesian product; the random axes are sampled jointly (``samples`` point
 axis seeded by ``seed`` and the axis name) and crossed with the grid; at most one axis is a
 bisection, which turns every point of the rest into a chain of dependent runs that finds the
 largest value of that axis (from its surviving end towards its falling end) that the robot
-survives. A run has fallen when the plant says so (MuJoCo), when the contact wrench left the contact
+survives. ``coarse = 2^j`` (a power of two, at most ``2^steps``) makes a chain's first ``j`` steps a
+coarse grid: the ``2^j − 1`` values those steps could try (the inner edges of ``2^j`` equal cells)
+run first, all at once, and the bisection then goes on only inside the cell that they bracket,
+chosen as the bisection would (its first ``j`` steps replayed on the grid's outcomes), so the
+limit is the plain bisection's own, run for run; it costs ``2^j − 1 − j`` more runs per chain and
+lets ``2^j − 1`` times as many runs go at once (for more workers than chains). A run has fallen when the plant says so (MuJoCo), when the contact wrench left the contact
 model (the rigid plant, which cannot fall) or when a sole slid further than ``max_foot_slide``
 (the feet stepped by sliding: not standing balance any more). A study is refused before anything runs — unknown table, key or axis, empty list or
 range, non-finite or out-of-range value — with one :class:`~hierbal_cli.errors.SweepError`.
@@ -221,7 +227,18 @@ MAX_SAMPLES = 1_000_000
 MAX_RUNS = 1_000_000
 MAX_SEED = 2**32 - 1
 
-_SPEC_KEYS = {"start", "stop", "num", "step", "uniform", "normal", "bisect", "steps", "values"}
+_SPEC_KEYS = {
+    "start",
+    "stop",
+    "num",
+    "step",
+    "uniform",
+    "normal",
+    "bisect",
+    "steps",
+    "coarse",
+    "values",
+}
 _STUDY_KEYS = {
     "name": str,
     "model": str,
@@ -236,7 +253,8 @@ _STUDY_KEYS = {
 @dataclass(frozen=True)
 class Axis:
     """A parsed axis: ``mode`` "fixed" / "grid" (``values``), "random" (``dist`` "uniform" or
-    "normal" with ``params``) or "bisect" (``survives``, ``falls``, ``steps``)."""
+    "normal" with ``params``) or "bisect" (``survives``, ``falls``, ``steps``; ``coarse``: the
+    cells of the coarse grid that makes its first steps, 0 for none)."""
 
     name: str
     mode: str
@@ -246,6 +264,17 @@ class Axis:
     survives: float = 0.0
     falls: float = 0.0
     steps: int = 0
+    coarse: int = 0
+
+    @property
+    def levels(self) -> int:
+        """The bisection steps that the coarse grid makes (log2 of ``coarse``; 0 without one)."""
+        return self.coarse.bit_length() - 1 if self.coarse else 0
+
+    @property
+    def runs_per_chain(self) -> int:
+        """Runs of one bisection chain: the coarse grid's ``coarse − 1`` and the steps after it."""
+        return (self.coarse - 1 if self.coarse else 0) + self.steps - self.levels
 
     def as_dict(self) -> dict:
         return {
@@ -436,6 +465,11 @@ def _axis(name: str, spec, where: str) -> Axis:
         )
     if "bisect" in spec:
         return _bisect_axis(d, spec, here)
+    if "coarse" in spec or "steps" in spec:
+        raise SweepError(
+            f"{here}: {name} gives {'coarse' if 'coarse' in spec else 'steps'} without bisect: "
+            "they belong to a bisection, {bisect = [survives, falls], steps = n, coarse = 2^j}"
+        )
     if "uniform" in spec or "normal" in spec:
         dist = "uniform" if "uniform" in spec else "normal"
         a, b = _pair(spec[dist], f"{name}.{dist}", here)
@@ -516,7 +550,18 @@ def _bisect_axis(d: AxisDef, spec: dict, here: str) -> Axis:
         )
     d.check(survives, here)
     d.check(falls, here)
-    return Axis(d.name, "bisect", survives=survives, falls=falls, steps=steps)
+    coarse = spec.get("coarse", 0)
+    if "coarse" in spec and (
+        not isinstance(coarse, int)
+        or isinstance(coarse, bool)
+        or not 2 <= coarse <= 2**steps
+        or coarse & (coarse - 1)
+    ):
+        raise SweepError(
+            f"{here}: {d.name} coarse = {coarse!r} must be a power of two in [2, 2^steps = "
+            f"{2**steps}] (the cells of the coarse grid that makes the first steps)"
+        )
+    return Axis(d.name, "bisect", survives=survives, falls=falls, steps=steps, coarse=coarse)
 
 
 def _check_study(study: Study, where: str) -> None:
@@ -533,7 +578,7 @@ def _check_study(study: Study, where: str) -> None:
             "give the number of samples, [study] samples = N"
         )
     runs = (study.samples if random else 1) * math.prod(
-        a.steps if a.mode == "bisect" else 1 for a in study.axes.values()
+        a.runs_per_chain if a.mode == "bisect" else 1 for a in study.axes.values()
     )
     runs *= math.prod(len(a.values) for a in study.axes.values() if a.mode in ("fixed", "grid"))
     if runs > MAX_RUNS:

@@ -5,6 +5,13 @@ independent :class:`Task` runs (the grid × the random samples) or, when an axis
 one :class:`Chain` per point of the rest. A chain's runs depend on each other: run ``k`` tries the
 midpoint of the bracket that the runs before it left (:class:`BisectState`), so they are submitted
 as a chain of dependent tasks, and a resumed chain is replayed from the runs already stored.
+
+A chain with a coarse grid (``coarse = 2^j`` on the bisected axis) makes its first ``j`` steps
+otherwise: every state those steps could reach (:meth:`Chain.coarse_states`, the ``2^j − 1`` nodes
+of the bisection's first ``j`` levels) is run at once, as independent runs, and the bisection then
+replays its first ``j`` steps on their outcomes and goes on from there. Each run's key depends on
+its parameters alone, so the replay finds the runs the plain bisection would have made, with the
+same values (the midpoints are computed the same way), and the limit is the same.
 """
 
 from __future__ import annotations
@@ -122,13 +129,15 @@ class BisectState:
 @dataclass(frozen=True)
 class Chain:
     """A bisection over ``axis`` at the fixed parameters of ``base`` (whose ``axis`` value is
-    None): ``steps`` dependent runs from the bracket ``[survives, falls]``."""
+    None): ``steps`` dependent runs from the bracket ``[survives, falls]``, the first ``levels``
+    of them made by a coarse grid (:meth:`coarse_states`, run at once; 0: none)."""
 
     base: Task
     axis: str
     survives: float
     falls: float
     steps: int
+    levels: int = 0
 
     @property
     def id(self) -> str:
@@ -143,6 +152,30 @@ class Chain:
 
     def start(self) -> BisectState:
         return BisectState(self.survives, self.falls)
+
+    @property
+    def runs(self) -> int:
+        """The chain's runs: the coarse grid's ``2^levels − 1`` and the ``steps − levels`` after."""
+        return 2**self.levels - 1 + self.steps - self.levels
+
+    def coarse_states(self) -> list[BisectState]:
+        """Every state of the bisection's first ``levels`` steps, level by level (the root, its
+        two children, ...): their values are the inner edges of ``2^levels`` equal cells of the
+        bracket, computed as the bisection computes its midpoints."""
+        out: list[BisectState] = []
+        level = [self.start()]
+        for _ in range(self.levels):
+            out += level
+            level = [s.after(fell) for s in level for fell in (True, False)]
+        return out
+
+    def replay(self, outcomes) -> BisectState:
+        """The state after the steps whose runs ``outcomes`` ({key: fell}) holds, from the start
+        (the first step whose run is not there stops the replay)."""
+        state = self.start()
+        while state.step < self.steps and (k := self.task(state).key) in outcomes:
+            state = state.after(bool(outcomes[k]))
+        return state
 
     def task(self, state: BisectState) -> Task:
         """The run of step ``state.step``."""
@@ -195,8 +228,8 @@ class Plan:
     def total(self) -> int:
         """The number of runs."""
         axis = self.study.bisect_axis
-        steps = self.study.axes[axis].steps if self.chains and axis is not None else 0
-        return len(self.tasks) + steps * len(self.chains)
+        runs = self.study.axes[axis].runs_per_chain if self.chains and axis is not None else 0
+        return len(self.tasks) + runs * len(self.chains)
 
     def axis_values(self, name: str) -> list:
         """Every value the runs take on axis ``name`` (grid values, random samples or the ends
@@ -276,6 +309,6 @@ def build_plan(study: Study, robot) -> Plan:
     a = study.axes[bisect]
 
     def chain(point: dict) -> Chain:
-        return Chain(task(point), bisect, a.survives, a.falls, a.steps)
+        return Chain(task(point), bisect, a.survives, a.falls, a.steps, a.levels)
 
     return Plan(study, (), _Points(grid, random, n, chain))

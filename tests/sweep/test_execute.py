@@ -517,3 +517,60 @@ def test_ctrl_c_is_one_error_line_and_keeps_the_parts(tmp_path):
     assert len(err.splitlines()) <= 6, err  # the start line, a few progress lines, the error
     assert 1 <= read_results(out).num_rows < 24
     assert not (out / "report.md").exists() and not (out / "heatmap.png").exists()
+
+
+def _limits(plan, out) -> list[float]:
+    from hierbal_cli.sweep import chain_limits
+    from hierbal_cli.sweep.results import as_columns
+
+    return [lim["limit"] for lim in chain_limits(plan, as_columns(read_results(out)))]
+
+
+def test_coarse_grid_finds_the_limits_of_the_plain_bisection(tmp_path, robot, client2):
+    """The same chains with ``coarse = 4``: their first 2 steps a grid of 3 runs at once, then
+    one step; the rows hold the plain bisection's runs (same keys) and the limits are its own."""
+    h = robot.content_hash()
+    plain = build_plan(parse_study(CHAINS), robot)
+    raw = json.loads(json.dumps(CHAINS))
+    raw["axes"]["push"]["magnitude"]["coarse"] = 4
+    grid = build_plan(parse_study(raw), robot)
+    assert (plain.total, grid.total) == (24, 32)
+    runs = {}
+    for name, plan in (("plain", plain), ("grid", grid)):
+        out = tmp_path / name
+        runs[name] = run_plan(plan, out, client2, h, prepare_output(out, plan, h, False))
+        assert runs[name].failures == [] and runs[name].done == plan.total
+    assert _limits(plain, tmp_path / "plain") == _limits(grid, tmp_path / "grid")
+    p_keys, _ = _rows(tmp_path / "plain")
+    g_keys, _ = _rows(tmp_path / "grid")
+    assert set(p_keys) < set(g_keys) and max(g_keys.values()) == 1
+    assert runs["plain"].tasks == 8 and runs["grid"].tasks > 8  # grid batches, then 8 chains
+    text = (tmp_path / "grid" / "study.json").read_text()
+    assert '"coarse": 4' in text
+
+
+def test_coarse_grid_keeps_more_workers_busy(tmp_path, robot):
+    """4 chains on 12 workers (runs that only sleep, the scheduling real): a plain bisection
+    never has more than 4 tasks in flight, the coarse grid's runs go out at once; the limits are
+    the same and each is within the resolution below the stand-in's own limit."""
+    from hierbal_cli.perf.bisect_bench import SleepRunner, run_way, with_coarse
+
+    study = parse_study(
+        {
+            "study": {"duration": 2.0},
+            "axes": {
+                "hierarchy": ["int-over-com", "hro"],
+                "push": {"azimuth": [0, 90], "magnitude": {"bisect": [0, 640], "steps": 5}},
+            },
+        }
+    )
+    ways = {c: run_way(with_coarse(study, c), robot, 12, 0.25, tmp_path / f"c{c}") for c in (0, 8)}
+    plain, grid = ways[0], ways[8]
+    assert plain["failures"] == [] == grid["failures"]
+    assert (plain["runs"], grid["runs"]) == (20, 4 * (7 + 2))
+    assert plain["peak_in_flight"] <= 4 < grid["peak_in_flight"]
+    assert grid["mean_in_flight"] > plain["mean_in_flight"]
+    assert plain["limits"] == grid["limits"]
+    for chain, lim in zip(build_plan(study, robot).chains, grid["limits"]):
+        true = SleepRunner.limit(chain.task(chain.start()))
+        assert lim <= true < lim + chain.resolution(), (lim, true)

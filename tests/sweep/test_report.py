@@ -167,3 +167,47 @@ def test_heat_map_bins_keep_several_runs_per_cell():
     assert len(_bins(x, others=8)[1]) == 2
     idx, labels = _bins(np.array([0.0, 60.0, 0.0, 60.0]))
     assert labels == ["0", "60"] and idx.tolist() == [0, 1, 0, 1]
+
+
+def test_worst_case_passes_over_the_falls_before_the_push(tmp_path, runner):
+    """A fall before the push (the model error alone) is the earliest fall but not the worst
+    case: the worst case is the earliest fall after the push began, and the report says how many
+    it passed over; with only early falls and survivors, the survivor with the largest CoM
+    error; with only early falls, the earliest of them."""
+    plan = build_plan(
+        parse_study(
+            {
+                "study": {"duration": 1.0},
+                "axes": {
+                    "push": {"magnitude": 150.0, "onset": 0.5},
+                    "mass_scale": [0.8, 0.9, 1.0, 1.1],
+                },
+            }
+        ),
+        runner.robot,
+    )
+    outcomes = [(True, 0.2, 0.30), (True, 0.9, 0.05), (False, None, 0.04), (True, 0.7, 0.08)]
+    rows = []
+    for task, (fell, t, err) in zip(plan.tasks, outcomes):
+        row = runner.row(task, None)
+        row.update(fell=fell, time_of_fall=t if fell else float("nan"), com_pos_err_max=err)
+        row.update(fall_reason="cop_outside" if fell else "", error="", wall_time_s=0.1)
+        row.update(hand_pos_err_max=0.01, cop_margin_min=0.02, foot_slide_max=0.0, steps_relaxed=0)
+        rows.append(row)
+    cols = as_columns(_store(tmp_path, rows))
+    by_key = {k: i for i, k in enumerate(cols["key"])}
+    key = [t.key for t in plan.tasks]
+    assert cols["key"][worst_row(plan, cols)] == key[3]  # fell at 0.7 s, not the one at 0.2 s
+    write_report(tmp_path, plan, read_results(tmp_path), _info(runner))
+    rep = json.loads((tmp_path / "report.json").read_text())
+    assert rep["worst"]["key"] == key[3] and rep["worst"]["falls_before_the_push_passed_over"] == 1
+    text = (tmp_path / "report.md").read_text()
+    assert "fell at 0.700 s" in text and "(1 fall before the push, counted apart above" in text
+
+    def pick(keep) -> str:
+        sub = {n: v[[by_key[key[i]] for i in keep]] for n, v in cols.items()}
+        return sub["key"][worst_row(plan, sub)]
+
+    assert pick([0, 2]) == key[2]  # an early fall and a survivor: the survivor
+    assert pick([0]) == key[0]  # only an early fall: that one
+    assert pick([0, 1]) == key[1]  # the fall after the push, later in time than the early one

@@ -92,6 +92,59 @@ def test_bisection_chains(robot):
     )  # a falling end below the surviving one
 
 
+def test_coarse_grid_of_a_bisection(robot):
+    """``coarse = 8``: the 7 values the first 3 steps could try (the inner edges of 8 equal
+    cells, as the bisection computes its midpoints) are the grid, then 4 more steps; the chain's
+    id and its runs' keys are those of the plain bisection."""
+    raw = {
+        "axes": {
+            "hierarchy": ["hro", "int-over-com"],
+            "push": {"magnitude": {"bisect": [0, 640], "steps": 7, "coarse": 8}},
+        }
+    }
+    plan = build_plan(parse_study(raw), robot)
+    c = plan.chains[0]
+    assert (c.levels, c.runs, plan.total) == (3, 11, 22)
+    states = c.coarse_states()
+    assert [s.value for s in states] == [320.0, 160.0, 480.0, 80.0, 240.0, 400.0, 560.0]
+    assert [s.step for s in states] == [0, 1, 1, 2, 2, 2, 2]
+    plain = build_plan(
+        parse_study(
+            {"axes": {**raw["axes"], "push": {"magnitude": {"bisect": [0, 640], "steps": 7}}}}
+        ),
+        robot,
+    )
+    p = plain.chains[0]
+    assert p.id == c.id and p.levels == 0 and plain.total == 14
+    # a bisection whose midpoints are not exact in binary: the grid is its own midpoints
+    odd = build_plan(
+        parse_study(
+            {"axes": {"push": {"magnitude": {"bisect": [0.3, 1.1], "steps": 5, "coarse": 4}}}}
+        ),
+        robot,
+    ).chains[0]
+    st = odd.start().after(fell=False)
+    assert odd.coarse_states()[2].value == st.value
+    outcomes = {odd.task(s).key: s.value > 0.75 for s in odd.coarse_states()}
+    assert odd.replay(outcomes).step == 2  # the first two steps replayed on the grid
+
+
+@pytest.mark.parametrize(
+    "spec, words",
+    [
+        ({"bisect": [0, 640], "steps": 7, "coarse": 6}, "coarse = 6 must be a power of two"),
+        ({"bisect": [0, 640], "steps": 3, "coarse": 16}, "in [2, 2^steps = 8]"),
+        ({"bisect": [0, 640], "steps": 3, "coarse": 1}, "must be a power of two"),
+        ({"bisect": [0, 640], "coarse": True}, "must be a power of two"),
+        ({"start": 0, "stop": 640, "num": 3, "coarse": 4}, "gives coarse without bisect"),
+        ({"bisect": [0, 640], "steps": 20, "coarse": 2**20}, "more than 1,000,000"),
+    ],
+)
+def test_bad_coarse_grid_refused(spec, words):
+    with pytest.raises(SweepError, match=re.escape(words)):
+        parse_study({"axes": {"push": {"magnitude": spec}}})
+
+
 def test_example_studies_parse(robot):
     for name in ("push_recovery.toml", "model_error.toml"):
         plan = build_plan(load_study(STUDIES / name), robot)
