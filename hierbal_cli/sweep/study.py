@@ -26,15 +26,17 @@ form a Cartesian product; the random axes are sampled jointly (``samples`` point
 axis seeded by ``seed`` and the axis name) and crossed with the grid; at most one axis is a
 bisection, which turns every point of the rest into a chain of dependent runs that finds the
 largest value of that axis (from its surviving end towards its falling end) that the robot
-survives. ``coarse = 2^j`` (a power of two, at most ``2^steps``) makes a chain's first ``j`` steps a
-coarse grid: the ``2^j − 1`` values those steps could try (the inner edges of ``2^j`` equal cells)
-run first, all at once, and the bisection then goes on only inside the cell that they bracket,
-chosen as the bisection would (its first ``j`` steps replayed on the grid's outcomes), so the
-limit is the plain bisection's own, run for run; it costs ``2^j − 1 − j`` more runs per chain and
-lets ``2^j − 1`` times as many runs go at once (for more workers than chains). A run has fallen when the plant says so (MuJoCo), when the contact wrench left the contact
-model (the rigid plant, which cannot fall) or when a sole slid further than ``max_foot_slide``
-(the feet stepped by sliding: not standing balance any more). A study is refused before anything runs — unknown table, key or axis, empty list or
-range, non-finite or out-of-range value — with one :class:`~hierbal_cli.errors.SweepError`.
+survives. ``coarse = 2^j`` (a power of two, at most ``2^steps``) makes a chain's first ``j``
+steps a coarse grid: the ``2^j − 1`` values those steps could try (the inner edges of ``2^j``
+equal cells) run first, all at once, and the bisection then goes on only inside the cell that
+they bracket, chosen as the bisection would (its first ``j`` steps replayed on the grid's
+outcomes), so the limit is the plain bisection's own, run for run; it costs ``2^j − 1 − j`` more
+runs per chain and lets a chain use ``2^j − 1`` workers at once (for more workers than chains).
+A run has fallen when the plant says so (MuJoCo), when the contact wrench left the contact model
+(the rigid plant, which cannot fall) or when a sole slid further than ``max_foot_slide`` (the
+feet stepped by sliding: not standing balance any more). A study is refused before anything
+runs — unknown table, key or axis, empty list or range, non-finite or out-of-range value, a
+coarse grid that is not a power of two — with one :class:`~hierbal_cli.errors.SweepError`.
 """
 
 from __future__ import annotations
