@@ -143,7 +143,8 @@ def print_report(rep, robot, hierarchy, n_samples, seed) -> None:
     if rep.nominal:
         click.echo(
             "force mapping Jbar^-T (J_r^aug)^T at the stance, block 2-norms "
-            "(row: level reached, column: task of the wrench):"
+            "(row: level reached, column: task of the wrench; levels "
+            f"{', '.join(rep.nominal.get('levels', []))}):"
         )
         for row in rep.nominal["force_mapping_blocks"]:
             click.echo("   " + "  ".join(f"{x:9.3g}" for x in row))

@@ -9,6 +9,7 @@ import click
 from ..io.files import OutputPlan, write_json
 from ..model import load_model, workspace
 from ..perf import bench
+from ..perf.sweep_bench import bench_sweep
 from ..runtime import GeneratedLibrary
 from .options import (
     FiniteFloat,
@@ -149,8 +150,6 @@ def command(
 
 
 def _sweep(ctx, plan, json_t, model, build_dir, n, duration, repeats) -> None:
-    from ..perf.sweep_bench import bench_sweep  # Dask and the sweep only for --sweep
-
     dask_logging()
     quiet = ctx.obj.get("quiet", False)
     echo = click.echo if not (json_t is not None and json_t.stdout) else (lambda *_a, **_k: None)
