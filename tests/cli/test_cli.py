@@ -53,8 +53,11 @@ def _toml(tmp_path: Path, text: str) -> str:
 
 
 def test_unknown_frame(tmp_path):
-    bad = TALOS.replace('hip = "base_link"', 'hip = "pelvis_link"')
-    one_line_error(run("codegen", "--model", _toml(tmp_path, bad)), "pelvis_link", "frames.hip")
+    bad = TALOS.replace('frames = ["base_link"]', 'frames = ["pelvis_link"]')
+    assert bad != TALOS
+    one_line_error(
+        run("codegen", "--model", _toml(tmp_path, bad)), "pelvis_link", "tasks 'com' frames"
+    )
 
 
 def test_missing_urdf(tmp_path):
@@ -80,13 +83,14 @@ def test_malformed_toml(tmp_path):
 
 
 def test_incomplete_toml(tmp_path):
-    bad = TALOS.replace("[contact]", "[contact_params]")
-    one_line_error(run("codegen", "--model", _toml(tmp_path, bad)), "[contact]")
+    bad = TALOS[: TALOS.index("[[contacts]]")] + TALOS[TALOS.index("[[tasks]]") :]  # no contacts
+    one_line_error(run("codegen", "--model", _toml(tmp_path, bad)), "[contacts] is missing")
 
 
 @pytest.mark.parametrize("gain", ["K = [600.0, 600.0, 600.0]", "D = [60.0, 60.0, 60.0]"])
 def test_non_positive_gain(tmp_path, gain):
     bad = TALOS.replace(gain, gain.split("=")[0] + "= [600.0, -1.0, 600.0]", 1)
+    assert bad != TALOS
     one_line_error(run("codegen", "--model", _toml(tmp_path, bad)), "positive")
 
 
