@@ -218,6 +218,25 @@ def _bad_values(param: click.Option, opt: str):
             else:
                 kinds += ["-"]
         return st.sampled_from(kinds)
+    if opt == "--hierarchy":  # any name is parsed; the model's own are checked once it is loaded
+        names = ("int-over-com", "com-over-int", "hro", "int_over_com", "com_over_int")
+        return st.one_of(
+            st.sampled_from(
+                [
+                    "upside-down",
+                    "custom",
+                    "INT-OVER-COM",
+                    "int over com",
+                    "int-over-com ",
+                    "hro\n",
+                    "h\u00e4ro",
+                    "x" * 40,
+                    "1hro",
+                    "",
+                ]
+            ),
+            st.text(max_size=12).filter(lambda s: s not in names),
+        )
     raise AssertionError(f"no hostile values for {opt} ({type(t).__name__}): add them here")
 
 
