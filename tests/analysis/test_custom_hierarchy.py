@@ -1,6 +1,7 @@
 """``hierbal analyze`` of a hierarchy that is only data: a copy of Talos's TOML that declares
 ``[hierarchies.custom]`` with the levels of Int-over-CoM gives the same identities, under its own
-name, as the shipped ``int-over-com``; the CLI takes ``-H custom`` for that model and refuses it,
+name, as the shipped ``int-over-com``; ``[hierarchies.merged]`` (the hands and the CoM frame in one
+level: two levels below the contacts) has them over its own levels; the CLI takes ``-H custom`` for that model and refuses it,
 with the model's hierarchies named, for the shipped one (``analyze``, ``experiments``,
 ``bench``).
 
@@ -26,6 +27,12 @@ levels = [["interaction"], ["com"], ["posture"]]
 relax_order = ["posture", "interaction", "com"]
 relax_weights = [1e4, 1e6, 1e8]
 protect = "com"
+
+[hierarchies.merged]
+levels = [["interaction", "com"], ["posture"]]
+relax_order = ["posture", "interaction", "com"]
+relax_weights = [1e4, 1e6, 1e8]
+protect = "com"
 """
 
 
@@ -43,7 +50,8 @@ def _one_error_line(r, *words):
 
 @pytest.fixture(scope="module")
 def custom_toml(tmp_path_factory):
-    """Talos's TOML with ``[hierarchies.custom]`` appended (the model renamed ``talos_custom``)."""
+    """Talos's TOML with ``[hierarchies.custom]`` and ``[hierarchies.merged]`` appended (the model
+    renamed ``talos_custom``)."""
     text = (models_dir() / "talos.toml").read_text(encoding="utf-8")
     assert 'name = "talos"' in text
     text = text.replace('name = "talos"', 'name = "talos_custom"', 1)
@@ -72,9 +80,10 @@ def test_the_copy_declares_custom(custom_toml):
 
     robot = load_model(str(custom_toml))
     st = robot.structure
-    assert st.hierarchy_names == ("int-over-com", "com-over-int", "hro", "custom")
+    assert st.hierarchy_names == ("int-over-com", "com-over-int", "hro", "custom", "merged")
     h, ref = st.hierarchy("custom"), st.hierarchy("int-over-com")
     assert h.levels == ref.levels and h.projected and h.index == 3
+    assert st.hierarchy("merged").levels == (("interaction", "com"), ("posture",))
 
 
 @pytest.mark.slow
@@ -99,6 +108,23 @@ def test_analyze_a_hierarchy_by_a_new_name(custom):
         rep.nominal["force_mapping_blocks"], ref_nominal["force_mapping_blocks"], rtol=1e-12
     )
     assert rep.nominal["levels"] == ["contacts", "interaction", "com", "posture"]
+
+
+@pytest.mark.slow
+@pytest.mark.subprocess
+def test_analyze_two_levels_below_the_contacts(custom):
+    """``merged``: the hands and the CoM frame of equal priority, the posture below them. The
+    library gives N_2 and N_3 only; the identities hold over the three levels (contacts, the
+    merged level of 18 rows, the posture), the columns of both tasks of level 2 are N_2 J_i^T F_i,
+    and the force mapping is 3 x 3 blocks."""
+    robot, lib = custom
+    rep = analyze(robot, lib, "merged", n_samples=4, seed=3, closed_loop=False)
+    failed = [c.name for c in rep.checks if not c.passed]
+    assert not failed, failed
+    assert set(lib.hierarchy(robot.q0, "merged")) == {"N2", "N3", "Z", "Jbar", "Lambda"}
+    assert rep.nominal["levels"] == ["contacts", "interaction+com", "posture"]
+    assert rep.nominal["level_sizes"] == [12, 18, robot.nv - 30]
+    assert np.shape(rep.nominal["force_mapping_blocks"]) == (3, 3)
 
 
 @pytest.mark.slow
@@ -150,9 +176,9 @@ def test_cli_refuses_a_hierarchy_the_model_does_not_declare(tmp_path, custom_tom
     )
     assert not (tmp_path / "out").exists()
     _one_error_line(run("bench", "-H", "custom", "--no-build", "--no-sim"), "'custom'", names)
-    # the copy names its own four
+    # the copy names its own five
     _one_error_line(
         run("analyze", "--model", str(custom_toml), "-H", "nope", "--no-closed-loop"),
         "'nope'",
-        names + ", custom",
+        names + ", custom, merged",
     )
