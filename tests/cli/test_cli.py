@@ -98,3 +98,33 @@ def test_unwritable_json_path(tmp_path):
     one_line_error(
         run("codegen", "--json", str(tmp_path / "no" / "dir" / "x.json")), "does not exist"
     )
+
+
+@pytest.mark.closed_loop
+def test_experiments_run_the_hierarchies_asked_for(lib, tmp_path):
+    """``-H`` (repeatable) chooses which of the model's hierarchies ``hierbal experiments`` runs;
+    the report names just those, and the paper's claims, which compare all three, are not
+    checked."""
+    out = tmp_path / "e"
+    res = run(
+        "-q",
+        "experiments",
+        "--out",
+        str(out),
+        "-e",
+        "com-step",
+        "--duration-scale",
+        "0.02",
+        "-H",
+        "hro",
+        "-H",
+        "int_over_com",
+    )
+    assert res.exit_code == 0, res.output
+    rep = json.loads((out / "report.json").read_text())
+    assert [r["hierarchy"] for r in rep["runs"]] == ["hro", "int-over-com"]
+    (finding,) = rep["findings"]
+    assert finding["hierarchies"] == ["hro", "int-over-com"]
+    assert finding["claims_checked"] is False and finding["reproduced"] is None
+    text = (out / "report.md").read_text()
+    assert "| HRO | Int. over CoM |" in text and "CoM over Int." not in text.split("## rigid")[1]
