@@ -87,6 +87,12 @@ def test_incomplete_toml(tmp_path):
     one_line_error(run("codegen", "--model", _toml(tmp_path, bad)), "[contacts] is missing")
 
 
+def test_misspelt_section(tmp_path):
+    bad = TALOS.replace("[[tasks]]", "[[task]]")
+    assert bad != TALOS
+    one_line_error(run("codegen", "--model", _toml(tmp_path, bad)), "[task]")
+
+
 @pytest.mark.parametrize("gain", ["K = [600.0, 600.0, 600.0]", "D = [60.0, 60.0, 60.0]"])
 def test_non_positive_gain(tmp_path, gain):
     bad = TALOS.replace(gain, gain.split("=")[0] + "= [600.0, -1.0, 600.0]", 1)

@@ -218,18 +218,23 @@ def _bad_values(param: click.Option, opt: str):
             else:
                 kinds += ["-"]
         return st.sampled_from(kinds)
-    if opt == "--hierarchy":  # any name is parsed; the model's own are checked once it is loaded
+    if type(t).__name__ == "HierarchyName":  # any name parses; the model checks it once loaded
         names = ("int-over-com", "com-over-int", "hro", "int_over_com", "com_over_int")
         return st.one_of(
             st.sampled_from(
                 [
                     "upside-down",
+                    "sideways",
                     "custom",
                     "INT-OVER-COM",
+                    "Int-over-com",
                     "int over com",
                     "int-over-com ",
                     "hro\n",
+                    "hro;x",
+                    "-hro",
                     "h\u00e4ro",
+                    "\u00e9",
                     "x" * 40,
                     "1hro",
                     "",
