@@ -218,9 +218,29 @@ def _bad_values(param: click.Option, opt: str):
             else:
                 kinds += ["-"]
         return st.sampled_from(kinds)
-    if type(t).__name__ == "HierarchyName":  # a name, checked against the model once loaded
-        return st.sampled_from(
-            ["sideways", "", "Int-over-com", "int over com", "h" * 40, "hro;x", "é", "-hro"]
+    if type(t).__name__ == "HierarchyName":  # any name parses; the model checks it once loaded
+        names = ("int-over-com", "com-over-int", "hro", "int_over_com", "com_over_int")
+        return st.one_of(
+            st.sampled_from(
+                [
+                    "upside-down",
+                    "sideways",
+                    "custom",
+                    "INT-OVER-COM",
+                    "Int-over-com",
+                    "int over com",
+                    "int-over-com ",
+                    "hro\n",
+                    "hro;x",
+                    "-hro",
+                    "h\u00e4ro",
+                    "\u00e9",
+                    "x" * 40,
+                    "1hro",
+                    "",
+                ]
+            ),
+            st.text(max_size=12).filter(lambda s: s not in names),
         )
     raise AssertionError(f"no hostile values for {opt} ({type(t).__name__}): add them here")
 
