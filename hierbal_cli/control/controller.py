@@ -70,6 +70,7 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Mapping
+from typing import cast
 from dataclasses import replace
 
 import numpy as np
@@ -179,6 +180,7 @@ class Controller:
         self.hierarchy = get_hierarchy(self.structure, hierarchy)
         self.lib = lib if lib is not None else GeneratedLibrary(robot)
         self.n, self.nv = robot.n, robot.nv
+        self._q_shape, self._v_shape = (robot.nq,), (robot.nv,)
         con = self.lib.contract
         if con.structure != self.structure:
             raise LibraryError(
@@ -317,6 +319,21 @@ class Controller:
             k: (core0 + self._sl[k].start, core0 + self._sl[k].stop, shapes.get(k)) for k in kept
         }
         self._o = {k: sl.start for k, sl in self._step_sl.items()}
+        S = self._step_sl
+        stages = self.lib.contract.timing_stages
+        if stages[:3] != ("terms", "tasks", "hierarchy"):  # pragma: no cover - a contract mismatch
+            raise LibraryError("the library's timing stages differ from this hierbal's")
+        # The embedded result's slices and stages, looked up once.
+        self._emb = (
+            S["tau"],
+            S["F_bal"],
+            S["s"],
+            S["t_us"],
+            self._o["status"],
+            self._o["saturated"],
+            stages,
+            (stages.index("qp"), stages.index("total")),
+        )
 
     # ------------------------------------------------------------------ configuration
 
@@ -381,6 +398,17 @@ class Controller:
             )
         d = refs.__dict__
         buf = d.get("buffer")
+        if (
+            isinstance(buf, np.ndarray)
+            and buf is d.get("_bound")
+            and d.get("structure") is self.structure
+        ):
+            # The common case, checked cheaply: references of this model whose buffer is the
+            # one they were built with (its size, layout and address fixed since).
+            fast = cast(np.ndarray, buf)
+            if d["F_bal_d_default"]:
+                fast[self._f_bal_d_slice] = self.F_bal_d
+            return fast
         # Everything the library will read through the buffer's address, checked (a References
         # built by hand or altered could point it at too small a buffer).
         n = d.get("n")
@@ -432,11 +460,20 @@ class Controller:
     # ------------------------------------------------------------------ the step
 
     def _state(self, q, v) -> tuple[np.ndarray, np.ndarray]:
+        if (
+            type(q) is np.ndarray
+            and type(v) is np.ndarray
+            and q.dtype == np.float64
+            and v.dtype == np.float64
+            and q.shape == self._q_shape
+            and v.shape == self._v_shape
+        ):
+            return q, v  # the hot path
         try:
             q, v = float_array(q), float_array(v)
         except NotNumbers as why:
             raise ControllerError(f"the state q, v must be arrays of numbers, got {why}") from None
-        if q.shape != (self.robot.nq,) or v.shape != (self.nv,):
+        if q.shape != self._q_shape or v.shape != self._v_shape:
             raise ControllerError(
                 f"state of shape q{q.shape}, v{v.shape}: expected q({self.robot.nq},), v({self.nv},)"
             )

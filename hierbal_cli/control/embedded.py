@@ -13,27 +13,26 @@ from .result import StepResult
 
 def embedded_result(ctrl, out: np.ndarray) -> StepResult:
     """A StepResult of the embedded step's output buffer ``out`` of controller ``ctrl``."""
-    o, S = ctrl._o, ctrl._step_sl
+    sl_tau, sl_F, sl_s, sl_t, o_status, o_sat, stage_names, (i_qp, i_total) = ctrl._emb
     snap = out.copy()
-    code = int(snap[o["status"]])
+    code = int(snap[o_status])
     status = ctrl._statuses[code]
-    stages = snap[S["t_us"]]
-    s = snap[S["s"]]
-    t = dict(zip(ctrl.lib.contract.timing_stages, stages.tolist()))
+    s = snap[sl_s]
+    t = snap[sl_t].tolist()  # the contract's timing_stages: terms, tasks, hierarchy, qp, total
     return StepResult(
-        tau=snap[S["tau"]],
-        F_bal=snap[S["F_bal"]],
+        tau=snap[sl_tau],
+        F_bal=snap[sl_F],
         s=s,
         status=status,
         message="" if code == 0 else embedded_message(ctrl, status, snap, s),
         core=snap,
         fields=ctrl._step_fields,
-        core_us=t["terms"] + t["tasks"] + t["hierarchy"],
-        qp_us=t["qp"],
-        total_us=t["total"],
-        saturated=bool(snap[o["saturated"]]),
+        core_us=t[0] + t[1] + t[2],  # terms, tasks, hierarchy
+        qp_us=t[i_qp],
+        total_us=t[i_total],
+        saturated=snap[o_sat] != 0.0,
         qp_make=None if status == "bad_input" else (lambda: embedded_qp(ctrl, snap, status)),
-        stage_us=t,
+        stages=(stage_names, t),
     )
 
 

@@ -70,6 +70,7 @@ class References:
 
     def _bind(self, buffer: np.ndarray, shapes: dict[str, tuple[int, ...]]) -> None:
         object.__setattr__(self, "buffer", buffer)
+        object.__setattr__(self, "_bound", buffer)  # the buffer the views and the address are of
         object.__setattr__(self, "_address", buffer.ctypes.data)  # fixed for the buffer's life
         views, off = {}, 0
         for k, sh in shapes.items():
@@ -117,7 +118,7 @@ class References:
                     f"reference {name} must have shape {views[name].shape}, got {arr.shape}"
                 )
             views[name][...] = arr.reshape(views[name].shape)
-        elif views is not None and name not in ("F_bal_d_default",):
+        elif views is not None and name != "F_bal_d_default":
             raise ControllerError(
                 f"unknown reference field {name!r}: valid fields are {', '.join(views)}"
             )

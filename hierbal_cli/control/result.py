@@ -33,7 +33,7 @@ class StepResult:
         "core_us",
         "qp_us",
         "total_us",
-        "stage_us",
+        "_stages",
         "_core",
         "_fields",
         "_qp",
@@ -56,7 +56,7 @@ class StepResult:
         total_us=0.0,
         saturated=False,
         qp_make=None,
-        stage_us=None,
+        stages=None,
     ):
         self.tau, self.F_bal, self.s, self.status, self.message = tau, F_bal, s, status, message
         self.saturated, self.core_us, self.qp_us, self.total_us = (
@@ -65,8 +65,14 @@ class StepResult:
             qp_us,
             total_us,
         )
-        self.stage_us = stage_us
+        self._stages = stages  # (stage names, their times) of the embedded step's clock
         self._core, self._fields, self._qp, self._qp_make = core, fields, qp, qp_make
+
+    @property
+    def stage_us(self) -> dict[str, float] | None:
+        """The embedded step's own timing of its stages [µs] (the contract's ``timing_stages``:
+        terms, tasks, hierarchy, qp, total); None for the Python backends."""
+        return None if self._stages is None else dict(zip(*self._stages))
 
     def _get(self, key):
         a, b, shape = self._fields[key]

@@ -53,15 +53,19 @@ def _analyze(model: Path, hierarchy: str, tmp_path: Path) -> dict:
     return json.loads(out.read_text())
 
 
+def _all_pass(report: dict) -> None:
+    failed = [c["check"] for c in report["checks"] if not c["passed"]]
+    assert report["passed"] and not failed, failed
+    assert len(report["checks"]) >= 10
+
+
 @pytest.mark.parametrize("hierarchy", ["five-levels", "custom"])
 def test_five_levels_analyze(five, tmp_path, hierarchy):
-    report = _analyze(MODELS / "talos_five.toml", hierarchy, tmp_path)
-    assert report["ok"], report
+    _all_pass(_analyze(MODELS / "talos_five.toml", hierarchy, tmp_path))
 
 
 def test_six_levels_analyze(four, tmp_path):
-    report = _analyze(MODELS / "talos_four.toml", "six-levels", tmp_path)
-    assert report["ok"], report
+    _all_pass(_analyze(MODELS / "talos_four.toml", "six-levels", tmp_path))
 
 
 def test_five_levels_com_step_simulates(five, tmp_path):
