@@ -70,8 +70,8 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Mapping
-from typing import cast
 from dataclasses import replace
+from typing import cast
 
 import numpy as np
 
