@@ -44,10 +44,10 @@ def four(tmp_path_factory):
     return _built("talos_four")
 
 
-def _analyze(model: Path, hierarchy: str, tmp_path: Path) -> dict:
+def _analyze(model: Path, hierarchy: str, tmp_path: Path, *extra: str) -> dict:
     out = tmp_path / f"{hierarchy}.json"
     res = CliRunner().invoke(
-        cli, ["-q", "analyze", "--model", str(model), "-H", hierarchy, "--json", str(out)]
+        cli, ["-q", "analyze", "--model", str(model), "-H", hierarchy, "--json", str(out), *extra]
     )
     assert res.exit_code == 0, res.output
     return json.loads(out.read_text())
@@ -65,7 +65,9 @@ def test_five_levels_analyze(five, tmp_path, hierarchy):
 
 
 def test_six_levels_analyze(four, tmp_path):
-    _all_pass(_analyze(MODELS / "talos_four.toml", "six-levels", tmp_path))
+    """The identities of Sec. II over six levels and four contacts (the structural checks; the
+    closed-loop ones need the hands on a real surface, which this test model does not have)."""
+    _all_pass(_analyze(MODELS / "talos_four.toml", "six-levels", tmp_path, "--no-closed-loop"))
 
 
 def test_five_levels_com_step_simulates(five, tmp_path):
