@@ -164,13 +164,16 @@ int hierarchy_explicit(Core& c, const double* q, int hi, double* const* N, doubl
   // at codegen: J_aug = [A_P A_F] (permuted), Y^T = [-A_P^-1 A_F; I].
   static const int piv[NH][MAXA] = HB_BASIS_PIVOTS_TABLE;
   static const int fre[NH][NV] = HB_BASIS_FREE_TABLE;
-  Eigen::MatrixXd AP(na, na), AF(na, np);
+  // Sizes bounded by nv at compile time: no heap here either (the analysis wrappers of the
+  // CasADi API reuse a context and so allocate nothing per call).
+  using MatB = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, NV, NV>;
+  MatB AP(na, na), AF(na, np);
   for (int i = 0; i < na; ++i) AP.col(i) = h.A.col(piv[hi][i]);
   for (int i = 0; i < np; ++i) AF.col(i) = h.A.col(fre[hi][i]);
-  Eigen::PartialPivLU<Eigen::MatrixXd> lu(AP);
+  Eigen::PartialPivLU<MatB> lu(AP);
   if (!(lu.rcond() > 1e-12)) return HB_CODE_BASIS;
-  const Eigen::MatrixXd S = lu.solve(AF);
-  Eigen::MatrixXd Y = Eigen::MatrixXd::Zero(np, NV);
+  const MatB S = lu.solve(AF);
+  MatB Y = MatB::Zero(np, NV);
   for (int i = 0; i < np; ++i) {
     Y(i, fre[hi][i]) = 1.0;
     for (int r = 0; r < na; ++r) Y(i, piv[hi][r]) = -S(r, i);
@@ -194,9 +197,9 @@ int hierarchy_explicit(Core& c, const double* q, int hi, double* const* N, doubl
   Jb.topRows(NF) = c.t.J_bal;
   for (int l = 0; l < nl; ++l) {
     const int r0 = h.level_row0[l], m = h.level_rows[l];
-    const Eigen::MatrixXd ZM = Zm.middleRows(r0, m) * c.t.M;
-    const Eigen::MatrixXd ZMZ = ZM * Zm.middleRows(r0, m).transpose();
-    Eigen::LLT<Eigen::MatrixXd> llt(ZMZ);
+    const MatB ZM = Zm.middleRows(r0, m) * c.t.M;
+    const MatB ZMZ = ZM * Zm.middleRows(r0, m).transpose();
+    Eigen::LLT<MatB> llt(ZMZ);
     if (llt.info() != Eigen::Success) return HB_CODE_SINGULAR;
     Jb.middleRows(r0, m) = llt.solve(ZM);
   }

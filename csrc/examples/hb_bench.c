@@ -7,7 +7,8 @@
  * clock_gettime(CLOCK_MONOTONIC). Prints one JSON object: median, p95, p99 and max [us], the
  * statuses, and the heap allocations made during the timed calls, counted by interposing malloc,
  * calloc, realloc and the aligned allocators in this executable (the library's calls resolve to
- * them). Exit 1 if any step allocated. */
+ * them); then the same count over 100 calls of one analysis wrapper of the CasADi API on a
+ * checked-out memory slot. Exit 1 if any step or any of those calls allocated. */
 #define _GNU_SOURCE
 #include <stdint.h>
 #include <stdio.h>
@@ -86,14 +87,32 @@ int main(int argc, char** argv) {
   }
   const long allocs = g_allocs - allocs0;
   HB_SYM(hb_free)(ctx);
+  long api_allocs = 0;
+#ifdef HB_API_PROBE
+  { /* an analysis wrapper of the CasADi API on a checked-out memory slot: its context is the
+       slot's, so calls allocate nothing (a call with mem 0 would allocate a context each) */
+    static double lambda[HB_NV * HB_NV];
+    const double* arg[1] = {states};
+    double* res[HB_API_PROBE_N_OUT] = {0};
+    res[HB_API_PROBE_N_OUT - 1] = lambda;
+    const int mem = HB_API_PROBE_CHECKOUT();
+    HB_API_PROBE(arg, res, NULL, NULL, mem);
+    const long a0 = g_allocs;
+    for (int i = 0; i < 100; ++i) HB_API_PROBE(arg, res, NULL, NULL, mem);
+    api_allocs = mem > 0 ? g_allocs - a0 : 0;
+    HB_API_PROBE_RELEASE(mem);
+  }
+#endif
   qsort(t, (size_t)calls, sizeof(double), cmp);
   printf("{\"calls\": %ld, \"states\": %ld, \"variant\": %d, \"median_us\": %.3f, \"p95_us\": %.3f, "
-         "\"p99_us\": %.3f, \"max_us\": %.3f, \"heap_allocations\": %ld, \"statuses\": {",
-         calls, n, variant, t[calls / 2], t[(calls * 95) / 100], t[(calls * 99) / 100], t[calls - 1], allocs);
+         "\"p99_us\": %.3f, \"max_us\": %.3f, \"heap_allocations\": %ld, \"api_heap_allocations\": %ld, "
+         "\"statuses\": {",
+         calls, n, variant, t[calls / 2], t[(calls * 95) / 100], t[(calls * 99) / 100], t[calls - 1], allocs,
+         api_allocs);
   for (int k = 0; k < HB_N_STATUSES; ++k)
     printf("%s\"%s\": %ld", k ? ", " : "", HB_SYM(hb_status_name)(k), counts[k]);
   printf("}}\n");
   free(states);
   free(t);
-  return allocs ? 1 : 0;
+  return (allocs || api_allocs) ? 1 : 0;
 }

@@ -3,12 +3,12 @@
 #ifndef ROMEO_PARAMS_H
 #define ROMEO_PARAMS_H
 
-#define ROMEO_HB_HASH "314de07321802c7bbcd0ce07d8379a73b7422095ee837bcc5b00981e8a06db8a"  /* formulation hash (manifest.json: hash) */
+#define ROMEO_HB_HASH "12f5c7f1c7082065bce9adb21583c40be3da7cd9c2ed31b30e916ee5a40b3630"  /* formulation hash (manifest.json: hash) */
 #define ROMEO_HB_MODEL_NAME "romeo"
 #define ROMEO_HB_MASS 40.52936999999999  /* kg, total mass (F_bal^d default, certificate scales) */
 #define ROMEO_HB_Q0 {-0.046348966023336914, 0.0, 0.817712732435133, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, -0.45, 0.9, -0.45, 0.0, 0.0, 0.0, -0.45, 0.9, -0.45, 0.0, 0.0, 0.8, 0.5, -0.5, -1.0, 0.0, 0.0, 0.0, 0.8, -0.5, 0.5, 1.0, 0.0, 0.0, 0.0}  /* nominal stance q0 (nq) */
 #define ROMEO_HB_PARAMS_DEFAULT {300.0, 300.0, 300.0, 300.0, 300.0, 300.0, 30.0, 30.0, 30.0, 30.0, 30.0, 30.0, 2.0, 2.0, 2.0, 2.0, 2.0, 2.0, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.1, 450.0, 450.0, 450.0, 190.0, 190.0, 190.0, 80.0, 80.0, 80.0, 13.0, 13.0, 13.0, 0.1, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 2.0, 2.0, 2.0, 10.0, 10.0, 10.0, 10.0, 2.0, 2.0, 2.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.2, 0.2, 0.2, 1.0, 1.0, 1.0, 1.0, 0.2, 0.2, 0.2, 1e-12, 0.001, 0.001, 0.001, 1.0, 1.0, 1.0, 20.0, 10000.0, 0.4, -0.1, 0.1, -0.05, 0.05, 0.001, 0.001, 0.001, 1.0, 1.0, 1.0, 20.0, 10000.0, 0.4, -0.1, 0.1, -0.05, 0.05, 9.2, 46.6, 46.6, 38.17, 25.76, 25.76, 9.2, 46.6, 46.6, 38.17, 25.76, 25.76, 80.902, 19.095, 9.031, 7.404, 6.02, 2.177, 0.862, 0.6, 19.095, 9.031, 7.404, 6.02, 2.177, 0.862, 0.6, 1000000.0, 100000000.0, 10000.0, 1000000.0, 100000000.0, 10000.0, 1000000.0, 100000000.0, 10000.0, 0.0, 0.0}  /* default params buffer (from the TOML) */
-#define ROMEO_HB_CTX_MAGIC 0x314de07321802c7bULL  /* first 8 bytes of a live context of this build */
+#define ROMEO_HB_CTX_MAGIC 0x12f5c7f1c7082065ULL  /* first 8 bytes of a live context of this build */
 #define ROMEO_HB_PASSIVE_JOINTS {0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1}  /* joints F_bal cannot reach (limits released) */
 #define ROMEO_HB_JOINT_NAMES {"LHipYaw", "LHipRoll", "LHipPitch", "LKneePitch", "LAnklePitch", "LAnkleRoll", "RHipYaw", "RHipRoll", "RHipPitch", "RKneePitch", "RAnklePitch", "RAnkleRoll", "TrunkYaw", "LShoulderPitch", "LShoulderYaw", "LElbowRoll", "LElbowYaw", "LWristRoll", "LWristYaw", "LWristPitch", "RShoulderPitch", "RShoulderYaw", "RElbowRoll", "RElbowYaw", "RWristRoll", "RWristYaw", "RWristPitch"}  /* actuated joints in v order */
 

@@ -11,6 +11,10 @@
 #define HB_EXPORT HB_API
 #define HB_MODEL_TERMS_SZ_W 1038
 #define HB_MODEL_TERMS_SZ_IW 0
+#define HB_API_PROBE talos_hierarchy_int_over_com
+#define HB_API_PROBE_CHECKOUT talos_hierarchy_int_over_com_checkout
+#define HB_API_PROBE_RELEASE talos_hierarchy_int_over_com_release
+#define HB_API_PROBE_N_OUT 6
 #define HB_VERSION TALOS_HB_VERSION
 #define HB_VERSION_MAJOR TALOS_HB_VERSION_MAJOR
 #define HB_VERSION_MINOR TALOS_HB_VERSION_MINOR

@@ -3,12 +3,12 @@
 #ifndef TALOS_PARAMS_H
 #define TALOS_PARAMS_H
 
-#define TALOS_HB_HASH "d65d30a2b8f0fb472781e23c1193acfab744219d977487cea081c2dbb48239e2"  /* formulation hash (manifest.json: hash) */
+#define TALOS_HB_HASH "e2159b36c03a447652789093dd08b9bf44414e772e38237de8f829b4726a9912"  /* formulation hash (manifest.json: hash) */
 #define TALOS_HB_MODEL_NAME "talos"
 #define TALOS_HB_MASS 90.27219199999999  /* kg, total mass (F_bal^d default, certificate scales) */
 #define TALOS_HB_Q0 {-0.006368404623231149, 0.0, 0.996745706132713, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, -0.5, 1.0, -0.5, 0.0, 0.0, 0.0, -0.5, 1.0, -0.5, 0.0, 0.0, 0.0, 0.0, 0.15, 0.0, -1.3, 0.0, 0.0, 0.0, 0.0, -0.15, 0.0, -1.3, 0.0, 0.0, 0.0}  /* nominal stance q0 (nq) */
 #define TALOS_HB_PARAMS_DEFAULT {600.0, 600.0, 600.0, 600.0, 600.0, 600.0, 60.0, 60.0, 60.0, 60.0, 60.0, 60.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 3.0, 3.0, 3.0, 3.0, 3.0, 3.0, 0.15, 1000.0, 1000.0, 1000.0, 420.0, 420.0, 420.0, 300.0, 300.0, 300.0, 50.0, 50.0, 50.0, 0.1, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1e-12, 0.001, 0.001, 0.001, 1.0, 1.0, 1.0, 50.0, 10000.0, 0.4, -0.08, 0.1, -0.05, 0.05, 0.001, 0.001, 0.001, 1.0, 1.0, 1.0, 50.0, 10000.0, 0.4, -0.08, 0.1, -0.05, 0.05, 100.0, 160.0, 160.0, 300.0, 160.0, 100.0, 100.0, 160.0, 160.0, 300.0, 160.0, 100.0, 78.0, 78.0, 44.64, 22.32, 17.86, 17.86, 3.0, 6.6, 6.6, 44.64, 22.32, 17.86, 17.86, 3.0, 6.6, 6.6, 1000000.0, 100000000.0, 10000.0, 1000000.0, 100000000.0, 10000.0, 1000000.0, 100000000.0, 10000.0, 0.0, 0.0}  /* default params buffer (from the TOML) */
-#define TALOS_HB_CTX_MAGIC 0xd65d30a2b8f0fb47ULL  /* first 8 bytes of a live context of this build */
+#define TALOS_HB_CTX_MAGIC 0xe2159b36c03a4477ULL  /* first 8 bytes of a live context of this build */
 #define TALOS_HB_PASSIVE_JOINTS {0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1}  /* joints F_bal cannot reach (limits released) */
 #define TALOS_HB_JOINT_NAMES {"leg_left_1_joint", "leg_left_2_joint", "leg_left_3_joint", "leg_left_4_joint", "leg_left_5_joint", "leg_left_6_joint", "leg_right_1_joint", "leg_right_2_joint", "leg_right_3_joint", "leg_right_4_joint", "leg_right_5_joint", "leg_right_6_joint", "torso_1_joint", "torso_2_joint", "arm_left_1_joint", "arm_left_2_joint", "arm_left_3_joint", "arm_left_4_joint", "arm_left_5_joint", "arm_left_6_joint", "arm_left_7_joint", "arm_right_1_joint", "arm_right_2_joint", "arm_right_3_joint", "arm_right_4_joint", "arm_right_5_joint", "arm_right_6_joint", "arm_right_7_joint"}  /* actuated joints in v order */
 
