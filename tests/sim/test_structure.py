@@ -2,7 +2,7 @@
 points), the experiments by task type, the series per contact and task, the metrics of every task.
 
 The test models: ``talos_four`` (both soles and both hands as point contacts; a com_frame, an
-orientation3d and two position3d tasks; no frame6d task) and ``talos_five`` (each hand its own
+orientation3d task per wrist and a position3d shoulder; no frame6d task) and ``talos_five`` (each hand its own
 one-frame frame6d task and level; hierarchies with names of their own).
 """
 
@@ -105,7 +105,7 @@ def test_experiments_need_their_task_type(four, five):
     for name in ("com-step", "com-rotation", "stand"):
         experiment_tasks(four.structure, name)
     for name in ("hand-step", "hand-sine", "hand-load"):
-        with pytest.raises(ExperimentError, match="declares none .* torso \\(orientation3d\\)"):
+        with pytest.raises(ExperimentError, match="declares none .* wrist_left \\(orientation3d\\)"):
             experiment_tasks(four.structure, name)
     com, hand = experiment_tasks(five.structure, "hand-step")
     assert (com.name, hand.name) == ("com", "hand_left")  # the first frame6d task
@@ -157,7 +157,7 @@ def test_series_follow_the_structure(robot, four, five):
     assert S["s"].shape == (3, 5) and S["V"].shape == (3, 5)
     assert S["e_int"].shape == (3, 0) and S["hand_pos"].shape == (3, 0, 3)  # no frame6d task
     assert S["e_c"].shape == (3, 6) and S["com_d"].shape == (3, 3)
-    assert S["e_torso"].shape == (3, 3) and S["e_elbow_left"].shape == (3, 3)
+    assert S["e_wrist_left"].shape == (3, 3) and S["e_shoulder_left"].shape == (3, 3)
     assert task_error_keys(five.structure) == {
         "hand_left": "e_int",
         "hand_right": "e_hand_right",
@@ -170,22 +170,22 @@ def test_metrics_of_every_task(four):
     S = {k: np.zeros((N, *v.shape[1:])) for k, v in _Recorder(four, 1).S.items()}
     S["t"] = np.arange(N) * 1e-3
     S["e_c"][:, 2] = 0.01
-    S["e_torso"][:, 0] = 0.02
-    S["e_elbow_left"][:, 1] = 0.03
+    S["e_wrist_left"][:, 0] = 0.02
+    S["e_shoulder_left"][:, 1] = 0.03
     m = metrics(S, 0.5, four.structure)
     assert not any(k.startswith("hand_") for k in m)  # no hand task
     assert m["com_pos_err_max"] == pytest.approx(0.01)
-    assert m["torso_rot_err_max"] == pytest.approx(0.02) and "torso_pos_err_max" not in m
-    assert m["elbow_left_pos_err_max"] == pytest.approx(0.03)
-    assert m["elbow_right_pos_err_steady"] == 0.0
+    assert m["wrist_left_rot_err_max"] == pytest.approx(0.02) and "wrist_left_pos_err_max" not in m
+    assert m["shoulder_left_pos_err_max"] == pytest.approx(0.03)
+    assert m["wrist_right_rot_err_steady"] == 0.0
 
 
 def test_gain_scales_by_task_type(four):
     g = scaled_gains(four, _options(gain_scale_hands=4.0))["gains"]
-    assert set(g) == {"torso", "elbow_left", "elbow_right"}  # the frame tasks
-    torso = four.structure.task("torso").gains
-    assert g["torso"]["L"] == pytest.approx(4 * np.array(torso["L"]))
-    assert g["torso"]["B"] == pytest.approx(2 * np.array(torso["B"]))
+    assert set(g) == {"wrist_left", "wrist_right", "shoulder_left"}  # the frame tasks
+    wrist = four.structure.task("wrist_left").gains
+    assert g["wrist_left"]["L"] == pytest.approx(4 * np.array(wrist["L"]))
+    assert g["wrist_left"]["B"] == pytest.approx(2 * np.array(wrist["B"]))
 
 
 def _options(**kw):
