@@ -105,7 +105,9 @@ def test_experiments_need_their_task_type(four, five):
     for name in ("com-step", "com-rotation", "stand"):
         experiment_tasks(four.structure, name)
     for name in ("hand-step", "hand-sine", "hand-load"):
-        with pytest.raises(ExperimentError, match="declares none .* wrist_left \\(orientation3d\\)"):
+        with pytest.raises(
+            ExperimentError, match="declares none .* wrist_left \\(orientation3d\\)"
+        ):
             experiment_tasks(four.structure, name)
     com, hand = experiment_tasks(five.structure, "hand-step")
     assert (com.name, hand.name) == ("com", "hand_left")  # the first frame6d task
